@@ -16,6 +16,8 @@ if [ ! -d "$RUN" ] && [ -d "$REPO/training/sac/${ENV}_seed0" ]; then
 fi
 export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" OMP_NUM_THREADS=1
 cd "$REPO"
-setsid nohup nice -n "${NICE:-0}" taskset -c "$CORE" python -m seqrl.cli sac train "$ENV" --run-dir "$RUN" --no-progress \
+# setsid starts a new session, hence a new scheduler autogroup: the niceness that counts against
+# other sessions is the autogroup's (/proc/PID/autogroup), so it is set there as well
+setsid nohup bash -c 'echo "${NICE:-0}" > /proc/self/autogroup 2>/dev/null; exec "$@"' _ nice -n "${NICE:-0}" taskset -c "$CORE" python -m seqrl.cli sac train "$ENV" --run-dir "$RUN" --no-progress \
   >> "$ROOT/${ENV}_seed0.log" 2>&1 < /dev/null &
 echo "started SAC $ENV on core $CORE: $RUN (log $ROOT/${ENV}_seed0.log)"

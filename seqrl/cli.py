@@ -45,9 +45,13 @@ def cmd_train(args) -> int:
         config_path, overrides = None, [config_path, *overrides]
     config = load_config(config_path, overrides)
     result = api.train(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress)
+    return _print_train_result(result)
+
+
+def _print_train_result(result) -> int:
     print(f"run folder: {result.run_dir}")
     if result.final is not None:
-        print(f"\nEvaluation of {result.final.env_id} at step {result.final.extra.get('step')}:\n")
+        print(f"\nEvaluation of {result.final.env_id} after {result.final.extra.get('step')} training steps:\n")
         print(result.final.table())
     return 0
 
@@ -57,27 +61,17 @@ def cmd_quickstart(args) -> int:
 
     result = api.quickstart(args.overrides, run_dir=args.run_dir, progress=not args.no_progress,
                             transitions=args.transitions)
-    print(f"run folder: {result.run_dir}")
-    if result.final is not None:
-        print(f"\nEvaluation of {result.final.env_id} after {result.final.extra.get('step')} training steps:\n")
-        print(result.final.table())
-    return 0
+    return _print_train_result(result)
 
 
 def cmd_eval(args) -> int:
-    import numpy as np
-
     from seqrl import api
-    from seqrl.data.dataset import DatasetError
 
     state_mean = state_std = None
     if args.state_stats:
-        path = Path(args.state_stats)
-        try:
-            stats = json.loads(path.read_text())
-            state_mean, state_std = np.asarray(stats["state_mean"], np.float32), np.asarray(stats["state_std"], np.float32)
-        except (OSError, json.JSONDecodeError, KeyError) as exc:
-            raise DatasetError(f"{path}: needs JSON with 'state_mean' and 'state_std' ({exc.__class__.__name__})") from None
+        from seqrl.interop.huggingface import load_state_stats
+
+        state_mean, state_std = load_state_stats(args.state_stats)
     result = api.evaluate_checkpoint(
         args.checkpoint,
         env_id=args.env,

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.config import ConfigError
-from seqrl.utils.io import atomic_path, atomic_write_text
+from seqrl.utils.io import atomic_path, atomic_write_text, read_json
 from seqrl.utils.logger import read_jsonl
 
 Panel = tuple[str, float]  # (env_id, target return)
@@ -97,10 +97,7 @@ def load_study(sweep_dir: str | Path) -> Study:
     manifest_path = sweep_dir / "sweep.json"
     if not manifest_path.exists():
         raise ConfigError(f"{sweep_dir}: not a sweep folder (no sweep.json); `seqrl sweep SPEC` makes one")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{manifest_path}: not valid JSON ({exc})") from None
+    manifest = read_json(manifest_path, ConfigError)
     runs = [_load_run(sweep_dir / run["dir"], run) for run in manifest["runs"]]
     return Study(manifest["name"], manifest.get("description") or "", manifest.get("budget") or "",
                  [s["name"] for s in manifest["settings"]], runs)

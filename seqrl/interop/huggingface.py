@@ -42,6 +42,7 @@ import torch
 from seqrl._version import __version__
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.training.checkpoint import CheckpointError, load_model, save_model
+from seqrl.utils.io import read_json
 
 SIDECAR = "seqrl.json"
 # the context length of the published checkpoints (K = 20, as in the DT paper for MuJoCo);
@@ -106,10 +107,7 @@ def read_hf_config(folder: Path) -> dict[str, Any]:
         raise CheckpointError(f"{folder}: no such folder")
     if not path.exists():
         raise CheckpointError(f"{path}: missing (a Hugging Face model folder holds config.json and model.safetensors or pytorch_model.bin)")
-    try:
-        config = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: not valid JSON ({exc})") from None
+    config = read_json(path, CheckpointError)
     if config.get("model_type") != "decision_transformer":
         raise CheckpointError(f"{path}: model_type is '{config.get('model_type')}', not 'decision_transformer'")
     for key in ("state_dim", "act_dim", "hidden_size", "n_layer", "max_ep_len"):
@@ -249,10 +247,7 @@ def _read_sidecar(folder: Path) -> dict[str, Any]:
     path = folder / SIDECAR
     if not path.exists():
         return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: not valid JSON ({exc})") from None
+    return read_json(path, CheckpointError)
 
 
 # ----------------------------------------------------------------------------------------------

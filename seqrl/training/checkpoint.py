@@ -26,7 +26,7 @@ import torch
 
 from seqrl._version import __version__
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
-from seqrl.utils.io import atomic_save, atomic_write_json, replace_dir
+from seqrl.utils.io import atomic_save, atomic_write_json, read_json, replace_dir
 
 FORMAT_VERSION = 1
 
@@ -72,10 +72,7 @@ def load_model(folder: str | os.PathLike, device: str | torch.device = "cpu") ->
     for p in (meta_path, weights_path):
         if not p.exists():
             raise CheckpointError(f"{p}: missing (a seqrl checkpoint folder holds model.json and model.safetensors)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{meta_path}: not valid JSON ({exc})") from None
+    meta = read_json(meta_path, CheckpointError)
     if "model" not in meta:
         raise CheckpointError(f"{meta_path}: missing key 'model'")
     from seqrl.config import ConfigError, from_dict

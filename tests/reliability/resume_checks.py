@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -72,6 +73,29 @@ def run_to_end(cmd: list[str]) -> subprocess.CompletedProcess:
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     return proc
+
+
+def cli_command(subcommand: str, dataset: Path, args: list[str], run_dir: Path, resume: bool = False) -> list[str]:
+    """``python -m seqrl.cli SUBCOMMAND data.dataset=DATASET ARGS --run-dir RUN_DIR [--resume]``."""
+    cmd = [sys.executable, "-m", "seqrl.cli", subcommand, f"data.dataset={dataset}", *args,
+           "--run-dir", str(run_dir), "--no-progress"]
+    return cmd + (["--resume"] if resume else [])
+
+
+def interrupted_and_straight(command: Callable[[Path, bool], list[str]], straight: Path, interrupted: Path,
+                             kill_points: list[int], kill: Callable[[subprocess.Popen, int], None],
+                             before_resume: Callable[[], None] = lambda: None) -> None:
+    """Run ``command(straight, False)`` uninterrupted alongside ``command(interrupted, ...)``, which
+    is SIGKILLed by ``kill(proc, point)`` at each of ``kill_points``, resumed after each kill, and
+    finally resumed to the end (after ``before_resume()``). Both must end with exit code 0."""
+    reference = subprocess.Popen(command(straight, False), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    for number, point in enumerate(kill_points):
+        proc = subprocess.Popen(command(interrupted, number > 0), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        kill(proc, point)
+    before_resume()
+    run_to_end(command(interrupted, True))
+    assert reference.wait(timeout=600) == 0, reference.stderr.read()
 
 
 # ----------------------------------------------------------------------------------------------

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import json
 import random
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import TINY_MODEL
-from tests.reliability.resume_checks import assert_same_run, final_checkpoint, kill_after_rows, run_to_end, tensors
+from tests.reliability.resume_checks import (assert_same_run, cli_command, final_checkpoint, interrupted_and_straight,
+                                             kill_after_rows, tensors)
 
 PRETRAIN, ROUNDS, UPDATES_PER_ROUND, EVAL_EVERY = 4, 4, 4, 2
 FINETUNE_ARGS = [
@@ -42,9 +41,7 @@ ROWS = UPDATES + ROUNDS + (1 + ROUNDS // EVAL_EVERY)
 
 
 def finetune_command(dataset: Path, run_dir: Path, resume: bool = False) -> list[str]:
-    cmd = [sys.executable, "-m", "seqrl.cli", "finetune", f"data.dataset={dataset}", *FINETUNE_ARGS,
-           "--run-dir", str(run_dir), "--no-progress"]
-    return cmd + (["--resume"] if resume else [])
+    return cli_command("finetune", dataset, FINETUNE_ARGS, run_dir, resume)
 
 
 @pytest.mark.parametrize("kills", [1, pytest.param(2, marks=pytest.mark.slow)])
@@ -52,15 +49,13 @@ def test_finetune_killed_at_random_moments_then_resumed_is_bitwise_identical(tmp
     rng = random.Random(8)  # fixed: the kill moments are random but the same on every run of the test
     kill_rows = sorted(rng.sample(range(1, ROWS), kills))
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
-    reference = subprocess.Popen(finetune_command(hopper_hdf5, straight), stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.PIPE, text=True)
-    for number, rows in enumerate(kill_rows):
-        proc = subprocess.Popen(finetune_command(hopper_hdf5, interrupted, resume=number > 0),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        kill_after_rows(proc, interrupted / "metrics.jsonl", rows)
-    assert not (interrupted / "model").exists()  # killed before the end
-    run_to_end(finetune_command(hopper_hdf5, interrupted, resume=True))
-    assert reference.wait(timeout=600) == 0, reference.stderr.read()
+
+    def killed_before_the_end():
+        assert not (interrupted / "model").exists()
+
+    interrupted_and_straight(lambda run_dir, resume: finetune_command(hopper_hdf5, run_dir, resume), straight, interrupted,
+                             kill_rows, lambda proc, rows: kill_after_rows(proc, interrupted / "metrics.jsonl", rows),
+                             before_resume=killed_before_the_end)
 
     assert len((straight / "metrics.jsonl").read_text().splitlines()) == ROWS  # the kills fell inside the run
     assert_same_run(straight, interrupted, models=("model", "pretrained"))

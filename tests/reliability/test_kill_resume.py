@@ -11,14 +11,12 @@ from __future__ import annotations
 import os
 import random
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import TINY_MODEL
-from tests.reliability.resume_checks import assert_same_run, kill_when_logged, run_to_end
+from tests.reliability.resume_checks import assert_same_run, cli_command, interrupted_and_straight, kill_when_logged
 
 STEPS = 60
 TRAIN_ARGS = [
@@ -35,9 +33,7 @@ TRAIN_ARGS = [
 
 
 def train_command(dataset: Path, run_dir: Path, resume: bool = False) -> list[str]:
-    cmd = [sys.executable, "-m", "seqrl.cli", "train", f"data.dataset={dataset}", *TRAIN_ARGS,
-           "--run-dir", str(run_dir), "--no-progress"]
-    return cmd + (["--resume"] if resume else [])
+    return cli_command("train", dataset, TRAIN_ARGS, run_dir, resume)
 
 
 @pytest.mark.parametrize("kills", [1, pytest.param(2, marks=pytest.mark.slow)])
@@ -45,15 +41,8 @@ def test_sigkill_at_random_steps_then_resume_is_bitwise_identical(tmp_path, hopp
     rng = random.Random(1)  # fixed: the kill steps are random but the same on every run of the test
     kill_steps = sorted(rng.sample(range(1, STEPS + 1), kills))
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
-    # the uninterrupted run goes alongside the interrupted one
-    reference = subprocess.Popen(train_command(hopper_hdf5, straight), stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.PIPE, text=True)
-    for number, kill_step in enumerate(kill_steps):
-        proc = subprocess.Popen(train_command(hopper_hdf5, interrupted, resume=number > 0),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        kill_when_logged(proc, interrupted / "metrics.jsonl", kill_step)
-    run_to_end(train_command(hopper_hdf5, interrupted, resume=True))
-    assert reference.wait(timeout=600) == 0, reference.stderr.read()
+    interrupted_and_straight(lambda run_dir, resume: train_command(hopper_hdf5, run_dir, resume), straight, interrupted,
+                             kill_steps, lambda proc, step: kill_when_logged(proc, interrupted / "metrics.jsonl", step))
     assert_same_run(straight, interrupted)
 
 
