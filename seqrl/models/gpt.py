@@ -7,6 +7,7 @@ Decision Transformer (decision_transformer.py) wraps it with embeddings and head
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -38,6 +39,60 @@ class GPTConfig:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got '{self.activation}'")
 
 
+def dropout(x: torch.Tensor, p: float, training: bool = True) -> torch.Tensor:
+    """``F.dropout``, with a cheaper random mask on the CPU.
+
+    torch's CPU ``bernoulli_`` is slow (a fifth of a CPU training step went into it). Here each
+    element gets 16 random bits, four elements per 64-bit draw from torch's generator (so
+    ``torch.manual_seed`` makes it repeatable), and is kept where they are at or above a threshold:
+    the keep probability is ``1 - round(p * 65536) / 65536``, within 2^-17 of ``1 - p``. Kept
+    elements are scaled by ``1 / (1 - p)`` as by ``nn.Dropout``; eval mode is the identity. The
+    mask is made by ``torch.ge(..., out=)`` in ``x``'s dtype: a bool mask would be converted by a
+    slow scalar loop. Other devices use ``F.dropout``.
+    """
+    if not training or p == 0.0:
+        return x
+    if x.device.type != "cpu":
+        return F.dropout(x, p, training=True)
+    n = x.numel()
+    bits = torch.empty((n + 3) // 4, dtype=torch.int64).random_(-(2**63), None).view(torch.int16)[:n]
+    threshold = min(round(p * 65536), 65535) - 32768  # the int16 bits are uniform on [-32768, 32767]
+    keep = torch.empty(x.shape, dtype=x.dtype)
+    torch.ge(bits.view(x.shape), threshold, out=keep)
+    return x * keep * (1.0 / (1.0 - p))
+
+
+class Dropout(nn.Module):
+    """``nn.Dropout`` by the cheaper ``dropout`` above (no parameters: checkpoints are unchanged)."""
+
+    def __init__(self, p: float):
+        super().__init__()
+        self.p = p
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return dropout(x, self.p, self.training)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}"
+
+
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, attn_mask: torch.Tensor | None,
+              dropout_p: float) -> torch.Tensor:
+    """softmax(q k^T / sqrt(d)) v with dropout on the probabilities, written out.
+
+    For CPU training: torch's CPU ``scaled_dot_product_attention`` has no fused kernel with dropout
+    and falls back to a math path (bf16 upcast to fp32, ``bernoulli_`` dropout), and its fused
+    kernel's backward is slower than this. The softmax is taken in fp32. ``attn_mask`` (bool,
+    True = may attend) or None (causal)."""
+    if attn_mask is None:
+        T = k.shape[-2]
+        attn_mask = torch.ones(T, T, dtype=torch.bool, device=q.device).tril()
+    bias = torch.zeros(attn_mask.shape, device=q.device).masked_fill_(~attn_mask, float("-inf"))
+    att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(q.shape[-1])) + bias  # fp32 (B, nh, P, T)
+    att = dropout(F.softmax(att, dim=-1), dropout_p)
+    return att.to(v.dtype) @ v
+
+
 class CausalSelfAttention(nn.Module):
     def __init__(self, config: GPTConfig):
         super().__init__()
@@ -45,7 +100,7 @@ class CausalSelfAttention(nn.Module):
         self.dropout = config.dropout
         self.qkv = nn.Linear(config.n_embd, 3 * config.n_embd)
         self.proj = nn.Linear(config.n_embd, config.n_embd)
-        self.resid_dropout = nn.Dropout(config.dropout)
+        self.resid_dropout = Dropout(config.dropout)
 
     def forward(
         self,
@@ -66,14 +121,12 @@ class CausalSelfAttention(nn.Module):
         q = q.view(B, P, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, P, hs)
         k = k.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
         v = v.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
-        y = F.scaled_dot_product_attention(
-            q,
-            k,
-            v,
-            attn_mask=attn_mask,
-            dropout_p=self.dropout if self.training else 0.0,
-            is_causal=attn_mask is None,
-        )
+        if self.training and x.device.type == "cpu":
+            y = attention(q, k, v, attn_mask, self.dropout)
+        else:
+            y = F.scaled_dot_product_attention(
+                q, k, v, attn_mask=attn_mask, dropout_p=self.dropout if self.training else 0.0, is_causal=attn_mask is None
+            )
         y = y.transpose(1, 2).contiguous().view(B, P, C)  # (B, P, C)
         return self.resid_dropout(self.proj(y))
 
@@ -84,7 +137,7 @@ class MLP(nn.Module):
         self.fc = nn.Linear(config.n_embd, config.mlp_ratio * config.n_embd)
         self.act = ACTIVATIONS[config.activation]()
         self.proj = nn.Linear(config.mlp_ratio * config.n_embd, config.n_embd)
-        self.dropout = nn.Dropout(config.dropout)
+        self.dropout = Dropout(config.dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.dropout(self.proj(self.act(self.fc(x))))
@@ -114,7 +167,7 @@ class GPT(nn.Module):
     def __init__(self, config: GPTConfig):
         super().__init__()
         self.config = config
-        self.drop = nn.Dropout(config.dropout)
+        self.drop = Dropout(config.dropout)
         self.blocks = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
         self.ln_f = nn.LayerNorm(config.n_embd, eps=config.layer_norm_eps)
         self.apply(_init_weights)
