@@ -130,6 +130,7 @@ class DecisionTransformer(nn.Module):
 
         # where each modality sits inside a timestep's block of three tokens
         self._slot = {m: config.token_order.index(m) for m in "RSA"}
+        self._read_plans: dict = {}  # (K, heads, device) -> what _reads returns
 
     # -- the token sequence ---------------------------------------------------------------------
     def embed_states(self, states: torch.Tensor) -> torch.Tensor:
@@ -178,6 +179,34 @@ class DecisionTransformer(nn.Module):
             "action_token": block + self._slot["A"],
         }
 
+    def _reads(self, K: int, heads: tuple[str, ...], device) -> tuple[torch.Tensor | None, dict]:
+        """The token positions (P,) that ``heads`` read from, sorted (None: every token), and where
+        each prediction's K tokens sit among them: a slice (a view) where they are evenly spaced."""
+        key = (K, heads, str(device))
+        if key not in self._read_plans:
+            offset = int(self.config.needs_begin_token)
+            groups = {}
+            if "action" in heads:
+                groups["action"] = self._slot["A"] - 1
+            if "state" in heads or "return" in heads:
+                if self.config.information_integration:
+                    groups.update(state=self._slot["S"], action_token=self._slot["A"])
+                else:
+                    groups["last"] = 2
+            tokens = {name: [offset + 3 * t + slot for t in range(K)] for name, slot in groups.items()}
+            union = sorted(set().union(*tokens.values()))
+            index = {p: i for i, p in enumerate(union)}
+            read = {}
+            for name, positions in tokens.items():
+                at = [index[p] for p in positions]
+                step = at[1] - at[0] if K > 1 else 1
+                evenly = at == list(range(at[0], at[0] + step * K, step))
+                read[name] = slice(at[0], at[0] + step * (K - 1) + 1, step) if evenly else torch.tensor(at, device=device)
+            every_token = len(union) in (0, 3 * K + offset)
+            query = None if every_token else torch.tensor(union, device=device)
+            self._read_plans[key] = (query, read)
+        return self._read_plans[key]
+
     def hidden_states(self, states, actions, returns_to_go, timesteps, mask=None) -> torch.Tensor:
         x = self._embed(states, actions, returns_to_go, timesteps)
         return self.gpt(x, self._token_mask(mask))  # (B, T, C)
@@ -193,17 +222,22 @@ class DecisionTransformer(nn.Module):
         heads: tuple[str, ...] = ("action",),
     ) -> dict[str, torch.Tensor]:
         """Predictions for every timestep of the window: ``action`` (head parameters for a_t),
-        ``state`` (s_{t+1}) and ``return`` (R_{t+1}) for the heads asked for."""
-        h = self.hidden_states(states, actions, returns_to_go, timesteps, mask)
-        pos = self._positions(timesteps.shape[1], h.device)
+        ``state`` (s_{t+1}) and ``return`` (R_{t+1}) for the heads asked for.
+
+        The last GPT block runs its queries and MLP only at the tokens these heads read (K of the
+        3K for the action alone); the result is the full forward's at those tokens.
+        """
+        x = self._embed(states, actions, returns_to_go, timesteps)
+        query, read = self._reads(timesteps.shape[1], tuple(heads), x.device)
+        h = self.gpt(x, self._token_mask(mask), query_positions=query)  # (B, P, C): the tokens read
         out = {}
         if "action" in heads:
-            out["action"] = self.action_head(h[:, pos["action"]])
+            out["action"] = self.action_head(h[:, read["action"]])
         if "state" in heads or "return" in heads:
             if self.config.information_integration:
-                summary = h[:, pos["state"]] + h[:, pos["action_token"]]
+                summary = h[:, read["state"]] + h[:, read["action_token"]]
             else:
-                summary = h[:, pos["last"]]
+                summary = h[:, read["last"]]
             if "state" in heads:
                 out["state"] = self.state_head(summary)
             if "return" in heads:
