@@ -11,7 +11,8 @@ documented to do, written for this project (no code copied). They run seqrl's ow
   ``discount_cumsum``), pads on the left (states 0 before normalisation, actions -10, the rest
   0), normalises the states, and finally stacks the B samples.
 * ``ReferenceTrainer``: the DT code's training step, fp32 and eager: one ``get_batch``, a forward
-  pass that computes every prediction head the model has, MSE on the actions where the mask is
+  pass that runs every token through every block (``every_token=True``) and computes every
+  prediction head the model has, MSE on the actions where the mask is
   set, backward, gradient clipping at 0.25, AdamW (weight decay on every parameter) and a
   ``LambdaLR`` warm-up, with the loss read back to Python every step.
 * ``serial_evaluate``: the DT code's ``evaluate_episode_rtg``, one environment and one episode
@@ -148,7 +149,7 @@ class ReferenceTrainer:
         mask = batch["mask"]
         action_target = torch.clone(batch["actions"])
         out = self.model(batch["states"], batch["actions"], batch["returns_to_go"][:, :-1], batch["timesteps"],
-                         mask.bool(), heads=self.heads)
+                         mask.bool(), heads=self.heads, every_token=True)
         act_dim = out["action"].shape[2]
         action_preds = out["action"].reshape(-1, act_dim)[mask.reshape(-1) > 0]
         action_target = action_target.reshape(-1, act_dim)[mask.reshape(-1) > 0]
@@ -179,7 +180,7 @@ def reference_get_action(model: DecisionTransformer, states, actions, returns_to
     actions = torch.cat([torch.zeros((1, K - n, act_dim)), actions], dim=1).to(torch.float32)
     returns_to_go = torch.cat([torch.zeros((1, K - n, 1)), returns_to_go], dim=1).to(torch.float32)
     timesteps = torch.cat([torch.zeros((1, K - n), dtype=torch.long), timesteps], dim=1)
-    out = model(states, actions, returns_to_go, timesteps, mask, heads=all_heads(model))
+    out = model(states, actions, returns_to_go, timesteps, mask, heads=all_heads(model), every_token=True)
     return out["action"][0, -1]
 
 

@@ -41,7 +41,7 @@ class FullForward:
         return self
 
     def predict_last_action(self, states, actions, returns_to_go, timesteps, mask=None, **_):
-        return self.model(states, actions, returns_to_go, timesteps, mask)["action"][:, -1]
+        return self.model(states, actions, returns_to_go, timesteps, mask, every_token=True)["action"][:, -1]
 
 
 class Compiled(FullForward):

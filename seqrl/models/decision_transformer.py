@@ -220,15 +220,21 @@ class DecisionTransformer(nn.Module):
         timesteps: torch.Tensor,  # (B, K) long
         mask: torch.Tensor | None = None,  # (B, K) bool, False at padding
         heads: tuple[str, ...] = ("action",),
+        every_token: bool = False,
     ) -> dict[str, torch.Tensor]:
         """Predictions for every timestep of the window: ``action`` (head parameters for a_t),
         ``state`` (s_{t+1}) and ``return`` (R_{t+1}) for the heads asked for.
 
         The last GPT block runs its queries and MLP only at the tokens these heads read (K of the
         3K for the action alone); the result is the full forward's at those tokens.
+        ``every_token=True`` runs every token through every block instead, as the DT code does.
         """
         x = self._embed(states, actions, returns_to_go, timesteps)
-        query, read = self._reads(timesteps.shape[1], tuple(heads), x.device)
+        K = timesteps.shape[1]
+        if every_token:
+            query, read = None, self._positions(K, x.device)
+        else:
+            query, read = self._reads(K, tuple(heads), x.device)
         h = self.gpt(x, self._token_mask(mask), query_positions=query)  # (B, P, C): the tokens read
         out = {}
         if "action" in heads:

@@ -76,30 +76,6 @@ class Dropout(nn.Module):
         return f"p={self.p}"
 
 
-class _MatMul(torch.autograd.Function):
-    """``a @ b`` for same-dtype batches of matrices, with a backward whose matrix products all
-    have a contiguous first operand: the CPU bf16 kernel is several times slower on a transposed
-    one (what autograd's ``a^T @ grad`` gives), more than the copy of the smaller operand costs."""
-
-    @staticmethod
-    def forward(ctx, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        ctx.save_for_backward(a, b)
-        return a @ b
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor):
-        a, b = ctx.saved_tensors  # a (.., m, k), b (.., k, n), grad (.., m, n)
-        grad = grad.contiguous()
-        grad_a = grad @ b.transpose(-2, -1) if ctx.needs_input_grad[0] else None
-        grad_b = None
-        if ctx.needs_input_grad[1]:
-            if a.shape[-1] <= grad.shape[-1]:  # copy the smaller of a^T and grad^T
-                grad_b = a.transpose(-2, -1).contiguous() @ grad
-            else:
-                grad_b = (grad.transpose(-2, -1).contiguous() @ a).transpose(-2, -1)
-        return grad_a, grad_b
-
-
 def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, attn_mask: torch.Tensor | None,
               dropout_p: float) -> torch.Tensor:
     """softmax(q k^T / sqrt(d)) v with dropout on the probabilities, written out.
@@ -112,10 +88,12 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, attn_mask: torc
         T = k.shape[-2]
         attn_mask = torch.ones(T, T, dtype=torch.bool, device=q.device).tril()
     bias = torch.zeros(attn_mask.shape, device=q.device).masked_fill_(~attn_mask, float("-inf"))
-    q, k, v = q.contiguous(), k.contiguous(), v.contiguous()  # views of the qkv projection
-    att = _MatMul.apply(q, k.transpose(-2, -1)) * (1.0 / math.sqrt(q.shape[-1])) + bias  # fp32 (B, nh, P, T)
+    # q, k, v are strided views of the qkv projection: the CPU bf16 batched matmul is several
+    # times slower on those than on contiguous copies
+    q, k, v = q.contiguous(), k.contiguous(), v.contiguous()
+    att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(q.shape[-1])) + bias  # fp32 (B, nh, P, T)
     att = dropout(F.softmax(att, dim=-1), dropout_p)
-    return _MatMul.apply(att.to(v.dtype), v)
+    return att.to(v.dtype) @ v
 
 
 class CausalSelfAttention(nn.Module):

@@ -37,22 +37,8 @@ def model_for(order, integration, train):
 
 
 def full_forward(model, x, heads):
-    """What forward computed before: every token's hidden state, then the heads' positions."""
-    h = model.hidden_states(x["states"], x["actions"], x["returns_to_go"], x["timesteps"], x["mask"])
-    pos = model._positions(x["timesteps"].shape[1], h.device)
-    out = {}
-    if "action" in heads:
-        out["action"] = model.action_head(h[:, pos["action"]])
-    if "state" in heads or "return" in heads:
-        if model.config.information_integration:
-            summary = h[:, pos["state"]] + h[:, pos["action_token"]]
-        else:
-            summary = h[:, pos["last"]]
-        if "state" in heads:
-            out["state"] = model.state_head(summary)
-        if "return" in heads:
-            out["return"] = model.return_head(summary)
-    return out
+    """Every token's hidden state through every block, then the heads' positions."""
+    return model(**x, heads=heads, every_token=True)
 
 
 def loss_and_grads(model, out):
@@ -97,6 +83,17 @@ def test_last_block_runs_only_where_heads_read(order, integration):
     pos = model._positions(K, "cpu")
     for name in read:
         assert query[read[name]].tolist() == pos[name].tolist()
+
+
+def test_every_token_is_the_plain_full_forward():
+    model = model_for("RSA", True, train=False)
+    x = inputs(padded=True)
+    h = model.hidden_states(x["states"], x["actions"], x["returns_to_go"], x["timesteps"], x["mask"])
+    pos = model._positions(5, "cpu")
+    out = model(**x, heads=("action", "state"), every_token=True)
+    torch.testing.assert_close(out["action"], model.action_head(h[:, pos["action"]]), atol=0, rtol=0)
+    torch.testing.assert_close(out["state"], model.state_head(h[:, pos["state"]] + h[:, pos["action_token"]]),
+                               atol=0, rtol=0)
 
 
 def test_no_heads_gives_no_predictions():
