@@ -179,9 +179,10 @@ class DecisionTransformer(nn.Module):
             "action_token": block + self._slot["A"],
         }
 
-    def _reads(self, K: int, heads: tuple[str, ...], device) -> tuple[torch.Tensor | None, dict]:
-        """The token positions (P,) that ``heads`` read from, sorted (None: every token), and where
-        each prediction's K tokens sit among them: a slice (a view) where they are evenly spaced."""
+    def _reads(self, K: int, heads: tuple[str, ...], device) -> tuple[torch.Tensor | None, dict, int]:
+        """The token positions (P,) that ``heads`` read from, sorted (None: every token); where each
+        prediction's K tokens sit among them (a slice, a view, where they are evenly spaced); and
+        how many leading tokens are needed at all (attention is causal: none after the last read)."""
         key = (K, heads, str(device))
         if key not in self._read_plans:
             offset = int(self.config.needs_begin_token)
@@ -204,7 +205,7 @@ class DecisionTransformer(nn.Module):
                 read[name] = slice(at[0], at[0] + step * (K - 1) + 1, step) if evenly else torch.tensor(at, device=device)
             every_token = len(union) in (0, 3 * K + offset)
             query = None if every_token else torch.tensor(union, device=device)
-            self._read_plans[key] = (query, read)
+            self._read_plans[key] = (query, read, 3 * K + offset if every_token else union[-1] + 1)
         return self._read_plans[key]
 
     def hidden_states(self, states, actions, returns_to_go, timesteps, mask=None) -> torch.Tensor:
@@ -226,16 +227,20 @@ class DecisionTransformer(nn.Module):
         ``state`` (s_{t+1}) and ``return`` (R_{t+1}) for the heads asked for.
 
         The last GPT block runs its queries and MLP only at the tokens these heads read (K of the
-        3K for the action alone); the result is the full forward's at those tokens.
+        3K for the action alone), and tokens after the last of them are dropped; the result is the
+        full forward's at those tokens.
         ``every_token=True`` runs every token through every block instead, as the DT code does.
         """
         x = self._embed(states, actions, returns_to_go, timesteps)
+        token_mask = self._token_mask(mask)
         K = timesteps.shape[1]
         if every_token:
             query, read = None, self._positions(K, x.device)
         else:
-            query, read = self._reads(K, tuple(heads), x.device)
-        h = self.gpt(x, self._token_mask(mask), query_positions=query)  # (B, P, C): the tokens read
+            query, read, length = self._reads(K, tuple(heads), x.device)
+            x = x[:, :length]
+            token_mask = None if token_mask is None else token_mask[:, :length]
+        h = self.gpt(x, token_mask, query_positions=query)  # (B, P, C): the tokens read
         out = {}
         if "action" in heads:
             out["action"] = self.action_head(h[:, read["action"]])

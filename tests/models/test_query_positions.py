@@ -75,11 +75,13 @@ def test_outputs_and_gradients_equal_the_full_forward(order, integration, padded
 def test_last_block_runs_only_where_heads_read(order, integration):
     model = model_for(order, integration, train=False)
     K = 5
-    query, read = model._reads(K, ("action",), torch.device("cpu"))
+    query, read, length = model._reads(K, ("action",), torch.device("cpu"))
     assert query.tolist() == model._positions(K, "cpu")["action"].tolist()
     assert read["action"] == slice(0, K, 1)
-    query, read = model._reads(K, ("action", "state"), torch.device("cpu"))
+    assert length == query[-1] + 1 < 3 * K + int(model.config.needs_begin_token)
+    query, read, length = model._reads(K, ("action", "state"), torch.device("cpu"))
     assert len(query) < 3 * K + int(model.config.needs_begin_token)
+    assert length == query[-1] + 1
     pos = model._positions(K, "cpu")
     for name in read:
         assert query[read[name]].tolist() == pos[name].tolist()
