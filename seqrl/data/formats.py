@@ -181,7 +181,6 @@ def _minari_root(root: str | os.PathLike) -> Iterator[None]:
             os.environ["MINARI_DATASETS_PATH"] = previous
 
 
-
 @contextlib.contextmanager
 def writing_minari(dataset_id: str, root: Path) -> Iterator[Path]:
     """Point Minari at a scratch store inside ``root`` for the block; when it succeeds, move the
@@ -204,6 +203,7 @@ def writing_minari(dataset_id: str, root: Path) -> Iterator[Path]:
         replace_dir(scratch / dataset_id, final_dir)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
 
 def minari_store_root() -> Path:
     return Path(os.environ.get("MINARI_DATASETS_PATH", Path.home() / ".minari" / "datasets"))

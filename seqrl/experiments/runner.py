@@ -23,9 +23,9 @@ import json
 import multiprocessing as mp
 import multiprocessing.connection
 import os
-import sys
 import signal
 import socket
+import sys
 import time
 import traceback
 from collections import deque
@@ -267,7 +267,6 @@ def _die_with_parent() -> None:
     if not sys.platform.startswith("linux"):
         return
     import ctypes
-    import signal
 
     PR_SET_PDEATHSIG = 1
     try:

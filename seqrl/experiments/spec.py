@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-
-from seqrl.config import ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides
+from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
+                          read_yaml_mapping)
 
 # kind -> (config class, training entry point), as "module:attribute". The entry point is called as
 # ``entry(config, run_dir=..., resume=True, progress=False)``.
@@ -114,7 +114,7 @@ def load_spec(source: str | Path | dict[str, Any], cli_overrides: list[str] | No
         raw, path, root, where = dict(source), None, Path.cwd(), f"spec '{source.get('name', 'sweep')}'"
     else:
         path = Path(source)
-        raw = _read_yaml(path)
+        raw = read_yaml_mapping(path, "sweep spec")
         root, where = path.parent, str(path)
     unknown = [k for k in raw if k not in SPEC_KEYS]
     if unknown:
@@ -141,12 +141,6 @@ def load_spec(source: str | Path | dict[str, Any], cli_overrides: list[str] | No
         budget=str(raw.get("budget", "")).strip(),
         raw=raw,
     )
-
-
-def _read_yaml(path: Path) -> dict[str, Any]:
-    from seqrl.config import read_yaml_mapping
-
-    return read_yaml_mapping(path, "sweep spec")
 
 
 def _load_base(base: Any, root: Path, where: str) -> dict[str, Any]:

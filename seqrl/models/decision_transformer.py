@@ -186,15 +186,11 @@ class DecisionTransformer(nn.Module):
         key = (K, heads, str(device))
         if key not in self._read_plans:
             offset = int(self.config.needs_begin_token)
-            groups = {}
-            if "action" in heads:
-                groups["action"] = self._slot["A"] - 1
+            names = ["action"] if "action" in heads else []
             if "state" in heads or "return" in heads:
-                if self.config.information_integration:
-                    groups.update(state=self._slot["S"], action_token=self._slot["A"])
-                else:
-                    groups["last"] = 2
-            tokens = {name: [offset + 3 * t + slot for t in range(K)] for name, slot in groups.items()}
+                names += ["state", "action_token"] if self.config.information_integration else ["last"]
+            positions = self._positions(K, "cpu")
+            tokens = {name: positions[name].tolist() for name in names}
             union = sorted(set().union(*tokens.values()))
             index = {p: i for i, p in enumerate(union)}
             read = {}
