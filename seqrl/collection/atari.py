@@ -244,7 +244,10 @@ def save_agent(folder: Path, policy, learner: str, game: str, env_kwargs: dict[s
     from seqrl.utils.io import atomic_write_json
 
     folder.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}, str(folder / "policy.safetensors"))
+    # clone: PPO's actor and critic share one features extractor, and safetensors refuses tensors
+    # that share memory
+    weights = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+    save_file(weights, str(folder / "policy.safetensors"))
     atomic_write_json(folder / "agent.json", {"learner": learner, "game": game, "env_kwargs": env_kwargs, "training": summary})
     return folder
 

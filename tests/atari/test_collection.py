@@ -72,3 +72,20 @@ def test_names():
         parse_name("breakout-expert-v5")
     with pytest.raises(DatasetError, match="make breakout-dqn-replay-v5 first"):
         make_dataset("breakout-epsilon-greedy-v5", transitions=8, progress=False)
+
+
+def test_ppo_agent_saves_and_loads_with_its_shared_features_extractor(tmp_path):
+    from stable_baselines3 import PPO
+
+    from seqrl.collection.atari import _sb3_env, save_agent
+
+    torch.set_num_threads(1)
+    envs = _sb3_env("breakout", 1, 0, {})
+    model = PPO("CnnPolicy", envs, seed=0, n_steps=8, batch_size=8, verbose=0)
+    save_agent(tmp_path / "agent", model.policy, "ppo", "breakout", {}, {"steps": 0})
+    act, info = load_agent(tmp_path / "agent")
+    stacks = np.asarray(envs.reset())
+    expected, _ = model.policy.predict(stacks, deterministic=True)
+    np.testing.assert_array_equal(act(stacks), expected)
+    assert info["learner"] == "ppo"
+    envs.close()
