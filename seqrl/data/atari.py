@@ -39,6 +39,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from seqrl.data.dataset import DatasetError, TrajectoryDataset, validate_arrays
+from seqrl.data.frames import CompressedFrames
 
 STACK_PADDINGS = ("reset", "zero")
 FRAME_STACK_KEY = "seqrl_frame_stack"
@@ -53,7 +54,9 @@ COLLECTION_KEY = "seqrl_collection"  # how the data was made (the dataset's own 
 
 @dataclass(frozen=True)
 class FrameDataset(TrajectoryDataset):
-    """A TrajectoryDataset whose ``observations`` are single frames (N, H, W) uint8.
+    """A TrajectoryDataset whose ``observations`` are single frames (N, H, W) uint8: an array, or
+    ``seqrl.data.frames.CompressedFrames`` (what the loaders return: frames stay LZ4-compressed in
+    memory and a batch decompresses only the frames it uses).
 
     ``observation_shape`` is the stacked shape (frame_stack, H, W) that the model and the
     environment see; ``stacked_observations`` rebuilds stacks for any array of step indices.
@@ -94,9 +97,10 @@ class FrameDataset(TrajectoryDataset):
         rows = np.concatenate(
             [np.arange(self.episode_starts[i], self.episode_starts[i] + self.episode_lengths[i]) for i in indices]
         )
+        frames = self.observations
         return dataclasses.replace(
             self,
-            observations=self.observations[rows],
+            observations=frames.take(rows) if isinstance(frames, CompressedFrames) else frames[rows],
             actions=self.actions[rows],
             rewards=self.rewards[rows],
             terminals=self.terminals[rows],
@@ -216,8 +220,9 @@ def is_frame_minari(minari_dataset) -> bool:
     return FRAME_STACK_KEY in minari_dataset.storage.metadata
 
 
-def load_frame_minari(minari_dataset, source: str) -> FrameDataset:
-    """Read a dataset written by ``write_frame_minari`` into preallocated arrays (no stacks, no copies)."""
+def load_frame_minari(minari_dataset, source: str, compress: bool = True) -> FrameDataset:
+    """Read a dataset written by ``write_frame_minari`` episode by episode (no stacks, no copies);
+    ``compress``: frames LZ4-compressed in memory (``CompressedFrames``), else one uint8 array."""
     metadata = {**minari_dataset.storage.metadata.get(COLLECTION_KEY, {}), **minari_dataset.storage.metadata}
     if hasattr(minari_dataset.action_space, "n"):
         metadata["n_actions"] = int(minari_dataset.action_space.n)
@@ -225,7 +230,7 @@ def load_frame_minari(minari_dataset, source: str) -> FrameDataset:
     frame_shape = tuple(minari_dataset.observation_space.shape)
     if len(frame_shape) != 2:
         raise DatasetError(f"{source}: frame datasets hold (H, W) frames, observation space is {frame_shape}")
-    frames = np.empty((total_steps, *frame_shape), dtype=np.uint8)
+    frames = CompressedFrames(frame_shape) if compress else np.empty((total_steps, *frame_shape), dtype=np.uint8)
     actions = np.empty(total_steps, dtype=np.int64)
     rewards = np.empty(total_steps, dtype=np.float32)
     terminals = np.zeros(total_steps, dtype=bool)
@@ -242,7 +247,10 @@ def load_frame_minari(minari_dataset, source: str) -> FrameDataset:
             raise DatasetError(f"{source}: episode {episode.id} has observations {obs.shape} for {n} steps (expected {(n + 1, *frame_shape)})")
         if pos + n > total_steps:
             raise DatasetError(f"{source}: episodes hold more steps than the metadata's total_steps ({total_steps})")
-        frames[pos : pos + n] = obs[:-1]
+        if compress:
+            frames.extend(obs[:-1])
+        else:
+            frames[pos : pos + n] = obs[:-1]
         final_frames.append(obs[-1])
         actions[pos : pos + n] = np.asarray(episode.actions).reshape(n)
         rewards[pos : pos + n] = episode.rewards
@@ -396,6 +404,7 @@ def load_replay_logs(
     drop_padding: bool = True,
     frame_stack: int = 4,
     seed: int = 0,
+    compress: bool = True,
 ) -> FrameDataset:
     """A DT-paper-style sample of a DQN Replay ``replay_logs`` folder, as a ``FrameDataset`` with
     zero stack padding. ``game`` defaults to the folder two levels up (``Breakout/1/replay_logs``).
@@ -415,7 +424,8 @@ def load_replay_logs(
     Rewards are as stored: dopamine's runner clipped them to [-1, 1], so returns are sums of clipped
     rewards, as in the DT paper. Only the first ``max_transitions_per_buffer`` transitions of a
     checkpoint (and no more than its ``add_count``) are considered, and of those only the rows the
-    sample uses are read; one checkpoint's frames are in memory at a time.
+    sample uses are read; one checkpoint's frames are in memory at a time. ``compress``: the
+    sample's frames are kept LZ4-compressed (``CompressedFrames``), else in one uint8 array.
     """
     from seqrl.envs.atari import atari_env_id, game_info
 
@@ -442,6 +452,7 @@ def load_replay_logs(
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     total = int(offsets[-1])
     frames = None
+    chunks: list[CompressedFrames | None] = [None] * len(pieces)  # compress: each piece's frames
     actions = np.empty(total, dtype=np.int64)
     rewards = np.empty(total, dtype=np.float32)
     padding = np.zeros(len(pieces), dtype=np.int64)
@@ -453,18 +464,26 @@ def load_replay_logs(
         rew = read_gz_array(replay_file(log_dir, "reward", c), rows)
         if obs.dtype != np.uint8 or obs.ndim != 3:
             raise DatasetError(f"{replay_file(log_dir, 'observation', c)}: expected (C, H, W) uint8 frames, got {obs.shape} {obs.dtype}")
-        if frames is None:
+        if frames is None and not compress:
             frames = np.empty((total, *obs.shape[1:]), dtype=np.uint8)
         for i in mine:
             p, o, n = pieces[i], offsets[i], sizes[i]
-            frames[o : o + n] = obs[p.start : p.end]
             actions[o : o + n] = act[p.start : p.end]
             rewards[o : o + n] = rew[p.start : p.end]
             if drop_padding:
                 padding[i] = _leading_padding(obs[p.start : p.end], act[p.start : p.end], rew[p.start : p.end], frame_stack - 1)
+            if compress:  # the padding rows are never compressed
+                chunks[i] = CompressedFrames.from_array(obs[p.start + padding[i] : p.end])
+            else:
+                frames[o : o + n] = obs[p.start : p.end]
+        frame_shape = obs.shape[1:]
         del obs
-    if padding.any():
-        frames, actions, rewards, sizes = _drop_rows(frames, actions, rewards, offsets, sizes, padding)
+    if compress:
+        frames = CompressedFrames.concatenate(chunks, frame_shape)
+        actions, rewards = _drop_rows([actions, rewards], offsets, sizes, padding)
+    else:
+        frames, actions, rewards = _drop_rows([frames, actions, rewards], offsets, sizes, padding)
+    sizes = sizes - padding
     terminals_out = np.zeros(int(sizes.sum()), dtype=bool)
     terminals_out[np.cumsum(sizes) - 1] = True
     info = game_info(game)
@@ -514,16 +533,17 @@ def read_gz_array_scalar(path: Path) -> np.ndarray:
             raise DatasetError(f"{path}: not a readable gzipped .npy file ({exc})") from None
 
 
-def _drop_rows(frames, actions, rewards, offsets, sizes, padding):
+def _drop_rows(arrays: list[np.ndarray], offsets, sizes, padding) -> list[np.ndarray]:
     """Remove each trajectory's leading padding rows, moving rows down in place (no full copy)."""
+    if not padding.any():
+        return arrays
     write = 0
     for i in range(len(sizes)):
         start, keep = int(offsets[i] + padding[i]), int(sizes[i] - padding[i])
-        frames[write : write + keep] = frames[start : start + keep]
-        actions[write : write + keep] = actions[start : start + keep]
-        rewards[write : write + keep] = rewards[start : start + keep]
+        for array in arrays:
+            array[write : write + keep] = array[start : start + keep]
         write += keep
-    return frames[:write], actions[:write], rewards[:write], sizes - padding
+    return [array[:write] for array in arrays]
 
 
 def bytes_per_step(frame_shape: tuple[int, int] = (84, 84)) -> int:
