@@ -29,7 +29,11 @@ class NatureCNN(nn.Module):
         self.linear = nn.Sequential(nn.Linear(n_flat, out_dim), nn.Tanh())
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        return self.linear(self.conv(frames.float() / 255.0))
+        # under autocast the convolutions run in bf16: cast the pixels once, straight to it (the
+        # same values as fp32 x / 255 cast by autocast, without the two fp32 passes)
+        device = frames.device.type
+        dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else torch.float32
+        return self.linear(self.conv(frames.to(dtype) / 255.0))
 
 
 def make_state_encoder(observation_shape: tuple[int, ...], out_dim: int) -> nn.Module:
