@@ -57,11 +57,11 @@ def synthetic_frames(steps: int, episode_len: int, seed: int = 0, raw: bool = Fa
 
 
 def first_steps(name: str, steps: int):
-    """The dataset's first episodes, up to ``steps`` steps in all (at least one episode)."""
+    """The dataset's first episodes, until they hold at least ``steps`` steps."""
     from seqrl.data.formats import load_dataset
 
     dataset = load_dataset(name)
-    keep = max(1, int(np.searchsorted(np.cumsum(dataset.episode_lengths), steps, side="right")))
+    keep = int(np.searchsorted(np.cumsum(dataset.episode_lengths), steps, side="left")) + 1
     return dataset.select_episodes(np.arange(keep)) if keep < dataset.num_episodes else dataset
 
 

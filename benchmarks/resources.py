@@ -5,7 +5,9 @@ temporary Minari store (the user's store is left alone).
 
 ``memory``: the peak resident set size (``ru_maxrss`` of the child, from ``os.wait4``) of
 ``seqrl train`` on a 1M-transition Hopper-shaped D4RL file, and of ``benchmarks/atari_memory.py``
-on a 500k-step Atari frame dataset.
+on a 500k-step Atari frame dataset: the first 500k steps of a made Pong or Breakout dataset when
+the local Minari store has one (real frames, whose compressibility is what counts), else
+synthetic Atari-like frames.
 """
 
 from __future__ import annotations
@@ -31,6 +33,25 @@ MEMORY_SIZES = {
                   atari=["--steps", "50000", "--batch-size", "32", "--updates", "1"]),
     "full": dict(transitions=1_000_000, steps=50, tiny=False, atari=["--steps", "500000", "--updates", "2"]),
 }
+
+
+# made Atari datasets the full-size memory figure prefers, in order (seqrl data make NAME)
+ATARI_MEMORY_DATASETS = ("pong-ppo-replay-v5", "breakout-ppo-replay-v5", "pong-dqn-replay-v5", "breakout-dqn-replay-v5")
+
+
+def atari_memory_dataset() -> list[str]:
+    """``--dataset NAME`` for the first made dataset of ATARI_MEMORY_DATASETS with >= 500k steps."""
+    from seqrl.collection.atari import parse_name
+    from seqrl.data.formats import minari_store_root
+
+    for name in ATARI_MEMORY_DATASETS:
+        metadata = minari_store_root() / parse_name(name).dataset_id / "data" / "metadata.json"
+        try:
+            if json.loads(metadata.read_text()).get("total_steps", 0) >= 500_000:
+                return ["--dataset", name]
+        except (OSError, ValueError):
+            continue
+    return []
 
 
 def run_child(command: list[str], env: dict[str, str] | None = None) -> tuple[float, int, str]:
@@ -86,12 +107,14 @@ def memory(size: str, threads: int) -> Result:
 
     with tempfile.TemporaryDirectory(prefix="seqrl-mem-") as tmp:
         out = Path(tmp) / "atari.json"
-        seconds, peak, _ = run_child([sys.executable, str(ROOT / "benchmarks" / "atari_memory.py"), *s["atari"],
+        source = atari_memory_dataset() if size == "full" else []
+        seconds, peak, _ = run_child([sys.executable, str(ROOT / "benchmarks" / "atari_memory.py"), *s["atari"], *source,
                                       "--threads", str(threads), "--output", str(out)])
         figures = json.loads(out.read_text())
-    result.rows.append(Row(f"benchmarks/atari_memory.py, {figures['steps']} frames, batch {figures['batch_size']}, "
-                           f"K = {figures['context_length']}", peak / GIB, "GiB", None,
-                           f"{seconds:.0f} s; dataset {figures['dataset_nbytes_per_step']:.0f} bytes/step"))
-    result.goals.append(Goal(f"peak RSS, training on a {figures['steps']}-step Atari dataset", "(no goal; reported)",
-                             f"{peak / GIB:.2f} GiB", None))
+    result.rows.append(Row(f"benchmarks/atari_memory.py, {figures['dataset_steps']} steps ({figures['frames']} frames), "
+                           f"batch {figures['batch_size']}, K = {figures['context_length']}", peak / GIB, "GiB", None,
+                           f"{seconds:.0f} s; frames in memory {figures['dataset_nbytes_per_step']:.0f} bytes/step"))
+    # issue 5: training on a 500k-step pixel dataset stays under 4 GiB
+    result.goals.append(Goal(f"peak RSS, training on a {figures['dataset_steps']}-step Atari dataset", "< 4 GiB",
+                             f"{peak / GIB:.2f} GiB", peak < 4 * GIB if figures["dataset_steps"] >= 500_000 else None))
     return result
