@@ -29,6 +29,7 @@ import numpy as np
 
 from seqrl.data.atari import FrameDataset, write_frame_minari
 from seqrl.data.dataset import DatasetError
+from seqrl.data.frames import CompressedFrames
 
 LEVELS = ("dqn-replay", "ppo-replay", "random", "epsilon-greedy")
 LEARNERS = {"dqn-replay": "dqn", "ppo-replay": "ppo"}
@@ -94,7 +95,8 @@ class _Episode:
 
 
 class FrameRecorder:
-    """Collects the steps of N environment copies; finished episodes are kept in finishing order.
+    """Collects the steps of N environment copies; finished episodes are kept in finishing order,
+    their frames LZ4-compressed (a 1M-step run holds a few hundred MB of frames, not 7 GB).
 
     ``add`` takes the stacked observations the actions were chosen on (N, S, H, W); only their
     newest frame is kept.
@@ -114,6 +116,7 @@ class FrameRecorder:
             episode.rewards.append(float(rewards[i]))
             if terminated[i] or truncated[i]:
                 final = np.asarray(final_stacks[i])[-1]
+                episode.frames = CompressedFrames.from_array(np.stack(episode.frames))  # long runs stay small
                 self.finished.append((episode, bool(terminated[i]), bool(truncated[i] and not terminated[i]), final))
                 self.running[i] = _Episode()
         self.steps += len(self.running)
@@ -136,8 +139,10 @@ class FrameRecorder:
         timeouts = np.zeros_like(terminals)
         terminals[ends] = [t for _, t, _, _ in episodes]
         timeouts[ends] = [not t for _, t, _, _ in episodes]
+        chunks = [e.frames if isinstance(e.frames, CompressedFrames) else CompressedFrames.from_array(np.stack(e.frames))
+                  for e, *_ in episodes]
         return FrameDataset(
-            observations=np.stack([f for e, *_ in episodes for f in e.frames]),
+            observations=CompressedFrames.concatenate(chunks, chunks[0].frame_shape),
             actions=np.array([a for e, *_ in episodes for a in e.actions], dtype=np.int64),
             rewards=np.array([r for e, *_ in episodes for r in e.rewards], dtype=np.float32),
             terminals=terminals,

@@ -10,9 +10,10 @@ episode's start are
   and the DT code's evaluation environment use.
 
 So a dataset recorded from ``seqrl.envs.atari.make_atari_env`` gives back exactly the stacks the
-environment produced (a test checks this round trip). One frame costs 7056 bytes; all per-step
-arrays together about 7.1 kB a step, 3.3 GiB for the DT paper's 500k steps, where storing the
-stacks would need four times as much.
+environment produced (a test checks this round trip). One frame costs 7056 bytes raw; all
+per-step arrays together about 7.1 kB a step, 3.3 GiB for the DT paper's 500k steps (storing the
+stacks would need four times as much). The loaders keep the frames LZ4-compressed instead
+(``seqrl.data.frames``): about 290 (Pong) to 390 (Breakout) bytes a frame.
 
 Sources:
 
@@ -547,7 +548,8 @@ def _drop_rows(arrays: list[np.ndarray], offsets, sizes, padding) -> list[np.nda
 
 
 def bytes_per_step(frame_shape: tuple[int, int] = (84, 84)) -> int:
-    """Memory of one step of a FrameDataset plus the sampler's per-step arrays.
+    """Memory of one step of a FrameDataset with raw (uncompressed) frames, plus the sampler's
+    per-step arrays.
 
     frame (uint8) + action (int64) + reward (float32) + terminal, timeout (bool) + the sampler's
     return-to-go (float32) and timestep (int64).

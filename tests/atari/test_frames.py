@@ -124,6 +124,9 @@ def test_memory_per_step():
     # 84 * 84 frame + int64 action + float32 reward + 2 flags + the sampler's float32 RTG and int64 timestep
     assert bytes_per_step() == 7056 + 8 + 4 + 2 + 4 + 8
     dataset, _ = record_episodes("breakout", "reset", episodes=1, max_steps=20)
-    assert dataset.nbytes() - dataset.final_frames.nbytes == 20 * (7056 + 8 + 4 + 2)
+    raw = dataclasses.replace(dataset, observations=np.asarray(dataset.observations))
+    assert raw.nbytes() - raw.final_frames.nbytes == 20 * (7056 + 8 + 4 + 2)
+    # recorded frames are kept LZ4-compressed: Breakout's screens shrink more than tenfold
+    assert dataset.observations.nbytes < 20 * 7056 / 10
     # 500k steps, the DT paper's dataset size, in GiB
     assert 500_000 * bytes_per_step() / 2**30 == pytest.approx(3.30, abs=0.01)
