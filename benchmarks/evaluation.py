@@ -115,6 +115,8 @@ def eval_speed(size: str, threads: int) -> Result:
     variants = [
         ("seqrl: batched, sync vector env, fp32", lambda: batched(model, s["per_target"], s["max_len"], "sync")),
         ("seqrl: batched, async vector env, fp32", lambda: batched(model, s["per_target"], s["max_len"], "async")),
+        ("seqrl: batched, pipelined (two groups, env worker processes), fp32",
+         lambda: batched(model, s["per_target"], s["max_len"], "pipelined")),
         ("seqrl: batched, sync, fp32, full forward (without the last-block saving)",
          lambda: batched(FullForward(model), s["per_target"], s["max_len"], "sync")),
     ]
@@ -137,6 +139,9 @@ def eval_speed(size: str, threads: int) -> Result:
     steps, seconds, _ = batched(model, s["per_target"], s["max_len"], "sync", precision="bf16")
     result.rows.append(Row("seqrl: batched, sync, bf16 autocast (changes the numerics)", steps / seconds, "env-steps/s",
                            ratio(steps / seconds, serial_rate)))
+    steps, seconds, _ = batched(model, s["per_target"], s["max_len"], "pipelined", precision="bf16")
+    result.rows.append(Row("seqrl: batched, pipelined, bf16 autocast (changes the numerics)", steps / seconds, "env-steps/s",
+                           ratio(steps / seconds, serial_rate)))
 
     bare = {}
     for mode in ("sync", "async"):
@@ -146,7 +151,7 @@ def eval_speed(size: str, threads: int) -> Result:
                                ratio(bare[mode], serial_rate)))
 
     best = max(exact, key=exact.get)
-    mode = "async" if "async" in best else "sync"
+    mode = "async" if "async" in best else "sync"  # pipelined steps its envs as sync vector envs do
     speedup, gap = exact[best] / serial_rate, bare[mode] / exact[best]
     measured = size != "smoke"
     result.goals.append(Goal(f"evaluation env-steps/s, {episodes} Hopper episodes, exact", "≥ 10× serial evaluation",

@@ -312,6 +312,8 @@ def cmd_report(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from seqrl.envs import VECTOR_ENV_MODES
+
     parser = argparse.ArgumentParser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -337,7 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=10, help="episodes per target return")
     p.add_argument("--max-episode-len", type=int, default=1000)
     p.add_argument("--seed", type=int, default=1_000_000)
-    p.add_argument("--vector-env", choices=["sync", "async"], default="sync")
+    p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, default="sync",
+                   help="pipelined: half the episodes step in a worker while the model acts for the other half")
     p.add_argument("--device", default="auto")
     p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
     p.add_argument("--state-stats", help="JSON with state_mean/state_std to use instead of the checkpoint's")

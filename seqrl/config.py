@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from seqrl.envs import VECTOR_ENV_MODES
 from seqrl.models.decision_transformer import DTConfig
 
 
@@ -100,7 +101,7 @@ class EvalConfig:
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
     max_episode_len: int = 1000
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
-    vector_env: str = "sync"  # "sync" or "async" (subprocesses)
+    vector_env: str = "sync"  # "sync", "async" (a process per copy) or "pipelined" (seqrl.evaluation.rollout)
     deterministic: bool = True  # use the mean action of a stochastic policy
 
     def __post_init__(self):
@@ -108,8 +109,8 @@ class EvalConfig:
             raise ConfigError(f"eval.episodes must be >= 1, got {self.episodes}")
         if self.max_episode_len < 1:
             raise ConfigError(f"eval.max_episode_len must be >= 1, got {self.max_episode_len}")
-        if self.vector_env not in ("sync", "async"):
-            raise ConfigError(f"eval.vector_env must be 'sync' or 'async', got '{self.vector_env}'")
+        if self.vector_env not in VECTOR_ENV_MODES:
+            raise ConfigError(f"eval.vector_env must be one of {', '.join(VECTOR_ENV_MODES)}, got '{self.vector_env}'")
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,11 @@ class DTAgent:
         self.n = 0
         self.t = 0
 
+    def spawn(self) -> "DTAgent":
+        """Another agent with the same model and settings, for another group of episodes."""
+        return DTAgent(self.model, self.state_mean, self.state_std, self.return_scale, self.device,
+                       self.deterministic, self.generator, self.precision)
+
     def reset(self, target_returns: np.ndarray) -> None:
         """Start N = len(target_returns) episodes, each conditioned on its own target return."""
         target_returns = np.asarray(target_returns, dtype=np.float64)

@@ -1,7 +1,9 @@
 """Batched rollouts: all episodes of an evaluation (every target return) in one vector env.
 
 One forward pass per environment step serves every live episode; finished episodes drop out of
-the batch. The same function collects ODT's exploration trajectories (``record=True``).
+the batch. The same function collects ODT's exploration trajectories (``record=True``). With
+``vector_env="pipelined"`` the environment stepping of one half of the episodes overlaps the
+model's forward pass for the other half.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 
+from seqrl.envs import VECTOR_ENV_MODES
 from seqrl.envs.make import env_factory, make_vector_env
 from seqrl.envs.scores import normalized_score
 from seqrl.evaluation.agent import DTAgent
@@ -44,94 +47,143 @@ def run_episodes(
     progress: bool = False,
     envs: gym.vector.VectorEnv | None = None,
 ) -> Rollouts:
-    """Play one episode per entry of ``target_returns`` in a vector env; all start together."""
+    """Play one episode per entry of ``target_returns`` in a vector env; all start together.
+
+    ``vector_env``: "sync" (every copy in this process), "async" (Gymnasium's AsyncVectorEnv, one
+    process per copy) or "pipelined": the episodes split into two groups, each with its own copy
+    of the agent and its environments in one worker process (``seqrl.envs.worker``); while one
+    group's environments step, the model computes the other group's actions. Each episode sees
+    exactly what it would in "sync" mode (only forward batches are half as large).
+    """
     n = len(target_returns)
-    own_envs = envs is None
-    if own_envs:
-        envs = make_vector_env(env_fn, n, mode=vector_env)
-    elif envs.num_envs != n:
+    target_returns = np.asarray(target_returns, dtype=np.float64)
+    if vector_env not in VECTOR_ENV_MODES:
+        raise ValueError(f"vector_env must be one of {VECTOR_ENV_MODES}, got '{vector_env}'")
+    if envs is not None and envs.num_envs != n:
         raise ValueError(f"vector env has {envs.num_envs} copies, {n} episodes asked for")
-    start = time.perf_counter()
-    obs, _ = envs.reset(seed=seeds)
-    agent.reset(target_returns)
-    returns = np.zeros(n)
-    lengths = np.zeros(n, dtype=np.int64)
-    terminated_flags = np.zeros(n, dtype=bool)
-    active = np.ones(n, dtype=bool)
-    action_space = envs.single_action_space
-    discrete = isinstance(action_space, gym.spaces.Discrete)
-    idle_action = np.zeros(action_space.shape, dtype=action_space.dtype)
-    if record:
-        buffers = {k: [[] for _ in range(n)] for k in ("observations", "actions", "rewards", "next_observations")}
+    if vector_env == "pipelined" and envs is None and n > 1:
+        from seqrl.envs.worker import VectorEnvWorker
+
+        halves = [np.arange(0, (n + 1) // 2), np.arange((n + 1) // 2, n)]
+        groups = [_Group(agent if g == 0 else agent.spawn(), VectorEnvWorker(env_fn, len(half)), half, record)
+                  for g, half in enumerate(halves)]
+    else:
+        mode = "sync" if vector_env == "pipelined" else vector_env
+        groups = [_Group(agent, envs if envs is not None else make_vector_env(env_fn, n, mode=mode), np.arange(n), record)]
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=max_episode_len, desc="eval", unit="step", dynamic_ncols=True, mininterval=1.0)
-    env_steps = 0
-    for t in range(max_episode_len):
-        live = np.flatnonzero(active)
-        if live.size == 0:
-            break
-        live_actions = agent.act(obs[live], live)
-        actions = np.broadcast_to(idle_action, (n, *idle_action.shape)).copy()
-        if not discrete:
-            low, high = action_space.low, action_space.high
-            live_actions = np.clip(live_actions, low, high)
-        actions[live] = live_actions
-        next_obs, reward, terminated, truncated, info = envs.step(actions)
-        env_steps += live.size
-        agent.observe(reward[live], live)
-        returns[live] += reward[live]
-        lengths[live] += 1
-        done = (terminated | truncated)[live]
-        if record:
-            for j, i in enumerate(live):
-                buffers["observations"][i].append(obs[i])
-                buffers["actions"][i].append(live_actions[j])
-                buffers["rewards"][i].append(reward[i])
-                # with same-step autoreset, a finished copy already shows its next episode's start
-                buffers["next_observations"][i].append(info["final_obs"][i] if done[j] else next_obs[i])
-        terminated_flags[live] = terminated[live]
-        active[live[done]] = False
-        obs = next_obs
+    start = time.perf_counter()
+    try:
+        for group in groups:
+            group.reset(target_returns, seeds)
+        for group in groups:
+            group.launch()
+        while any(group.in_flight for group in groups):
+            for group in groups:  # each group's model step overlaps the other group's env step
+                if group.in_flight:
+                    group.finish()
+                    if group.t < max_episode_len:
+                        group.launch()
+            if bar is not None:
+                bar.update(max(group.t for group in groups) - bar.n)
+                bar.set_postfix(live=int(sum(group.active.sum() for group in groups)))
+    finally:
         if bar is not None:
-            bar.update(1)
-            bar.set_postfix(live=int(active.sum()))
-    if bar is not None:
-        bar.close()
-    if own_envs:
-        envs.close()
-    trajectories = None
-    if record:
-        trajectories = []
-        for i in range(n):
-            length = int(lengths[i])
-            terminals = np.zeros(length, dtype=bool)
-            timeouts = np.zeros(length, dtype=bool)
-            if length:
-                terminals[-1] = terminated_flags[i]
-                timeouts[-1] = not terminated_flags[i]
-            trajectories.append(
-                {
-                    "observations": np.asarray(buffers["observations"][i]),
-                    "actions": np.asarray(buffers["actions"][i]),
-                    "rewards": np.asarray(buffers["rewards"][i], dtype=np.float32),
-                    "next_observations": np.asarray(buffers["next_observations"][i]),
-                    "terminals": terminals,
-                    "timeouts": timeouts,
-                }
-            )
-    return Rollouts(
-        returns=returns,
-        lengths=lengths,
-        terminated=terminated_flags,
-        target_returns=np.asarray(target_returns, dtype=np.float64),
-        seeds=list(seeds),
-        env_steps=env_steps,
-        seconds=time.perf_counter() - start,
-        trajectories=trajectories,
-    )
+            bar.close()
+        for group in groups:
+            if group.envs is not envs:
+                group.envs.close()
+    seconds = time.perf_counter() - start
+    returns, lengths, terminated = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
+    trajectories = [None] * n if record else None
+    for group in groups:
+        returns[group.episodes], lengths[group.episodes] = group.returns, group.lengths
+        terminated[group.episodes] = group.terminated
+        if record:
+            for j, i in enumerate(group.episodes):
+                trajectories[i] = group.trajectory(j)
+    return Rollouts(returns=returns, lengths=lengths, terminated=terminated, target_returns=target_returns,
+                    seeds=list(seeds), env_steps=sum(group.env_steps for group in groups), seconds=seconds,
+                    trajectories=trajectories)
+
+
+class _Group:
+    """Some episodes of a rollout (``episodes``: their indices among all), their agent and their
+    vector env: ``launch`` sends the actions of the live episodes, ``finish`` takes the step's
+    results. A vector env with ``step_async`` steps in the background between the two."""
+
+    def __init__(self, agent: DTAgent, envs, episodes: np.ndarray, record: bool):
+        self.agent, self.envs, self.episodes, self.record = agent, envs, episodes, record
+        n = len(episodes)
+        self.returns, self.lengths = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.terminated, self.active = np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
+        self.t = self.env_steps = 0
+        self.in_flight = False
+        space = envs.single_action_space
+        self.discrete = isinstance(space, gym.spaces.Discrete)
+        self.low, self.high = (None, None) if self.discrete else (space.low, space.high)
+        self.idle_action = np.zeros(space.shape, dtype=space.dtype)
+        if record:
+            self.buffers = {k: [[] for _ in range(n)] for k in ("observations", "actions", "rewards", "next_observations")}
+
+    def reset(self, target_returns: np.ndarray, seeds: list[int]) -> None:
+        self.obs, _ = self.envs.reset(seed=[seeds[i] for i in self.episodes])
+        self.agent.reset(target_returns[self.episodes])
+
+    def launch(self) -> None:
+        self.live = np.flatnonzero(self.active)
+        if self.live.size == 0:
+            return
+        live_actions = self.agent.act(self.obs[self.live], self.live)
+        if not self.discrete:
+            live_actions = np.clip(live_actions, self.low, self.high)
+        actions = np.broadcast_to(self.idle_action, (len(self.episodes), *self.idle_action.shape)).copy()
+        actions[self.live] = live_actions
+        self.live_actions = live_actions
+        if hasattr(self.envs, "step_async"):
+            self.envs.step_async(actions)
+        else:
+            self._result = self.envs.step(actions)
+        self.in_flight = True
+
+    def finish(self) -> None:
+        next_obs, reward, terminated, truncated, info = self.envs.step_wait() if hasattr(self.envs, "step_async") else self._result
+        self.in_flight = False
+        live = self.live
+        self.env_steps += live.size
+        self.agent.observe(reward[live], live)
+        self.returns[live] += reward[live]
+        self.lengths[live] += 1
+        done = (terminated | truncated)[live]
+        if self.record:
+            for j, i in enumerate(live):
+                self.buffers["observations"][i].append(self.obs[i])
+                self.buffers["actions"][i].append(self.live_actions[j])
+                self.buffers["rewards"][i].append(reward[i])
+                # with same-step autoreset, a finished copy already shows its next episode's start
+                self.buffers["next_observations"][i].append(info["final_obs"][i] if done[j] else next_obs[i])
+        self.terminated[live] = terminated[live]
+        self.active[live[done]] = False
+        self.obs = next_obs
+        self.t += 1
+
+    def trajectory(self, j: int) -> dict[str, np.ndarray]:
+        length = int(self.lengths[j])
+        terminals, timeouts = np.zeros(length, dtype=bool), np.zeros(length, dtype=bool)
+        if length:
+            terminals[-1] = self.terminated[j]
+            timeouts[-1] = not self.terminated[j]
+        return {
+            "observations": np.asarray(self.buffers["observations"][j]),
+            "actions": np.asarray(self.buffers["actions"][j]),
+            "rewards": np.asarray(self.buffers["rewards"][j], dtype=np.float32),
+            "next_observations": np.asarray(self.buffers["next_observations"][j]),
+            "terminals": terminals,
+            "timeouts": timeouts,
+        }
 
 
 @dataclass

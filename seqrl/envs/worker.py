@@ -1,0 +1,100 @@
+"""A whole vector env in one child process, stepped asynchronously.
+
+Gymnasium's ``AsyncVectorEnv`` runs one process per environment copy; the pipelined evaluator
+wants the opposite: many copies stepped one after another in a single worker, so that the main
+process computes the model's next actions for one group of episodes while the worker steps the
+other group's environments. ``VectorEnvWorker`` wraps a ``SyncVectorEnv`` (same-step autoreset,
+as ``make_vector_env``) living in a child process; results come back through a pipe.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector.utils import CloudpickleWrapper
+
+from seqrl.envs.make import make_vector_env
+
+_ERROR = "__worker_error__"
+
+
+def _serve(connection, factory: CloudpickleWrapper, num_envs: int) -> None:
+    envs = None
+    try:
+        envs = make_vector_env(factory.fn, num_envs, mode="sync")
+        while True:
+            command, payload = connection.recv()
+            if command == "reset":
+                connection.send(envs.reset(seed=payload))
+            elif command == "step":
+                connection.send(envs.step(payload))
+            elif command == "spaces":
+                connection.send((envs.single_observation_space, envs.single_action_space))
+            elif command == "close":
+                break
+    except (EOFError, KeyboardInterrupt):
+        pass
+    except Exception as exc:  # the parent re-raises it, with the worker's message
+        connection.send((_ERROR, f"{type(exc).__name__}: {exc}"))
+    finally:
+        if envs is not None:
+            envs.close()
+        connection.close()
+
+
+class VectorEnvWorker:
+    """``num_envs`` copies of ``factory()`` in one child process: ``reset``, then ``step_async`` /
+    ``step_wait`` pairs; the same return values as ``SyncVectorEnv``."""
+
+    def __init__(self, factory: Callable[[], gym.Env], num_envs: int):
+        self.num_envs = num_envs
+        self._connection, child = mp.Pipe()
+        self._process = mp.Process(target=_serve, args=(child, CloudpickleWrapper(factory), num_envs), daemon=True)
+        self._process.start()
+        child.close()
+        self._connection.send(("spaces", None))
+        self.single_observation_space, self.single_action_space = self._receive()
+        self._waiting = False
+
+    def _receive(self):
+        try:
+            message = self._connection.recv()
+        except EOFError:
+            self._process.join(timeout=5)
+            raise RuntimeError(f"the environment worker (pid {self._process.pid}) exited; exit code {self._process.exitcode}") from None
+        if isinstance(message, tuple) and len(message) == 2 and isinstance(message[0], str) and message[0] == _ERROR:
+            self._waiting = False
+            raise RuntimeError(f"environment worker: {message[1]}")
+        return message
+
+    def reset(self, seed: list[int] | None = None):
+        self._connection.send(("reset", seed))
+        return self._receive()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._connection.send(("step", np.asarray(actions)))
+        self._waiting = True
+
+    def step_wait(self):
+        self._waiting = False
+        return self._receive()
+
+    def step(self, actions: np.ndarray):
+        self.step_async(actions)
+        return self.step_wait()
+
+    def close(self) -> None:
+        if self._process.is_alive():
+            try:
+                if self._waiting:
+                    self._connection.recv()
+                self._connection.send(("close", None))
+            except (EOFError, BrokenPipeError, OSError):
+                pass
+            self._process.join(timeout=10)
+        if self._process.is_alive():
+            self._process.terminate()
+        self._connection.close()
