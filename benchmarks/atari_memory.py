@@ -90,13 +90,13 @@ def main() -> None:
     dataset = first_steps(args.dataset, args.steps) if args.dataset else synthetic_frames(args.steps, args.episode_len, raw=args.raw_frames)
     figures["frames"] = args.dataset or ("synthetic, raw" if args.raw_frames else "synthetic, compressed")
     figures["dataset_steps"] = dataset.num_transitions
-    figures["dataset_rss_gib"] = rss_gib()
+    figures["dataset_rss_gib"], figures["dataset_peak_gib"] = rss_gib(), peak_gib()
     figures["dataset_nbytes_per_step"] = dataset.nbytes() / args.steps
     config = load_config(Path(__file__).resolve().parents[1] / "configs" / "atari" / "breakout.yaml",
                          [f"train.batch_size={args.batch_size}", f"model.context_length={args.context_length}",
                           f"train.num_threads={args.threads}"])
     setup = api.build(config, dataset)
-    figures["built_rss_gib"] = rss_gib()
+    figures["built_rss_gib"], figures["built_peak_gib"] = rss_gib(), peak_gib()
     trainer = Trainer(setup.model, config.train, progress=False)
     seconds = []
     for _ in range(args.updates):

@@ -55,11 +55,20 @@ def command_for(result: Result) -> str:
     return f"nice -n 5 python -m benchmarks.run --only {result.name}{size}"
 
 
-def is_preliminary(result: Result) -> bool:
+# figures other processes cannot change: peak memory of a child process (a loaded machine slows
+# it, but does not make it use more memory)
+LOAD_INDEPENDENT = {"memory"}
+
+
+def measured_under_load(result: Result) -> bool:
     m = result.machine
     cores = m.get("cores") or 1
     loads = [v for v in (m.get("load_average_start"), m.get("load_average_end")) if v is not None]
-    return result.size != "full" or any(v > 0.5 * cores for v in loads) or bool(m.get("preliminary"))
+    return result.name not in LOAD_INDEPENDENT and any(v > 0.5 * cores for v in loads)
+
+
+def is_preliminary(result: Result) -> bool:
+    return result.size != "full" or measured_under_load(result) or bool(result.machine.get("preliminary"))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -82,7 +91,7 @@ def section(result: Result) -> str:
             why.append(f"size '{result.size}'")
         if m.get("preliminary"):
             why.append(m["preliminary"])
-        elif any((v or 0) > 0.5 * (m.get("cores") or 1) for v in (m.get("load_average_start"), m.get("load_average_end"))):
+        elif measured_under_load(result):
             why.append("measured under load")
         lines += [f"**Preliminary** ({', '.join(why)}): to be measured again on a quiet machine at full size.", ""]
     lines += [

@@ -115,7 +115,7 @@ class FrameRecorder:
             episode.actions.append(int(actions[i]))
             episode.rewards.append(float(rewards[i]))
             if terminated[i] or truncated[i]:
-                final = np.asarray(final_stacks[i])[-1]
+                final = np.array(final_stacks[i][-1])  # a copy: a view would keep the whole stack
                 episode.frames = CompressedFrames.from_array(np.stack(episode.frames))  # long runs stay small
                 self.finished.append((episode, bool(terminated[i]), bool(truncated[i] and not terminated[i]), final))
                 self.running[i] = _Episode()
@@ -130,7 +130,7 @@ class FrameRecorder:
         episodes = list(self.finished)
         for i, episode in enumerate(self.running):
             if episode.frames:
-                episodes.append((episode, False, True, np.asarray(final_stacks[i])[-1]))
+                episodes.append((episode, False, True, np.array(final_stacks[i][-1])))
         if not episodes:
             raise DatasetError(f"{name}: no steps were recorded")
         lengths = [len(e.frames) for e, *_ in episodes]

@@ -252,7 +252,7 @@ def load_frame_minari(minari_dataset, source: str, compress: bool = True) -> Fra
             frames.extend(obs[:-1])
         else:
             frames[pos : pos + n] = obs[:-1]
-        final_frames.append(obs[-1])
+        final_frames.append(obs[-1].copy())  # a view would keep the whole episode alive
         actions[pos : pos + n] = np.asarray(episode.actions).reshape(n)
         rewards[pos : pos + n] = episode.rewards
         terminals[pos : pos + n] = episode.terminations
