@@ -235,7 +235,8 @@ def train(
 
         saved = from_dict(ExperimentConfig, load_yaml(config_path), str(config_path))
         if saved != config:
-            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one")
+            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one, "
+                              f"or with none (seqrl train --run-dir {run_dir} --resume reads this file)")
     elif (run_dir / "checkpoints" / "latest.json").exists():
         raise ConfigError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another --run-dir")
     setup = build(config, dataset)

@@ -38,11 +38,15 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 def cmd_train(args) -> int:
     from seqrl import api
-    from seqrl.config import load_config
+    from seqrl.config import ConfigError, load_config
 
     config_path, overrides = args.config, list(args.overrides)
     if config_path and "=" in config_path and not config_path.endswith((".yaml", ".yml")):
         config_path, overrides = None, [config_path, *overrides]
+    if args.resume and args.run_dir and config_path is None and not overrides:
+        config_path = Path(args.run_dir) / "config.yaml"  # `seqrl train --run-dir R --resume`: R's own config
+        if not config_path.exists():
+            raise ConfigError(f"{config_path}: no such file (is {args.run_dir} a seqrl train run folder?)")
     config = load_config(config_path, overrides)
     result = api.train(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress)
     return _print_train_result(result)

@@ -92,6 +92,20 @@ def test_existing_run_is_not_overwritten(tmp_path, hopper_hdf5):
     assert (run_dir / "model" / "model.safetensors").read_bytes() == before
 
 
+def test_resume_without_a_config_uses_the_runs_own(tmp_path, hopper_hdf5):
+    run_dir = tmp_path / "run"
+    seqrl("train", f"data.dataset={hopper_hdf5}", "train.steps=5", "train.num_threads=1", *TINY_MODEL,
+          "--run-dir", run_dir, "--no-progress")
+    proc = seqrl("train", f"data.dataset={hopper_hdf5}", "train.steps=6", "--run-dir", run_dir, "--resume", check=False)
+    assert proc.returncode == 2 and f"seqrl train --run-dir {run_dir} --resume reads this file" in proc.stderr
+    before = (run_dir / "model" / "model.safetensors").read_bytes()
+    proc = seqrl("train", "--run-dir", run_dir, "--resume", "--no-progress", check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert (run_dir / "model" / "model.safetensors").read_bytes() == before  # already finished: nothing retrained
+    proc = seqrl("train", "--run-dir", tmp_path / "missing", "--resume", check=False)
+    assert proc.returncode == 2 and "missing/config.yaml: no such file" in proc.stderr
+
+
 def test_corrupt_checkpoint_is_reported(tmp_path, hopper_hdf5):
     run_dir = tmp_path / "run"
     seqrl("train", f"data.dataset={hopper_hdf5}", "train.steps=5", "train.num_threads=1", *TINY_MODEL,
