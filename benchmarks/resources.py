@@ -41,15 +41,15 @@ ATARI_MEMORY_DATASETS = ("pong-ppo-replay-v5", "breakout-ppo-replay-v5", "pong-d
 
 def atari_memory_dataset() -> list[str]:
     """``--dataset NAME`` for the first made dataset of ATARI_MEMORY_DATASETS with >= 500k steps."""
+    import minari
+
     from seqrl.collection.atari import parse_name
-    from seqrl.data.formats import minari_store_root
 
     for name in ATARI_MEMORY_DATASETS:
-        metadata = minari_store_root() / parse_name(name).dataset_id / "data" / "metadata.json"
-        try:
-            if json.loads(metadata.read_text()).get("total_steps", 0) >= 500_000:
+        try:  # reads the dataset's metadata only
+            if minari.load_dataset(parse_name(name).dataset_id).total_steps >= 500_000:
                 return ["--dataset", name]
-        except (OSError, ValueError):
+        except (FileNotFoundError, ValueError):
             continue
     return []
 

@@ -89,9 +89,14 @@ def is_atari_dataset_name(name: str) -> bool:
 
 @dataclass
 class _Episode:
-    frames: list = field(default_factory=list)
+    frames: list | CompressedFrames = field(default_factory=list)  # compressed once the episode ends
     actions: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
+
+    def compressed_frames(self) -> CompressedFrames:
+        if not isinstance(self.frames, CompressedFrames):
+            self.frames = CompressedFrames.from_array(np.stack(self.frames))
+        return self.frames
 
 
 class FrameRecorder:
@@ -116,7 +121,7 @@ class FrameRecorder:
             episode.rewards.append(float(rewards[i]))
             if terminated[i] or truncated[i]:
                 final = np.array(final_stacks[i][-1])  # a copy: a view would keep the whole stack
-                episode.frames = CompressedFrames.from_array(np.stack(episode.frames))  # long runs stay small
+                episode.compressed_frames()  # long runs stay small
                 self.finished.append((episode, bool(terminated[i]), bool(truncated[i] and not terminated[i]), final))
                 self.running[i] = _Episode()
         self.steps += len(self.running)
@@ -139,8 +144,7 @@ class FrameRecorder:
         timeouts = np.zeros_like(terminals)
         terminals[ends] = [t for _, t, _, _ in episodes]
         timeouts[ends] = [not t for _, t, _, _ in episodes]
-        chunks = [e.frames if isinstance(e.frames, CompressedFrames) else CompressedFrames.from_array(np.stack(e.frames))
-                  for e, *_ in episodes]
+        chunks = [e.compressed_frames() for e, *_ in episodes]
         return FrameDataset(
             observations=CompressedFrames.concatenate(chunks, chunks[0].frame_shape),
             actions=np.array([a for e, *_ in episodes for a in e.actions], dtype=np.int64),

@@ -61,22 +61,22 @@ def run_episodes(
         raise ValueError(f"vector_env must be one of {VECTOR_ENV_MODES}, got '{vector_env}'")
     if envs is not None and envs.num_envs != n:
         raise ValueError(f"vector env has {envs.num_envs} copies, {n} episodes asked for")
-    if vector_env == "pipelined" and envs is None and n > 1:
-        from seqrl.envs.worker import VectorEnvWorker
-
-        halves = [np.arange(0, (n + 1) // 2), np.arange((n + 1) // 2, n)]
-        groups = [_Group(agent if g == 0 else agent.spawn(), VectorEnvWorker(env_fn, len(half)), half, record)
-                  for g, half in enumerate(halves)]
-    else:
-        mode = "sync" if vector_env == "pipelined" else vector_env
-        groups = [_Group(agent, envs if envs is not None else make_vector_env(env_fn, n, mode=mode), np.arange(n), record)]
+    groups: list[_Group] = []
     bar = None
-    if progress:
-        from tqdm import tqdm
+    try:  # the finally closes what was made, also when making the second worker fails
+        if vector_env == "pipelined" and envs is None and n > 1:
+            from seqrl.envs.worker import VectorEnvWorker
 
-        bar = tqdm(total=max_episode_len, desc="eval", unit="step", dynamic_ncols=True, mininterval=1.0)
-    start = time.perf_counter()
-    try:
+            for g, half in enumerate([np.arange(0, (n + 1) // 2), np.arange((n + 1) // 2, n)]):
+                groups.append(_Group(agent if g == 0 else agent.spawn(), VectorEnvWorker(env_fn, len(half)), half, record))
+        else:
+            mode = "sync" if vector_env == "pipelined" else vector_env
+            groups.append(_Group(agent, envs if envs is not None else make_vector_env(env_fn, n, mode=mode), np.arange(n), record))
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=max_episode_len, desc="eval", unit="step", dynamic_ncols=True, mininterval=1.0)
+        start = time.perf_counter()
         for group in groups:
             group.reset(target_returns, seeds)
         for group in groups:
@@ -122,6 +122,7 @@ class _Group:
         self.terminated, self.active = np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
         self.t = self.env_steps = 0
         self.in_flight = False
+        self.steps_in_background = hasattr(envs, "step_async")  # a worker (or AsyncVectorEnv) steps between launch and finish
         space = envs.single_action_space
         self.discrete = isinstance(space, gym.spaces.Discrete)
         self.low, self.high = (None, None) if self.discrete else (space.low, space.high)
@@ -143,14 +144,14 @@ class _Group:
         actions = np.broadcast_to(self.idle_action, (len(self.episodes), *self.idle_action.shape)).copy()
         actions[self.live] = live_actions
         self.live_actions = live_actions
-        if hasattr(self.envs, "step_async"):
+        if self.steps_in_background:
             self.envs.step_async(actions)
         else:
             self._result = self.envs.step(actions)
         self.in_flight = True
 
     def finish(self) -> None:
-        next_obs, reward, terminated, truncated, info = self.envs.step_wait() if hasattr(self.envs, "step_async") else self._result
+        next_obs, reward, terminated, truncated, info = self.envs.step_wait() if self.steps_in_background else self._result
         self.in_flight = False
         live = self.live
         self.env_steps += live.size
