@@ -101,6 +101,37 @@ def load_average() -> float | None:
         return None
 
 
+class ForeignLoad:
+    """CPU time other processes used while a benchmark ran, in cores (0.0 = a quiet machine).
+
+    The load average cannot tell: it counts the benchmark's own threads. This takes the machine's
+    busy time (``/proc/stat``) and subtracts what this process and its waited-for children used.
+    """
+
+    def __init__(self) -> None:
+        self.start = self._sample()
+
+    @staticmethod
+    def _busy_seconds() -> float | None:
+        try:
+            fields = open("/proc/stat").readline().split()[1:]
+        except OSError:
+            return None
+        user, nice, system, idle, iowait, irq, softirq, steal = (int(v) for v in fields[:8])
+        return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+    @staticmethod
+    def _sample() -> tuple[float | None, float, float]:
+        t = os.times()
+        return ForeignLoad._busy_seconds(), t.user + t.system + t.children_user + t.children_system, time.monotonic()
+
+    def cores(self) -> float | None:
+        busy, own, wall = self._sample()
+        if busy is None or self.start[0] is None or wall <= self.start[2]:
+            return None
+        return max(0.0, (busy - self.start[0]) - (own - self.start[1])) / (wall - self.start[2])
+
+
 def machine_info(threads: int) -> dict[str, Any]:
     import gymnasium
     import torch

@@ -56,6 +56,9 @@ def atari_memory_dataset() -> list[str]:
 
 def run_child(command: list[str], env: dict[str, str] | None = None) -> tuple[float, int, str]:
     """(wall seconds, peak RSS in bytes, captured output) of one child process."""
+    # this checkout first on the child's path, whether or not (and wherever) seqrl is installed
+    env = dict(os.environ if env is None else env)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
     start = time.perf_counter()
     with tempfile.TemporaryFile(mode="w+") as log:
         child = subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from benchmarks.common import SIZES, Result, load_average, machine_info
+from benchmarks.common import SIZES, ForeignLoad, Result, load_average, machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTES = Path(__file__).with_name("report_notes.md")
@@ -60,11 +60,21 @@ def command_for(result: Result) -> str:
 LOAD_INDEPENDENT = {"memory"}
 
 
+# other processes may use this much CPU (in cores, averaged over the benchmark) before its figures
+# count as measured under load
+FOREIGN_LOAD_LIMIT = 0.25
+
+
 def measured_under_load(result: Result) -> bool:
     m = result.machine
+    if result.name in LOAD_INDEPENDENT:
+        return False
+    if m.get("other_processes_cores") is not None:
+        return m["other_processes_cores"] > FOREIGN_LOAD_LIMIT
+    # results from before the foreign-load measurement: the load average, which counts the benchmark too
     cores = m.get("cores") or 1
     loads = [v for v in (m.get("load_average_start"), m.get("load_average_end")) if v is not None]
-    return result.name not in LOAD_INDEPENDENT and any(v > 0.5 * cores for v in loads)
+    return any(v > 0.5 * cores for v in loads)
 
 
 def is_preliminary(result: Result) -> bool:
@@ -84,6 +94,8 @@ def format_value(value: float, unit: str) -> str:
 def section(result: Result) -> str:
     m = result.machine
     load = f"load average {m.get('load_average_start')} → {m.get('load_average_end')}"
+    if m.get("other_processes_cores") is not None:
+        load += f", other processes {m['other_processes_cores']:.2f} cores"
     lines = [f"### {result.name}: {result.title}", ""]
     if is_preliminary(result):
         why = []
@@ -201,9 +213,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.preliminary:
             machine["preliminary"] = args.preliminary
         start = time.perf_counter()
+        foreign = ForeignLoad()
         result = registry[name](size, args.threads)
         result.seconds = time.perf_counter() - start
         machine["load_average_end"] = load_average()
+        machine["other_processes_cores"] = foreign.cores()
         result.machine = machine
         print_result(result)
         from seqrl.utils.io import atomic_write_json

@@ -60,6 +60,41 @@ def test_subprocess_benchmarks_run_and_report(tmp_path):
     assert all(0.05 < row["value"] < 8 for row in memory["rows"])  # GiB: a real process, not a unit slip
 
 
+def test_bf16_quality_runs_both_sides_and_judges_nothing_at_smoke_size(tmp_path):
+    smoke(tmp_path, ["bf16-quality"])
+    result = json.loads((tmp_path / "results" / "bf16-quality.json").read_text())
+    labels = [row["label"] for row in result["rows"]]
+    # per target: the fp32 score, bf16 training's score, and the fp32 model under bf16 inference
+    for target in ("3600", "1800"):
+        assert sum(label.startswith(f"target {target},") for label in labels) == 3
+    assert any("bf16 inference" in label for label in labels)
+    assert [goal["met"] for goal in result["goals"]] == [None, None]
+    assert result["settings"]["threads_per_side"] == 1
+
+
+def test_foreign_load_counts_other_processes_only():
+    import subprocess
+    import sys
+    import time
+
+    from benchmarks.common import ForeignLoad
+
+    load = ForeignLoad()
+    end = time.perf_counter() + 0.3
+    while time.perf_counter() < end:  # this process's own work does not count
+        pass
+    quiet = load.cores()
+    load = ForeignLoad()
+    # a busy process this one does not wait for counts; one it waited for is its own
+    busy = subprocess.Popen([sys.executable, "-c", "import time\nt=time.time()\nwhile time.time()-t<1.0: pass"])
+    time.sleep(1.2)
+    foreign = load.cores()
+    busy.wait()
+    assert quiet is not None and foreign is not None
+    assert quiet < foreign
+    assert foreign > 0.4  # about one core for most of the window
+
+
 def test_report_keeps_other_benchmarks_results(tmp_path):
     smoke(tmp_path, ["sampling"])
     text = smoke(tmp_path, ["train-speed"])
