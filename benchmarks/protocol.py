@@ -20,7 +20,9 @@ from benchmarks.evaluation import ENV_ID, SEED, TARGETS
 PROTOCOL_SIZES = {
     "smoke": dict(transitions=3_000, steps=3, per_target=1, max_len=5),
     "quick": dict(transitions=100_000, steps=30, per_target=2, max_len=100),
-    "full": dict(transitions=1_000_000, steps=2_000, per_target=10, max_len=1000),
+    # the paper protocol's proportions (100 episodes per target after every 10k of its 100k steps:
+    # 2000 episodes per 100k steps) at a fiftieth of its length: 2000 steps, 20 episodes per target
+    "full": dict(transitions=1_000_000, steps=2_000, per_target=20, max_len=1000),
 }
 
 

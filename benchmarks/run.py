@@ -56,8 +56,8 @@ def command_for(result: Result) -> str:
 
 
 # figures other processes cannot change: peak memory of a child process (a loaded machine slows
-# it, but does not make it use more memory)
-LOAD_INDEPENDENT = {"memory"}
+# it, but does not make it use more memory) and evaluation returns (seeded: the same on any load)
+LOAD_INDEPENDENT = {"memory", "bf16-quality"}
 
 
 # other processes may use this much CPU (in cores, averaged over the benchmark) before its figures
@@ -118,12 +118,17 @@ def section(result: Result) -> str:
     ]
     for row in result.rows:
         r = "" if row.ratio is None else f"{row.ratio:.2f}×"
-        lines.append(f"| {row.label} | {format_value(row.value, row.unit)} | {row.unit} | {r} | {row.note} |")
+        lines.append(f"| {cell(row.label)} | {format_value(row.value, row.unit)} | {row.unit} | {r} | {cell(row.note)} |")
     if result.notes:
         lines.append("")
         lines += [f"- {note}" for note in result.notes]
     lines.append("")
     return "\n".join(lines)
+
+
+def cell(text: str) -> str:
+    """Text for a markdown table cell (a bare | would end the cell)."""
+    return text.replace("|", "\\|")
 
 
 def summary(results: list[Result]) -> str:
@@ -132,7 +137,7 @@ def summary(results: list[Result]) -> str:
         size = result.size + (", preliminary" if is_preliminary(result) else "")
         for goal in result.goals:
             met = {True: "yes", False: "**no**", None: "not judged"}[goal.met if not is_preliminary(result) else None]
-            lines.append(f"| {goal.figure} | {goal.goal} | {goal.measured} | {met} | {size} | `{command_for(result)}` |")
+            lines.append(f"| {cell(goal.figure)} | {cell(goal.goal)} | {cell(goal.measured)} | {met} | {size} | `{command_for(result)}` |")
     measured = {r.name for r in results}
     for name in NAMES:
         if name not in measured:

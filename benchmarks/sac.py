@@ -1,7 +1,8 @@
 """SAC env-steps/s: seqrl's JAX SAC against Stable-Baselines3's SAC at the same settings.
 
 Hopper-v5, 256x256 networks, batch 256, one gradient update per environment step, learning rate
-3e-4, automatic entropy tuning; each in its own process with one compute thread. Both run
+3e-4, automatic entropy tuning; each in its own process with one compute thread, pinned to one
+core (so neither can overlap work on a second core). Both run
 ``learning_starts`` random steps, then ``3 × window`` learning steps; the rate is the median over
 the second and third windows (the first holds JAX's compilation and the allocators' warm-up).
 
@@ -74,11 +75,18 @@ def run_sb3(learning_starts: int, window: int) -> list[float]:
     return [window / (clock[b] - clock[a]) for a, b in zip(marks[:-1], marks[1:])]
 
 
+def one_core() -> None:
+    """Pin the calling (child) process to the last core it may run on."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+
+
 def measure_in_subprocess(side: str, learning_starts: int, window: int) -> list[float]:
     env = {**os.environ, **ONE_THREAD}
     root = Path(__file__).resolve().parents[1]
     out = subprocess.run([sys.executable, "-m", "benchmarks.sac", side, "--learning-starts", str(learning_starts),
-                          "--window", str(window)], cwd=root, env=env, capture_output=True, text=True, check=False)
+                          "--window", str(window)], cwd=root, env=env, capture_output=True, text=True, check=False,
+                         preexec_fn=one_core)
     if out.returncode != 0:
         raise RuntimeError(f"SAC benchmark ({side}) failed:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -95,9 +103,36 @@ def sac(size: str, threads: int) -> Result:
     speedup = rates["seqrl"] / rates["sb3"]
     result.goals.append(Goal("SAC env-steps/s", "≥ 2× Stable-Baselines3 SAC at the same settings", f"{speedup:.2f}×",
                              speedup >= 2 if size != "smoke" else None))
-    result.notes.append("Speed only: the learning curves of the two are not compared here (that needs full training "
-                        "runs of both).")
+    learning_curves(result)
     return result
+
+
+# Stable-Baselines3 SAC after 1M steps, rl-zoo3 benchmark (v3 environments), as reference-facts.md
+# gives them; the SAC paper's figures for comparison
+SB3_AT_1M = {"Hopper": "2326 ± 1130", "HalfCheetah": "9535", "Walker2d": "3863"}
+SAC_PAPER_AT_1M = {"Hopper": "about 3250", "HalfCheetah": "about 11250", "Walker2d": "about 4800"}
+PACKS = Path(__file__).resolve().parents[1] / "training" / "sac"
+
+
+def learning_curves(result: Result) -> None:
+    """Rows from the committed SAC runs (training/sac/*/metrics.jsonl): evaluation return at 100k,
+    500k and 1M steps, beside the published Stable-Baselines3 result at 1M: the speed-up is only
+    worth having if the runs learn as well."""
+    for env, sb3 in SB3_AT_1M.items():
+        metrics = PACKS / f"{env}-v5_seed0" / "metrics.jsonl"
+        if not metrics.exists():
+            continue
+        evals = {r["step"]: r["return_mean"] for r in map(json.loads, metrics.read_text().splitlines()) if r["kind"] == "eval"}
+        at = {step: evals[step] for step in (100_000, 500_000, 1_000_000) if step in evals}
+        if 1_000_000 not in at:
+            continue
+        curve = ", ".join(f"{step // 1000}k: {value:.0f}" for step, value in at.items())
+        result.rows.append(Row(f"learning: seqrl SAC on {env}-v5 (seed 0), evaluation return at 1M steps", at[1_000_000],
+                               "return", None, f"{curve}; SB3 SAC at 1M (rl-zoo3, {env}-v3): {sb3}; SAC paper: "
+                               f"{SAC_PAPER_AT_1M[env]}"))
+    result.notes.append("Learning rows: the committed runs in `training/sac/` (10 evaluation episodes each, "
+                        "deterministic actions), not re-run by this benchmark; SB3's figures are published ones (v3 "
+                        "environments), not measured here.")
 
 
 def main() -> None:

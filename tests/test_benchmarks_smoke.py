@@ -95,6 +95,18 @@ def test_foreign_load_counts_other_processes_only():
     assert foreign > 0.4  # about one core for most of the window
 
 
+def test_report_cells_keep_their_pipes_inside():
+    from benchmarks.common import Goal, Result, Row
+
+    result = Result("bf16-quality", "t", "full", rows=[Row("a | b", 1.0, "mean", None, "|Δ| = 2")],
+                    goals=[Goal("g", "|Δ mean| ≤ 1", "within", True)], machine={"cores": 2, "other_processes_cores": 0.0})
+    for table, columns in ((run.summary([result]), 6), (run.section(result), 5)):
+        lines = [line for line in table.splitlines() if line.startswith("| ")]
+        assert lines
+        for line in lines:
+            assert len(line.replace("\\|", "").split("|")) - 2 == columns, line
+
+
 def test_report_keeps_other_benchmarks_results(tmp_path):
     smoke(tmp_path, ["sampling"])
     text = smoke(tmp_path, ["train-speed"])

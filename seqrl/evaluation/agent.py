@@ -1,17 +1,16 @@
 """A Decision Transformer acting in many episodes at once.
 
-``DTAgent`` keeps, for each of N episodes, the last K states, actions, returns-to-go and
-timesteps (a ring buffer, so memory does not grow with the episode length), and produces the
-actions of all live episodes with one forward pass. Every episode of a batch starts together and
-advances one step per call, so all live episodes share the same window length: the window is
-recomputed exactly, with no padding at all (left padding plus an attention mask, as the original
-code does, gives the same real-token outputs).
+``DTAgent`` produces the actions of all live episodes of N with one forward pass. Every episode of
+a batch starts together and advances one step per call, so all live episodes share the same
+window length: the window of the last K timesteps is recomputed exactly at every step, with no
+padding at all (left padding plus an attention mask, as the original code does, gives the same
+real-token outputs).
 
-For frame stacks the ring buffer holds each step's CNN state embedding instead of its stack: the
-embedding depends on that step's observation only (the timestep embedding is added later, in the
-model), so each step encodes just the new observation, and the window the transformer sees is
-the one full recomputation gives. Vector states are stored as they are (their linear embedding
-costs next to nothing).
+What it keeps from step to step (a ring buffer of K timesteps, so memory does not grow with the
+episode length) is each timestep's three tokens as the model embeds them (``embed_tokens``): a
+token depends on its own return-to-go, state or action and its timestep only, so each step embeds
+just its new return-to-go and state (for frame stacks, one CNN pass over the new observations)
+and, once chosen, its action; the transformer then runs over the whole window.
 """
 
 from __future__ import annotations
@@ -55,17 +54,9 @@ class DTAgent:
     def reset(self, target_returns: np.ndarray) -> None:
         """Start N = len(target_returns) episodes, each conditioned on its own target return."""
         target_returns = np.asarray(target_returns, dtype=np.float64)
-        n, K, cfg = target_returns.shape[0], self.K, self.config
-        self.n = n
+        self.n = target_returns.shape[0]
         self.t = 0
-        self.cache_embeddings = len(cfg.observation_shape) == 3  # frames: keep CNN outputs, not stacks
-        self.states = None if self.cache_embeddings else np.zeros((n, K, *cfg.observation_shape), dtype=np.float32)
-        self.state_embeddings: torch.Tensor | None = None  # (n, K, C), made at the first step in the encoder's dtype
-        if cfg.discrete_actions:
-            self.actions = np.zeros((n, K), dtype=np.int64)
-        else:
-            self.actions = np.zeros((n, K, cfg.act_dim), dtype=np.float32)
-        self.returns_to_go = np.zeros((n, K), dtype=np.float64)
+        self.tokens: torch.Tensor | None = None  # (n, K, 3, C) in token order, made at the first step
         self.current_return_to_go = target_returns / self.return_scale
 
     def _normalize(self, obs: np.ndarray) -> np.ndarray:
@@ -76,38 +67,33 @@ class DTAgent:
     def act(self, obs: np.ndarray, live: np.ndarray) -> np.ndarray:
         """Actions for the live episodes ``live`` (indices into 0..N-1) given their observations."""
         slot = self.t % self.K
-        self.returns_to_go[live, slot] = self.current_return_to_go[live]
-        # the current action is unknown: a zero placeholder, never seen by its own prediction
-        self.actions[live, slot] = 0
         length = min(self.t + 1, self.K)
-        order = (np.arange(self.t - length + 1, self.t + 1)) % self.K  # oldest .. newest
-        timesteps = np.minimum(np.arange(self.t - length + 1, self.t + 1), self.config.max_episode_len - 1)
-
-        actions = torch.from_numpy(self.actions[live][:, order]).to(self.device)
-        rtg = torch.from_numpy(self.returns_to_go[live][:, order].astype(np.float32)).to(self.device)[..., None]
-        ts = torch.from_numpy(np.broadcast_to(timesteps, (len(live), length)).copy()).to(self.device)
+        order = torch.as_tensor((np.arange(self.t - length + 1, self.t + 1)) % self.K, device=self.device)  # oldest .. newest
+        now = torch.full((len(live), 1), min(self.t, self.config.max_episode_len - 1), dtype=torch.long, device=self.device)
+        rows = torch.as_tensor(np.asarray(live), device=self.device)
         self.model.eval()
         with torch.no_grad(), self._autocast():
-            states, state_embeddings = self._window_states(obs, live, slot, order)
-            params = self.model.predict_last_action(states, actions, rtg, ts, state_embeddings=state_embeddings)
+            # this step's return-to-go and state tokens; its action token (read by no prediction
+            # of this step: it comes after the query) once the action is chosen
+            returns = torch.from_numpy(self.current_return_to_go[live].astype(np.float32)).to(self.device)[:, None, None]
+            self._store(rows, slot, "R", self.model.embed_tokens("R", returns, now))
+            self._store(rows, slot, "S", self.model.embed_tokens("S", self._states(obs), now))
+            window = self.tokens[rows][:, order]  # (L, length, 3, C)
+            params = self.model.predict_last_action(None, None, None, None, tokens=window)
             action = self.model.act(params, deterministic=self.deterministic, generator=self.generator)
-        action = action.float().cpu().numpy() if action.is_floating_point() else action.cpu().numpy()
-        self.actions[live, slot] = action
-        return action
+            self._store(rows, slot, "A", self.model.embed_tokens("A", action[:, None], now))
+        return action.float().cpu().numpy() if action.is_floating_point() else action.cpu().numpy()
 
-    def _window_states(self, obs: np.ndarray, live: np.ndarray, slot: int, order: np.ndarray):
-        """Store the new observations; the window's states (L, k, *obs_shape), or for frames their
-        state embeddings (L, k, C), of which only the new ones are computed here."""
-        if not self.cache_embeddings:
-            self.states[live, slot] = self._normalize(obs)
-            return torch.from_numpy(self.states[live][:, order]).to(self.device), None
-        frames = torch.from_numpy(np.asarray(obs, dtype=np.uint8)).to(self.device)
-        new = self.model.embed_states(frames[:, None])  # (L, 1, C)
-        if self.state_embeddings is None:
-            self.state_embeddings = torch.zeros((self.n, self.K, new.shape[-1]), dtype=new.dtype, device=self.device)
-        rows = torch.as_tensor(np.asarray(live), device=self.device)
-        self.state_embeddings[rows, slot] = new[:, 0]
-        return None, self.state_embeddings[rows][:, torch.as_tensor(order, device=self.device)]
+    def _states(self, obs: np.ndarray) -> torch.Tensor:
+        """The new observations as the state embedding takes them: (L, 1, *obs_shape)."""
+        if len(self.config.observation_shape) == 3:  # frame stacks stay uint8 (the CNN scales them)
+            return torch.from_numpy(np.asarray(obs, dtype=np.uint8)).to(self.device)[:, None]
+        return torch.from_numpy(self._normalize(np.asarray(obs, dtype=np.float32))).to(self.device)[:, None]
+
+    def _store(self, rows: torch.Tensor, slot: int, modality: str, token: torch.Tensor) -> None:
+        if self.tokens is None:
+            self.tokens = torch.zeros((self.n, self.K, 3, token.shape[-1]), dtype=token.dtype, device=self.device)
+        self.tokens[rows, slot, self.config.token_order.index(modality)] = token[:, 0].to(self.tokens.dtype)
 
     def observe(self, rewards: np.ndarray, live: np.ndarray) -> None:
         """Rewards of the step just taken by the live episodes; advances time by one step."""

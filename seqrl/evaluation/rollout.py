@@ -16,6 +16,7 @@ from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from seqrl.envs import VECTOR_ENV_MODES
 from seqrl.envs.make import env_factory, make_vector_env
@@ -52,8 +53,9 @@ def run_episodes(
     ``vector_env``: "sync" (every copy in this process), "async" (Gymnasium's AsyncVectorEnv, one
     process per copy) or "pipelined": the episodes split into two groups, each with its own copy
     of the agent and its environments in one worker process (``seqrl.envs.worker``); while one
-    group's environments step, the model computes the other group's actions. Each episode sees
-    exactly what it would in "sync" mode (only forward batches are half as large).
+    group's environments step, the model computes the other group's actions, with one torch
+    thread fewer (the workers' core). Each episode sees exactly what it would in "sync" mode (only
+    forward batches are half as large).
     """
     n = len(target_returns)
     target_returns = np.asarray(target_returns, dtype=np.float64)
@@ -63,10 +65,13 @@ def run_episodes(
         raise ValueError(f"vector env has {envs.num_envs} copies, {n} episodes asked for")
     groups: list[_Group] = []
     bar = None
+    threads = torch.get_num_threads()
     try:  # the finally closes what was made, also when making the second worker fails
         if vector_env == "pipelined" and envs is None and n > 1:
             from seqrl.envs.worker import VectorEnvWorker
 
+            # the two workers take turns stepping: they need one core between them, the model the rest
+            torch.set_num_threads(max(1, threads - 1))
             for g, half in enumerate([np.arange(0, (n + 1) // 2), np.arange((n + 1) // 2, n)]):
                 groups.append(_Group(agent if g == 0 else agent.spawn(), VectorEnvWorker(env_fn, len(half)), half, record))
         else:
@@ -91,6 +96,7 @@ def run_episodes(
                 bar.update(max(group.t for group in groups) - bar.n)
                 bar.set_postfix(live=int(sum(group.active.sum() for group in groups)))
     finally:
+        torch.set_num_threads(threads)
         if bar is not None:
             bar.close()
         for group in groups:

@@ -134,31 +134,41 @@ class DecisionTransformer(nn.Module):
 
     # -- the token sequence ---------------------------------------------------------------------
     def embed_states(self, states: torch.Tensor) -> torch.Tensor:
-        """State embeddings (B, K, C) of states (B, K, *obs_shape), before the timestep embedding:
-        each depends on its own step's observation only (an evaluator may cache them)."""
+        """State embeddings (B, K, C) of states (B, K, *obs_shape), before the timestep embedding."""
         B, K = states.shape[:2]
         return self.embed_state(states.reshape(B * K, *states.shape[2:])).reshape(B, K, -1)
 
-    def _embed(self, states, actions, returns_to_go, timesteps, state_embeddings=None) -> torch.Tensor:
-        B, K = timesteps.shape
-        time = self.embed_timestep(timesteps)  # (B, K, C)
-        state_emb = self.embed_states(states) if state_embeddings is None else state_embeddings
-        action_emb = self.embed_action(actions if self.config.discrete_actions else actions.to(time.dtype))
-        tokens = {
-            "R": self.embed_return(returns_to_go.to(time.dtype)) + time,
-            "S": state_emb + time,
-            "A": action_emb + time,
-        }
-        x = torch.stack([tokens[m] for m in self.config.token_order], dim=2)  # (B, K, 3, C)
-        x = x.reshape(B, 3 * K, -1)  # (B, 3K, C)
+    def embed_tokens(self, modality: str, values: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+        """The tokens (B, K, C) of one modality, "R" (returns-to-go (B, K, 1)), "S" (states) or "A"
+        (actions), with their timestep embedding and the embedding LayerNorm: each token depends on
+        its own value and timestep only, so an evaluator may keep them from step to step."""
+        return self.embed_ln(self._token_inputs(modality, values, self.embed_timestep(timesteps)))
+
+    def _token_inputs(self, modality: str, values: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        if modality == "S":
+            return self.embed_states(values) + time
+        if modality == "A":
+            return self.embed_action(values if self.config.discrete_actions else values.to(time.dtype)) + time
+        return self.embed_return(values.to(time.dtype)) + time
+
+    def sequence(self, tokens: torch.Tensor) -> torch.Tensor:
+        """The GPT's input (B, T, C) from the tokens (B, K, 3, C) of K timesteps in token order."""
+        B, K = tokens.shape[:2]
+        x = tokens.reshape(B, 3 * K, -1)  # (B, 3K, C)
         if self.config.needs_begin_token:
-            x = torch.cat([self.begin_token.expand(B, 1, -1), x], dim=1)  # (B, 1 + 3K, C)
-        x = self.embed_ln(x)
+            x = torch.cat([self.embed_ln(self.begin_token).expand(B, 1, -1), x], dim=1)  # (B, 1 + 3K, C)
         if self.config.position_embedding == "learned":
             x = x + self.position[:, : x.shape[1]]
         elif self.config.position_embedding == "constant":
             x = x + self.position
         return x
+
+    def _embed(self, states, actions, returns_to_go, timesteps) -> torch.Tensor:
+        """``embed_tokens`` for all three modalities (one timestep lookup, one LayerNorm), flat."""
+        time = self.embed_timestep(timesteps)  # (B, K, C)
+        values = {"R": returns_to_go, "S": states, "A": actions}
+        tokens = torch.stack([self._token_inputs(m, values[m], time) for m in self.config.token_order], dim=2)
+        return self.sequence(self.embed_ln(tokens))  # (B, K, 3, C), then flat
 
     def _token_mask(self, mask: torch.Tensor | None) -> torch.Tensor | None:
         if mask is None or bool(mask.all()):
@@ -252,17 +262,19 @@ class DecisionTransformer(nn.Module):
         return out
 
     @torch.no_grad()
-    def predict_last_action(self, states, actions, returns_to_go, timesteps, mask=None, state_embeddings=None):
+    def predict_last_action(self, states, actions, returns_to_go, timesteps, mask=None, tokens=None):
         """Head parameters for the action of the last timestep only: (B, A) (or a tuple of them).
 
         Equal to ``forward(...)["action"][:, -1]``, with less work: attention is causal, so the
         tokens after the one the action is read from change nothing and are dropped, and the last
-        GPT block runs its query, MLP and head for that one token only. ``state_embeddings``
-        (B, K, C), from ``embed_states``, may stand in for ``states`` (then None).
+        GPT block runs its query, MLP and head for that one token only. ``tokens`` (B, K, 3, C),
+        made by ``embed_tokens``, may stand in for the window's inputs (states, actions and
+        returns-to-go then None; the tokens after the last action's query may hold anything).
         """
-        x = self._embed(states, actions, returns_to_go, timesteps, state_embeddings)
+        x = self._embed(states, actions, returns_to_go, timesteps) if tokens is None else self.sequence(tokens)
         token_mask = self._token_mask(mask)
-        last = int(self._positions(timesteps.shape[1], x.device)["action"][-1])
+        K = timesteps.shape[1] if tokens is None else tokens.shape[1]
+        last = int(self._positions(K, x.device)["action"][-1])
         x = x[:, : last + 1]  # (B, last + 1, C)
         if token_mask is not None:
             token_mask = token_mask[:, : last + 1]

@@ -57,3 +57,27 @@ def test_worker_reports_the_env_error_and_closes():
     with pytest.raises(RuntimeError, match="environment worker"):
         worker.step(np.zeros((2, 5), np.float32))  # wrong action shape for Hopper
     worker.close()
+
+
+def test_the_model_leaves_one_core_to_the_workers_and_gets_it_back():
+    env_fn = env_factory("Hopper-v5", max_episode_steps=3, **ENV_KWARGS)
+    a = agent()
+    seen = []
+    act = DTAgent.act
+
+    def recording_act(self, obs, live):
+        seen.append(torch.get_num_threads())
+        return act(self, obs, live)
+
+    previous = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        DTAgent.act = recording_act
+        run_episodes(a, env_fn, np.full(4, 3600.0), [0, 1, 2, 3], 3, vector_env="pipelined")
+        assert set(seen) == {1} and torch.get_num_threads() == 2
+        seen.clear()
+        run_episodes(a, env_fn, np.full(4, 3600.0), [0, 1, 2, 3], 3, vector_env="sync")
+        assert set(seen) == {2}
+    finally:
+        DTAgent.act = act
+        torch.set_num_threads(previous)

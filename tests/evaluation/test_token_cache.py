@@ -1,0 +1,84 @@
+"""DTAgent keeps each timestep's tokens from step to step: for vector states, every token order,
+position embedding and action head, its head outputs equal the model's on the whole window
+recomputed from the raw inputs, and each step embeds only its own new inputs."""
+
+import numpy as np
+import pytest
+import torch
+
+from seqrl.evaluation.agent import DTAgent
+from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+
+K, N, STEPS, SCALE, OBS, ACT = 3, 3, 8, 10.0, 4, 2
+
+
+def window_inputs(states, actions, rtg, live, t):
+    window = range(max(0, t - K + 1), t + 1)
+    s = torch.tensor(np.stack([[states[u][i] for u in window] for i in live]), dtype=torch.float32)
+    a = torch.tensor(np.stack([[actions[u][i] if u < t else np.zeros(ACT) for u in window] for i in live]),
+                     dtype=torch.float32)
+    r = torch.tensor(np.stack([[rtg[u][i] for u in window] for i in live]), dtype=torch.float32)[..., None]
+    return s, a, r, torch.tensor(list(window)).expand(len(live), -1)
+
+
+@pytest.mark.parametrize("token_order,position,head", [
+    ("RSA", "none", "deterministic"),
+    ("SAR", "learned", "deterministic"),
+    ("ASR", "constant", "tanh_gaussian"),  # a begin token
+    ("RAS", "learned", "tanh_gaussian"),
+])
+def test_kept_tokens_give_the_recomputed_window(token_order, position, head):
+    torch.manual_seed(0)
+    model = DecisionTransformer(DTConfig(observation_shape=(OBS,), act_dim=ACT, embed_dim=16, n_layer=2, n_head=2,
+                                         context_length=K, token_order=token_order, position_embedding=position,
+                                         action_head=head, max_episode_len=50)).eval()
+    with torch.no_grad():  # non-zero begin token and positions, so that forgetting them shows
+        for name, p in model.named_parameters():
+            if name in ("position", "begin_token"):
+                p.normal_()
+    embedded = []  # rows each state embedding call sees
+    model.embed_state.register_forward_hook(lambda module, args, out: embedded.append(args[0].shape[0]))
+    head_outputs = []
+    act = model.act
+    model.act = lambda params, **kw: head_outputs.append(params) or act(params, **kw)
+
+    rng = np.random.default_rng(1)
+    mean, std = rng.normal(size=OBS).astype(np.float32), rng.uniform(0.5, 2, OBS).astype(np.float32)
+    agent = DTAgent(model, mean, std, SCALE, deterministic=True)
+    targets = np.array([90.0, 60.0, 30.0])
+    agent.reset(targets)
+    states, actions, rtg = [], [], []
+    current = targets / SCALE
+    for t in range(STEPS):  # longer than K: the oldest steps leave the window
+        live = np.arange(N) if t < 5 else np.array([0, 2])  # episode 1 ends after 5 steps
+        obs = rng.normal(size=(len(live), OBS)).astype(np.float32)
+        states.append({i: (o - mean) / std for i, o in zip(live, obs)})
+        rtg.append({i: current[i] for i in live})
+        embedded.clear()
+        action = agent.act(obs, live)
+        assert embedded == [len(live)]  # only this step's states were embedded
+        actions.append(dict(zip(live, action)))
+
+        expected = model.predict_last_action(*window_inputs(states, actions, rtg, live, t))
+        got = head_outputs[-1]
+        for g, e in zip(got if isinstance(got, tuple) else (got,), expected if isinstance(expected, tuple) else (expected,)):
+            torch.testing.assert_close(g, e, atol=1e-5, rtol=0)
+
+        rewards = rng.uniform(0, 3, len(live))
+        agent.observe(rewards, live)
+        current[live] -= rewards / SCALE
+
+
+def test_tokens_stand_in_for_the_window_inputs():
+    torch.manual_seed(0)
+    model = DecisionTransformer(DTConfig(observation_shape=(OBS,), act_dim=ACT, embed_dim=16, n_layer=1,
+                                         context_length=K, token_order="ASR")).eval()
+    s, a, r = torch.randn(2, K, OBS), torch.rand(2, K, ACT), torch.rand(2, K, 1)
+    ts = torch.tensor([[4, 5, 6], [10, 11, 12]])
+    tokens = torch.stack([model.embed_tokens(m, {"R": r, "S": s, "A": a}[m], ts) for m in "ASR"], dim=2)
+    torch.testing.assert_close(model.predict_last_action(None, None, None, None, tokens=tokens),
+                               model.predict_last_action(s, a, r, ts), atol=1e-6, rtol=0)
+    # the tokens after the last action's query are never read
+    tokens[:, -1] = 123.0
+    torch.testing.assert_close(model.predict_last_action(None, None, None, None, tokens=tokens),
+                               model.predict_last_action(s, a, r, ts), atol=1e-6, rtol=0)
