@@ -1,6 +1,7 @@
-"""DTAgent keeps each timestep's tokens from step to step: for vector states, every token order,
-position embedding and action head, its head outputs equal the model's on the whole window
-recomputed from the raw inputs, and each step embeds only its own new inputs."""
+"""DTAgent keeps each timestep's tokens from step to step: for vector states (every token order,
+position embedding and action head) and frame stacks, its head outputs equal the model's on the
+whole window recomputed from the raw inputs, and each step embeds only its new observations (for
+frames: one CNN pass over them)."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,15 @@ from seqrl.evaluation.agent import DTAgent
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 
 K, N, STEPS, SCALE, OBS, ACT = 3, 3, 8, 10.0, 4, 2
+
+
+def record(model):
+    """Lists the rows each state-encoder call sees, and the head outputs the agent acts on."""
+    embedded, head_outputs = [], []
+    model.embed_state.register_forward_hook(lambda module, args, out: embedded.append(args[0].shape[0]))
+    act = model.act
+    model.act = lambda params, **kw: head_outputs.append(params) or act(params, **kw)
+    return embedded, head_outputs
 
 
 def window_inputs(states, actions, rtg, live, t):
@@ -36,11 +46,7 @@ def test_kept_tokens_give_the_recomputed_window(token_order, position, head):
         for name, p in model.named_parameters():
             if name in ("position", "begin_token"):
                 p.normal_()
-    embedded = []  # rows each state embedding call sees
-    model.embed_state.register_forward_hook(lambda module, args, out: embedded.append(args[0].shape[0]))
-    head_outputs = []
-    act = model.act
-    model.act = lambda params, **kw: head_outputs.append(params) or act(params, **kw)
+    embedded, head_outputs = record(model)
 
     rng = np.random.default_rng(1)
     mean, std = rng.normal(size=OBS).astype(np.float32), rng.uniform(0.5, 2, OBS).astype(np.float32)
@@ -82,3 +88,46 @@ def test_tokens_stand_in_for_the_window_inputs():
     tokens[:, -1] = 123.0
     torch.testing.assert_close(model.predict_last_action(None, None, None, None, tokens=tokens),
                                model.predict_last_action(s, a, r, ts), atol=1e-6, rtol=0)
+
+
+def tiny_cnn_dt():
+    torch.manual_seed(0)
+    return DecisionTransformer(DTConfig(observation_shape=(4, 84, 84), act_dim=4, embed_dim=16, n_layer=1, n_head=2,
+                                        context_length=K, action_head="categorical", max_episode_len=50)).eval()
+
+
+def recomputed_logits(model, obs, actions, rtg, live, t):
+    """The window of the last K steps, encoded from the stacks."""
+    window = range(max(0, t - K + 1), t + 1)
+    states = torch.from_numpy(np.stack([[obs[s][i] for s in window] for i in live]))  # (L, k, 4, 84, 84) uint8
+    past = np.stack([[actions[s][i] if s < t else 0 for s in window] for i in live])
+    returns = np.stack([[rtg[s][i] for s in window] for i in live]).astype(np.float32)[..., None]
+    timesteps = torch.tensor(list(window)).expand(len(live), -1)
+    return model.predict_last_action(states, torch.from_numpy(past), torch.from_numpy(returns), timesteps)
+
+
+def test_frame_stacks_are_encoded_once_and_give_the_recomputed_actions():
+    model = tiny_cnn_dt()
+    rng = np.random.default_rng(0)
+    encoded, head_outputs = record(model)
+    agent = DTAgent(model, None, None, SCALE, deterministic=True)
+    targets = np.array([90.0, 60.0, 30.0])
+    agent.reset(targets)
+    obs, actions, rtg = [], [], []
+    current = targets / SCALE
+    for t in range(STEPS):
+        live = np.arange(N) if t < 5 else np.array([0, 2])
+        obs.append({i: rng.integers(0, 256, (4, 84, 84), dtype=np.uint8) for i in live})
+        rtg.append({i: current[i] for i in live})
+        encoded.clear()
+        action = agent.act(np.stack([obs[t][i] for i in live]), live)
+        assert encoded == [len(live)]  # only this step's observations went through the CNN
+        actions.append(dict(zip(live, action)))
+
+        expected = recomputed_logits(model, obs, actions, rtg, live, t)
+        torch.testing.assert_close(head_outputs[-1], expected, atol=1e-6, rtol=0)
+        np.testing.assert_array_equal(action, expected.argmax(-1).numpy())
+
+        rewards = rng.integers(0, 3, len(live)).astype(np.float64)
+        agent.observe(rewards, live)
+        current[live] -= rewards / SCALE
