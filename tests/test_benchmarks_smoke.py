@@ -72,7 +72,20 @@ def test_bf16_quality_runs_both_sides_and_judges_nothing_at_smoke_size(tmp_path)
     assert result["settings"]["threads_per_side"] == 1
 
 
-def test_foreign_load_counts_other_processes_only():
+def test_foreign_load_is_machine_busy_time_less_this_process_and_its_children(monkeypatch):
+    from benchmarks import common
+
+    busy, own, wall = [100.0], [20.0], [50.0]  # seconds: machine busy time, own CPU time, clock
+    monkeypatch.setattr(common.ForeignLoad, "_sample", staticmethod(lambda: (busy[0], own[0], wall[0])))
+    load = common.ForeignLoad()
+    busy[0], own[0], wall[0] = 110.0, 23.0, 54.0  # 10 s busy in 4 s, 3 of them this process's
+    assert load.cores() == pytest.approx(7.0 / 4.0)
+    busy[0] = 112.0  # the machine cannot be less busy than this process: never negative
+    own[0] = 40.0
+    assert load.cores() == 0.0
+
+
+def test_foreign_load_counts_a_process_it_does_not_wait_for():
     import subprocess
     import sys
     import time
@@ -80,19 +93,11 @@ def test_foreign_load_counts_other_processes_only():
     from benchmarks.common import ForeignLoad
 
     load = ForeignLoad()
-    end = time.perf_counter() + 0.3
-    while time.perf_counter() < end:  # this process's own work does not count
-        pass
-    quiet = load.cores()
-    load = ForeignLoad()
-    # a busy process this one does not wait for counts; one it waited for is its own
     busy = subprocess.Popen([sys.executable, "-c", "import time\nt=time.time()\nwhile time.time()-t<1.0: pass"])
     time.sleep(1.2)
-    foreign = load.cores()
+    foreign = load.cores()  # the child has ended but is not waited for: its CPU time is not ours
     busy.wait()
-    assert quiet is not None and foreign is not None
-    assert quiet < foreign
-    assert foreign > 0.4  # about one core for most of the window
+    assert foreign is not None and foreign > 0.4
 
 
 def test_report_cells_keep_their_pipes_inside():
