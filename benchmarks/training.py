@@ -99,8 +99,9 @@ def first_call_seconds(step) -> float:
 QUALITY_SIZES = {
     "smoke": dict(transitions=2_000, steps=3, warmup=1, episodes=2, max_len=20, tiny=True),
     "quick": dict(transitions=50_000, steps=500, warmup=100, episodes=5, max_len=1000, tiny=False),
-    # 10k steps (a tenth of the paper's 100k, warm-up scaled alike): DT on hopper-medium is near its
-    # final score by then, and both trainings fit in an hour on one core each
+    # 10k steps, a tenth of the paper's 100k (warm-up scaled alike), so that both trainings fit in
+    # about half an hour on one core each: the check compares the precisions at equal steps, not
+    # with the paper's final score (DT reaches about 40 normalized here, against 67.6 at 100k)
     "full": dict(transitions=1_000_000, steps=10_000, warmup=2_500, episodes=50, max_len=1000, tiny=False),
 }
 QUALITY_TARGETS = "[3600,1800]"  # the DT paper's Hopper targets
