@@ -29,6 +29,11 @@ from seqrl.models.heads import CategoricalHead, DeterministicHead, TanhGaussianH
 
 ACTION_HEADS = ("deterministic", "tanh_gaussian", "categorical")
 POSITION_EMBEDDINGS = ("none", "learned", "constant")
+# "normal": every Linear and Embedding N(0, 0.02), biases 0 (minGPT, which the DT Atari code uses,
+# and CORL's DT); "original": the DT gym code's (kzl/decision-transformer, gym/decision_transformer/
+# models/decision_transformer.py): GPT-2's initialisation inside the transformer only, torch's
+# defaults for the embeddings and heads, which leaves the timestep table at N(0, 1)
+WEIGHT_INITS = ("normal", "original")
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,10 @@ class DTConfig:
     # does by passing position_ids of zeros to GPT-2 (kept so its checkpoints import exactly)
     position_embedding: str = "none"
     layer_norm_eps: float = 1e-5  # of the GPT blocks' LayerNorms (GPT-2's layer_norm_epsilon)
+    # "normal" learns markedly faster than the DT gym code's "original" (docs/results.md, "Why
+    # seqrl's DT learned slowly"): an N(0, 1) timestep table swamps the state and return-to-go
+    # signal in the shared embedding LayerNorm
+    weight_init: str = "normal"
 
     def __post_init__(self):
         object.__setattr__(self, "observation_shape", tuple(int(d) for d in self.observation_shape))
@@ -71,6 +80,8 @@ class DTConfig:
             raise ValueError(f"position_embedding must be one of {POSITION_EMBEDDINGS}, got '{self.position_embedding}'")
         if self.max_episode_len < 1:
             raise ValueError(f"max_episode_len must be >= 1, got {self.max_episode_len}")
+        if self.weight_init not in WEIGHT_INITS:
+            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got '{self.weight_init}'")
         self.gpt_config()  # validates heads vs. embedding size and the activation
 
     @property
@@ -127,6 +138,9 @@ class DecisionTransformer(nn.Module):
             self.state_head = nn.Linear(C, state_dim)
         if config.predict_return:
             self.return_head = nn.Linear(C, 1)
+
+        if config.weight_init == "normal":
+            self.apply(_init_normal)
 
         # where each modality sits inside a timestep's block of three tokens
         self._slot = {m: config.token_order.index(m) for m in "RSA"}
@@ -300,3 +314,11 @@ class DecisionTransformer(nn.Module):
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def _init_normal(module: nn.Module) -> None:
+    # the convolutions of the Atari encoder keep torch's defaults, as in the DT Atari code
+    if isinstance(module, (nn.Linear, nn.Embedding)):
+        nn.init.normal_(module.weight, mean=0.0, std=0.02)
+        if isinstance(module, nn.Linear) and module.bias is not None:
+            nn.init.zeros_(module.bias)

@@ -122,3 +122,20 @@ def test_tanh_bounded_actions_and_discrete_variant():
     x["actions"] = torch.randint(0, 5, (3, 3))
     x["timesteps"] = x["timesteps"] % 10
     assert m(**x)["action"].shape == (3, 3, 5)
+
+
+def test_default_initialisation_keeps_the_timestep_table_small():
+    # an N(0, 1) timestep table (torch's Embedding default, the DT gym code's) swamps the state and
+    # return-to-go projections inside the shared embedding LayerNorm and slowed learning markedly
+    # (docs/results.md, "Why seqrl's DT learned slowly"); "normal" draws it, like every Linear, from N(0, 0.02)
+    torch.manual_seed(0)
+    model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3))
+    for layer in (model.embed_timestep, model.embed_state, model.embed_return, model.embed_action, model.action_head.linear):
+        assert abs(float(layer.weight.std()) - 0.02) < 0.005
+        assert getattr(layer, "bias", None) is None or float(layer.bias.abs().max()) == 0.0
+    original = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, weight_init="original"))
+    assert abs(float(original.embed_timestep.weight.std()) - 1.0) < 0.05
+    # the transformer itself is GPT-2-initialised either way
+    assert abs(float(original.gpt.blocks[0].mlp.fc.weight.std()) - 0.02) < 0.005
+    with pytest.raises(ValueError, match="weight_init"):
+        DTConfig(weight_init="xavier")
