@@ -191,3 +191,15 @@ def test_serial_evaluation_equals_the_batched_evaluator():
     np.testing.assert_allclose([e["return"] for e in serial], batched_returns, atol=1e-5)
     assert [e["length"] for e in serial] == [max_len] * 3
     assert len({round(r, 3) for r in batched_returns}) > 1  # targets and seeds matter: not a constant policy
+
+
+def test_learning_benchmark_runs_and_reports(tmp_path):
+    text = smoke(tmp_path, ["learning"])
+    result = json.loads((tmp_path / "results" / "learning.json").read_text())
+    labels = [row["label"] for row in result["rows"]]
+    assert labels == ["default, target 3600: normalized score, mean of 1 seed(s)",
+                      "default, target 1800: normalized score, mean of 1 seed(s)",
+                      "default: action loss, last 500 updates"]
+    assert all(np.isfinite(row["value"]) for row in result["rows"])
+    assert [goal["met"] for goal in result["goals"]] == [None, None]  # a smoke size judges nothing
+    assert "### learning:" in text and "**Preliminary**" in text
