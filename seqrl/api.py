@@ -11,11 +11,12 @@ import datetime as _dt
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from seqrl.config import ConfigError, ExperimentConfig
+from seqrl.config import ConfigError, EvalConfig, ExperimentConfig
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import load_dataset
 from seqrl.data.sampling import SamplerConfig, WindowSampler
@@ -226,8 +227,12 @@ def train(
     resume: bool = False,
     progress: bool = True,
     dataset: TrajectoryDataset | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> TrainResult:
-    """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says."""
+    """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says.
+
+    ``log`` (``seqrl train``: print) hears the run folder first, and the step a resume starts at.
+    """
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
     config_path = run_dir / "config.yaml"
     if resume and config_path.exists():
@@ -239,6 +244,7 @@ def train(
                               f"or with none (seqrl train --run-dir {run_dir} --resume reads this file)")
     elif (run_dir / "checkpoints" / "latest.json").exists():
         raise ConfigError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another --run-dir")
+    announce_run(run_dir, resume, log)
     setup = build(config, dataset)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(config_path, config.to_yaml())
@@ -249,11 +255,13 @@ def train(
     def run_eval(tr: Trainer) -> dict[str, Any]:
         agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
-                          config.eval.seed, config.eval.vector_env, env_kwargs=setup.model_info.get("env_kwargs"))
+                          config.eval.seed, config.eval.vector_env, progress=progress,
+                          env_kwargs=setup.model_info.get("env_kwargs"))
         result.extra["step"] = tr.step
         result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
-        for s in result.summaries:
-            tr.logger.log(tr.step, "eval", {k: v for k, v in s.items() if v is not None})
+        tr.logger.log(tr.step, "eval", result.metrics())
+        if log is not None:
+            log(f"step {tr.step}: {result.status_line()}")
         return result.to_dict()
 
     evaluations = trainer.fit(setup.sampler, evaluate=run_eval, resume=resume)
@@ -265,6 +273,27 @@ def train(
         final = load_eval_result(final_path)
         atomic_write_text(run_dir / "eval_table.md", final.table() + "\n")
     return TrainResult(run_dir, evaluations, final)
+
+
+def announce_run(run_dir: Path, resume: bool, log: Callable[[str], None] | None) -> None:
+    """Say where a run writes before it starts (so TensorBoard can watch it train) and, resuming,
+    the step it continues from."""
+    if log is None:
+        return
+    log(f"run folder: {run_dir}  (watch it: tensorboard --logdir {run_dir / 'tensorboard'})")
+    if resume:
+        step = resume_step(run_dir)
+        log(f"resuming from step {step} (checkpoint in {run_dir / 'checkpoints'})" if step is not None
+            else f"no checkpoint in {run_dir / 'checkpoints'}: starting from step 0")
+
+
+def resume_step(run_dir: Path) -> int | None:
+    """The step of the run's latest training checkpoint; None when it has none."""
+    from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
+    from seqrl.utils.io import read_json
+
+    folder = latest_training_checkpoint(run_dir / "checkpoints")
+    return None if folder is None else int(read_json(folder / "trainer.json", CheckpointError)["step"])
 
 
 def load_eval_result(path: str | Path) -> EvalResult:
@@ -279,10 +308,10 @@ def evaluate_checkpoint(
     path: str | Path,
     env_id: str | None = None,
     target_returns: tuple[float, ...] | None = None,
-    episodes: int = 10,
-    max_episode_len: int = 1000,
-    seed: int = 1_000_000,
-    vector_env: str = "sync",
+    episodes: int | None = None,
+    max_episode_len: int | None = None,
+    seed: int | None = None,
+    vector_env: str | None = None,
     device: str = "auto",
     state_mean: np.ndarray | None = None,
     state_std: np.ndarray | None = None,
@@ -290,17 +319,23 @@ def evaluate_checkpoint(
     precision: str = "fp32",
     progress: bool = False,
     deterministic: bool | None = None,
+    overrides: list[str] | None = None,
 ) -> EvalResult:
     """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
 
-    ``deterministic=None`` acts as the run's ``eval.deterministic`` said (mean or argmax action
-    unless the config asked for sampling, as the DT Atari configs do).
+    The evaluation settings are the run's own ``eval`` section (``EvalConfig``'s defaults for a
+    model without one, such as an imported one), then ``overrides`` (``"eval.episodes=100"``), then
+    the keyword arguments that are not None (``deterministic=None``: as the run's
+    ``eval.deterministic``).
     """
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
     model, info = load_model(path, resolve_device(device))
-    env_id = env_id or info.get("env_id")
+    given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
+             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic}
+    settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
+    env_id = settings.env_id or info.get("env_id")
     if not env_id:
         raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
     check_env_id(env_id)
@@ -309,12 +344,23 @@ def evaluate_checkpoint(
     if return_scale is not None:
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
-    targets = target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    if deterministic is None:
-        deterministic = bool(info.get("experiment", {}).get("eval", {}).get("deterministic", True))
-    agent = make_agent(model, info, deterministic=deterministic, precision=precision)
-    return evaluate(agent, env_id, targets, episodes, max_episode_len, seed, vector_env, progress=progress,
-                    env_kwargs=info.get("env_kwargs"))
+    targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
+    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision)
+    return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
+                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"))
+
+
+def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:
+    """The run's ``eval`` section, then ``eval.key=value`` overrides, then ``given`` keys."""
+    from seqrl.config import deep_merge, from_dict, parse_overrides
+
+    nested = parse_overrides(list(overrides or []))
+    other = [key for key in nested if key != "eval"]
+    if other:
+        raise ConfigError(f"override '{other[0]}...': seqrl eval takes eval.key=value overrides only")
+    saved = dict(info.get("experiment", {}).get("eval") or {})
+    data = deep_merge(deep_merge(saved, nested.get("eval", {})), given)
+    return from_dict(EvalConfig, data, f"{where} (eval settings)", "eval.")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -333,7 +379,7 @@ QUICKSTART_OVERRIDES = [
 
 
 def quickstart(overrides: list[str] | None = None, run_dir: str | Path | None = None, progress: bool = True,
-               transitions: int = 1_000_000) -> TrainResult:
+               transitions: int = 1_000_000, log: Callable[[str], None] | None = None) -> TrainResult:
     """Make hopper-medium-v5 from the shipped policy if it is not there, train a DT briefly on it
     (DT paper model and optimiser, 2000 steps), and evaluate 10 episodes at each paper target."""
     from seqrl.config import load_config
@@ -345,4 +391,4 @@ def quickstart(overrides: list[str] | None = None, run_dir: str | Path | None = 
         print(f"making {QUICKSTART_DATASET} from the shipped behaviour policy (once) ...")
         make_dataset(QUICKSTART_DATASET, transitions=transitions, progress=progress)
     config = load_config(None, QUICKSTART_OVERRIDES + list(overrides or []))
-    return train(config, run_dir=run_dir, progress=progress)
+    return train(config, run_dir=run_dir, progress=progress, log=log)

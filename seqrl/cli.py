@@ -1,7 +1,7 @@
 """The ``seqrl`` command line. Each subcommand calls one function of the Python API.
 
     seqrl train [CONFIG.yaml] [section.key=value ...] [--run-dir DIR] [--resume]
-    seqrl eval CHECKPOINT [--env ENV] [--targets R ...] [--episodes N]
+    seqrl eval CHECKPOINT [eval.key=value ...] [--env ENV] [--targets R ...] [--episodes N]
     seqrl finetune [CONFIG.yaml] [section.key=value ...] [--from CHECKPOINT] [--run-dir DIR] [--resume]
     seqrl data stats DATASET
     seqrl data list
@@ -48,12 +48,20 @@ def cmd_train(args) -> int:
         if not config_path.exists():
             raise ConfigError(f"{config_path}: no such file (is {args.run_dir} a seqrl train run folder?)")
     config = load_config(config_path, overrides)
-    result = api.train(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress)
+    result = api.train(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress, log=say)
     return _print_train_result(result)
 
 
+def say(line: str) -> None:
+    """Print a line now (under any progress bar), so that a user sees it while the run goes on."""
+    from tqdm import tqdm
+
+    tqdm.write(line)
+    sys.stdout.flush()
+
+
 def _print_train_result(result) -> int:
-    print(f"run folder: {result.run_dir}")
+    print(f"\nrun folder: {result.run_dir}")
     if result.final is not None:
         print(f"\nEvaluation of {result.final.env_id} after {result.final.extra.get('step')} training steps:\n")
         print(result.final.table())
@@ -64,7 +72,7 @@ def cmd_quickstart(args) -> int:
     from seqrl import api
 
     result = api.quickstart(args.overrides, run_dir=args.run_dir, progress=not args.no_progress,
-                            transitions=args.transitions)
+                            transitions=args.transitions, log=say)
     return _print_train_result(result)
 
 
@@ -91,6 +99,7 @@ def cmd_eval(args) -> int:
         precision=args.precision,
         progress=not args.no_progress,
         deterministic={"mean": True, "sample": False, None: None}[args.actions],
+        overrides=list(args.overrides),
     )
     if args.output:
         result.save(args.output)
@@ -107,8 +116,8 @@ def cmd_finetune(args) -> int:
         config_path, overrides = None, [config_path, *overrides]
     config = load_finetune_config(config_path, overrides, init_from=args.init_from)
     result = finetune(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress,
-                      stop_after_rounds=args.stop_after_rounds)
-    print(f"run folder: {result.run_dir}")
+                      stop_after_rounds=args.stop_after_rounds, log=say)
+    print(f"\nrun folder: {result.run_dir}")
     for title, evaluation in (("Before online finetuning", result.initial), ("After online finetuning", result.final)):
         if evaluation is not None:
             print(f"\n{title} (round {evaluation.extra['round']}, {evaluation.extra['online_env_steps']} online steps):\n")
@@ -315,6 +324,11 @@ def cmd_report(args) -> int:
 # ----------------------------------------------------------------------------------------------
 
 
+VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): sync steps every copy in this process; pipelined steps "
+                   "half the episodes in a worker while the model acts for the other half, which pays only with a "
+                   "spare core (on one core it is slower than sync); async: a process per copy")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from seqrl.envs import VECTOR_ENV_MODES
 
@@ -336,15 +350,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_quickstart)
 
-    p = sub.add_parser("eval", help="evaluate a saved model in its environment")
+    p = sub.add_parser("eval", help="evaluate a saved model in its environment",
+                       description="Evaluation settings: the run's own eval section (seqrl/config.py's EvalConfig "
+                       "defaults for a model without one), then eval.key=value overrides, then the options given.")
     p.add_argument("checkpoint", help="a run folder, its model/ folder, or a checkpoints/step_* folder")
-    p.add_argument("--env", help="environment id (default: the one the checkpoint was trained for)")
-    p.add_argument("--targets", type=float, nargs="+", help="target returns (default: the checkpoint's)")
-    p.add_argument("--episodes", type=int, default=10, help="episodes per target return")
-    p.add_argument("--max-episode-len", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=1_000_000)
-    p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, default="sync",
-                   help="pipelined: half the episodes step in a worker while the model acts for the other half")
+    p.add_argument("overrides", nargs="*", help="eval.key=value overrides, e.g. eval.episodes=100 eval.seed=0")
+    p.add_argument("--env", help="environment id (eval.env_id; default: the one the checkpoint was trained for)")
+    p.add_argument("--targets", type=float, nargs="+", help="target returns (eval.target_returns; default: the checkpoint's)")
+    p.add_argument("--episodes", type=int, help="episodes per target return (eval.episodes; default: the run's)")
+    p.add_argument("--max-episode-len", type=int, help="eval.max_episode_len (default: the run's)")
+    p.add_argument("--seed", type=int, help="eval.seed (default: the run's)")
+    p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, help=VECTOR_ENV_HELP)
     p.add_argument("--device", default="auto")
     p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
     p.add_argument("--state-stats", help="JSON with state_mean/state_std to use instead of the checkpoint's")

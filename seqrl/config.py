@@ -56,7 +56,8 @@ class TrainConfig:
     return_loss_weight: float = 0.0
     log_every: int = 100
     checkpoint_every: int = 10_000
-    eval_every: int = 0  # 0: evaluate once, at the end
+    eval_every: int = 0  # evaluate every this many steps; 0: only at the end (see eval_at_end)
+    eval_at_end: bool = True  # evaluate after the last step (false: no final evaluation, unless eval_every hits it)
     seed: int = 0
     device: str = "auto"  # "auto" picks CUDA when present
     precision: str = "fp32"  # "fp32" or "bf16" (autocast, fp32 master weights)

@@ -80,7 +80,8 @@ def run_episodes(
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=max_episode_len, desc="eval", unit="step", dynamic_ncols=True, mininterval=1.0)
+            # episodes done of all; the postfix shows the step reached and the episodes still playing
+            bar = tqdm(total=n, desc="eval", unit="episode", dynamic_ncols=True, mininterval=1.0, leave=False)
         start = time.perf_counter()
         for group in groups:
             group.reset(target_returns, seeds)
@@ -93,8 +94,9 @@ def run_episodes(
                     if group.t < max_episode_len:
                         group.launch()
             if bar is not None:
-                bar.update(max(group.t for group in groups) - bar.n)
-                bar.set_postfix(live=int(sum(group.active.sum() for group in groups)))
+                live = int(sum(group.active.sum() for group in groups))
+                bar.update(n - live - bar.n)
+                bar.set_postfix(step=max(group.t for group in groups), live=live, refresh=False)
     finally:
         torch.set_num_threads(threads)
         if bar is not None:
@@ -193,6 +195,20 @@ class _Group:
         }
 
 
+# what an evaluation row records for each target return, each as target_<R>/<name>
+TARGET_METRICS = ("episodes", "return_mean", "return_std", "length_mean", "length_std", "normalized_mean",
+                  "normalized_std")
+
+
+def target_key(target: float) -> str:
+    """The prefix of one target return's metrics: 3600.0 -> 'target_3600', 0.5 -> 'target_0.5'.
+
+    >>> target_key(3600.0), target_key(-12.25)
+    ('target_3600', 'target_-12.25')
+    """
+    return "target_" + format(float(target), "f").rstrip("0").rstrip(".")
+
+
 @dataclass
 class EvalResult:
     env_id: str
@@ -208,6 +224,26 @@ class EvalResult:
 
     def save(self, path: str | Path) -> None:
         atomic_write_json(path, self.to_dict())
+
+    def metrics(self) -> dict[str, Any]:
+        """The evaluation as one flat row, each target's figures under its own prefix
+        (``target_3600/return_mean``, see ``target_key``), plus ``env_steps`` and ``seconds``:
+        what ``metrics.jsonl`` and TensorBoard (as ``eval/<key>``) record."""
+        row: dict[str, Any] = {}
+        for s in self.summaries:
+            prefix = target_key(s["target_return"])
+            row.update({f"{prefix}/{k}": v for k, v in s.items() if k in TARGET_METRICS and v is not None})
+        row.update(env_steps=self.env_steps, seconds=self.seconds)
+        return row
+
+    def status_line(self) -> str:
+        """One line: the episodes played, the wall time, and each target's mean return."""
+        parts = []
+        for s in self.summaries:
+            score = "" if s["normalized_mean"] is None else f" (normalized {s['normalized_mean']:.1f})"
+            parts.append(f"target {s['target_return']:g}: return {s['return_mean']:.1f} ± {s['return_std']:.1f}{score}")
+        episodes = sum(s["episodes"] for s in self.summaries)
+        return f"evaluated {episodes} episodes ({self.env_steps} env steps) in {self.seconds:.1f} s; " + "; ".join(parts)
 
     def table(self) -> str:
         """A markdown table: one row per target return."""

@@ -32,6 +32,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -276,6 +277,7 @@ def finetune(
     progress: bool = True,
     stop_after_rounds: int | None = None,
     dataset: TrajectoryDataset | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> FinetuneResult:
     """Pretrain (optionally) and finetune online as ``config`` says; ``seqrl finetune`` calls this.
 
@@ -285,6 +287,7 @@ def finetune(
     """
     run_dir = Path(run_dir) if run_dir is not None else api.default_run_dir(config)
     latest = _check_run_dir(config, run_dir, resume)
+    api.announce_run(run_dir, resume, log)
     setup = prepare(config, latest, dataset)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", config.to_yaml())
@@ -378,9 +381,8 @@ class _OnlineRun:
                           cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs())
         result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps)
         result.save(self.run_dir / "eval" / f"round_{state.round:05d}.json")
-        for summary in result.summaries:
-            row = {k: v for k, v in summary.items() if v is not None}
-            self.trainer.logger.log(step, "eval", {**row, "round": state.round, "online_env_steps": state.env_steps})
+        self.trainer.logger.log(step, "eval", {**result.metrics(), "round": state.round,
+                                               "online_env_steps": state.env_steps})
         self.trainer.logger.flush()
         plot_return_vs_samples(self.run_dir / "metrics.jsonl", self.run_dir / "return_vs_samples.png", self.setup.env_id)
         return result
@@ -472,12 +474,13 @@ def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title
     fig = Figure(figsize=(7, 4.5))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    for target in dict.fromkeys(r["target_return"] for r in evals):
-        points = [r for r in evals if r["target_return"] == target]
+    prefixes = dict.fromkeys(k.rsplit("/", 1)[0] for r in evals for k in r if k.endswith("/return_mean"))
+    for prefix in prefixes:
+        points = [r for r in evals if f"{prefix}/return_mean" in r]
         x = np.array([r["online_env_steps"] for r in points])
-        mean = np.array([r["return_mean"] for r in points])
-        std = np.array([r["return_std"] for r in points])
-        ax.plot(x, mean, marker="o", label=f"evaluation, target {target:g}")
+        mean = np.array([r[f"{prefix}/return_mean"] for r in points])
+        std = np.array([r[f"{prefix}/return_std"] for r in points])
+        ax.plot(x, mean, marker="o", label=f"evaluation, target {prefix.removeprefix('target_')}")
         ax.fill_between(x, mean - std, mean + std, alpha=0.2)
     online = [r for r in rows if r["kind"] == "online"]
     if online:

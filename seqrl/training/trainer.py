@@ -139,12 +139,12 @@ class Trainer:
                 window_start, window_steps = time.perf_counter(), 0
             if bar is not None:
                 bar.update(1)
-            due_eval = evaluate is not None and (
-                (cfg.eval_every and self.step % cfg.eval_every == 0) or self.step == total
-            )
-            if due_eval:
-                result = evaluate(self)
-                results.append(result)
+            if evaluate is not None and self._eval_due(total):
+                paused = time.perf_counter()
+                results.append(evaluate(self))
+                window_start += time.perf_counter() - paused  # steps_per_s counts training time only
+                if bar is not None:
+                    bar.unpause()  # and so does the bar's rate
             at_end = self.step == total
             periodic = not at_end and self.step % cfg.checkpoint_every == 0
             if self.run_dir is not None and (periodic or (at_end and checkpoint_end)):
@@ -153,6 +153,11 @@ class Trainer:
             bar.close()
         self.logger.flush()
         return results
+
+    def _eval_due(self, total: int) -> bool:
+        """Every ``eval_every`` steps, and at the last step unless ``eval_at_end`` is false."""
+        periodic = self.config.eval_every and self.step % self.config.eval_every == 0
+        return bool(periodic or (self.step == total and self.config.eval_at_end))
 
     def _progress_bar(self, total: int):
         if not self.progress:

@@ -54,9 +54,9 @@ def test_finetune_from_scratch_cli(tmp_path, hopper_hdf5):
     assert online[1]["buffer_trajectories"] - online[0]["buffer_trajectories"] == 2
     assert all(r["exploration_return"] == 7200.0 for r in online)  # twice the largest target, 3600
     evals = [r for r in rows if r["kind"] == "eval"]
-    assert [(r["round"], r["target_return"]) for r in evals] == [(0, 3600.0), (0, 1800.0), (1, 3600.0), (1, 1800.0),
-                                                                 (2, 3600.0), (2, 1800.0)]
-    assert {"return_mean", "return_std", "length_mean", "length_std", "normalized_mean"} <= set(evals[0])
+    assert [r["round"] for r in evals] == [0, 1, 2]  # one row per evaluation, each target under its own prefix
+    per_target = {"return_mean", "return_std", "length_mean", "length_std", "normalized_mean"}
+    assert {f"target_{t}/{k}" for t in (3600, 1800) for k in per_target} <= set(evals[0])
     train = [r for r in rows if r["kind"] == "train"]
     assert train[-1]["step"] == 10 and {"nll", "entropy", "temperature"} <= set(train[-1])
     model, info = load_model(run / "model")
@@ -97,7 +97,7 @@ RESUME = [*TINY_ONLINE, "online.rounds=4", "online.updates_per_round=4", "online
 
 
 def rows_without_timing(run):
-    return [{k: v for k, v in r.items() if k != "steps_per_s"} for r in read_jsonl(run / "metrics.jsonl")]
+    return [{k: v for k, v in r.items() if k not in ("steps_per_s", "seconds")} for r in read_jsonl(run / "metrics.jsonl")]
 
 
 def assert_same_run(a, b):
