@@ -32,10 +32,11 @@ import torch
 from seqrl.collection import atari
 from seqrl.collection.policies import load_behaviour_policy, shipped_manifest, shipped_policy_dir
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
-from seqrl.data.formats import _SHORT_NAME, resolve_minari_id, write_d4rl_hdf5, write_minari
+from seqrl.data.formats import _SHORT_NAME, resolve_minari_id, short_name, write_d4rl_hdf5, write_minari
 from seqrl.envs import scores
 
 LEVELS = ("random", "medium", "expert", "medium-replay", "medium-expert")
+STANDARD_TRANSITIONS = 1_000_000  # the size of every level but medium-replay (D4RL's)
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,7 @@ def _collect_segment(env_id, segment, policy, seed, num_envs, max_episode_steps,
 def make_dataset(
     name: str,
     seed: int = 0,
-    transitions: int = 1_000_000,
+    transitions: int = STANDARD_TRANSITIONS,
     num_envs: int = 32,
     hdf5_path: str | Path | None = None,
     overwrite: bool = False,
@@ -217,6 +218,30 @@ def make_dataset(
     return path
 
 
+def standard_transitions(name: str) -> int | None:
+    """The number of steps level ``name`` has when made as D4RL makes it: 1M, or medium-replay's
+    schedule; None when seqrl cannot make ``name``."""
+    try:
+        _, level, env_id = parse_name(name)
+    except DatasetError:
+        return None
+    if level != "medium-replay":
+        return STANDARD_TRANSITIONS
+    manifest = shipped_manifest(env_id)
+    return None if manifest is None else sum(s.transitions for s in recipe(level, manifest, 0))
+
+
+def size_note(name: str, transitions: int) -> str | None:
+    """One line when dataset ``name`` (short or Minari id) holds another number of steps than its
+    level's standard; None when it holds the standard number or is not a level seqrl makes."""
+    short = short_name(name)
+    standard = None if short is None else standard_transitions(short)
+    if standard is None or transitions == standard:
+        return None
+    return (f"note: {short} holds {transitions:,} transitions, not the standard {standard:,} "
+            f"(made with --transitions {transitions}); results on it are not comparable to the standard dataset's")
+
+
 def makeable() -> list[str]:
     names = []
     for family in scores.SUPPORTED_MUJOCO:
@@ -232,9 +257,9 @@ def listing() -> str:
 
     from seqrl.data.formats import minari_store_root
 
-    local = sorted(minari.list_local_datasets())
+    local = minari.list_local_datasets()
     lines = [f"Local Minari store ({minari_store_root()}):"]
-    lines += [f"  {d}" for d in local] or ["  (empty)"]
+    lines += [local_entry(d, local[d]) for d in sorted(local)] or ["  (empty)"]
     made = set(local)
 
     def entries(names: list[str]) -> list[str]:
@@ -246,3 +271,14 @@ def listing() -> str:
                  "dqn-replay or ppo-replay dataset, so make one of those first):")
     lines += entries(atari.makeable())
     return "\n".join(lines)
+
+
+def local_entry(dataset_id: str, metadata: dict[str, Any]) -> str:
+    """A line of ``seqrl data list``: the id, its size, and whether that is its level's standard size."""
+    steps, episodes = metadata.get("total_steps"), metadata.get("total_episodes")
+    line = f"  {dataset_id}  {steps:,} transitions, {episodes:,} episodes" if steps is not None else f"  {dataset_id}"
+    short = short_name(dataset_id)
+    standard = None if short is None or steps is None else standard_transitions(short)
+    if standard is not None and steps != standard:
+        line += f"  (not the standard {standard:,})"
+    return line

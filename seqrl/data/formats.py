@@ -17,6 +17,7 @@ import contextlib
 import os
 import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
@@ -48,6 +49,20 @@ def resolve_minari_id(name: str) -> str:
     if "/" not in name and match:
         return seqrl_dataset_id(match["env"], match["level"], int(match["version"]))
     return name
+
+
+def short_name(dataset_id: str) -> str | None:
+    """The inverse of ``resolve_minari_id`` for datasets seqrl makes: ``seqrl/hopper-v5/medium-v0``
+    (or ``hopper-medium-v5`` itself) -> ``hopper-medium-v5``; None for other ids."""
+    match = re.match(rf"^{SEQRL_NAMESPACE}/(?P<env>[a-z0-9]+)-v(?P<version>\d+)/(?P<level>[a-z-]+)-v0$", dataset_id)
+    if match:
+        return f"{match['env']}-{match['level']}-v{match['version']}"
+    return dataset_id if "/" not in dataset_id and _SHORT_NAME.match(dataset_id) else None
+
+
+def dataset_exists(spec: str | os.PathLike) -> bool:
+    """Whether ``load_dataset(spec)`` finds something: a file or folder, or an id in the Minari store."""
+    return Path(spec).exists() or (minari_store_root() / resolve_minari_id(str(spec)) / "data").is_dir()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -274,7 +289,17 @@ def load_minari(id_or_path: str | os.PathLike) -> TrajectoryDataset:
         metadata={k: _plain(v) for k, v in metadata.items()},
     )
     validate_arrays(result, source)
+    say_size(result)
     return result
+
+
+def say_size(dataset: TrajectoryDataset) -> None:
+    """On stderr, one line when a dataset seqrl makes was made at another size than its level's."""
+    from seqrl.collection.datasets import size_note
+
+    note = size_note(dataset.name, dataset.num_transitions)
+    if note:
+        print(f"seqrl: {note}", file=sys.stderr)
 
 
 def write_minari(
