@@ -303,6 +303,8 @@ def cmd_sweep(args) -> int:
     if args.dry_run:
         print(result.table())
         print(f"\n{result.summary()} (dry run: nothing was written)")
+        if result.missing_datasets:
+            print(f"\n{result.missing_report()}")
         return 0
     if result.failed:
         print(f"seqrl: {len(result.failed)} of {len(result.outcomes)} runs failed (see failed.json in each):", file=sys.stderr)

@@ -37,6 +37,7 @@ class RunRecord:
     error: str | None
     evaluations: list[dict[str, Any]]  # EvalResult dicts, by step
     train_rows: list[dict[str, Any]]
+    config: dict[str, Any] | None = None  # the run's config.yaml: the settings it used
 
 
 @dataclass
@@ -46,6 +47,7 @@ class Study:
     budget: str
     settings: list[str]
     runs: list[RunRecord]
+    cli_overrides: list[str] = field(default_factory=list)  # "section.key=value" given to seqrl sweep
 
     def runs_of(self, setting: str) -> list[RunRecord]:
         return [r for r in self.runs if r.setting == setting]
@@ -100,7 +102,7 @@ def load_study(sweep_dir: str | Path) -> Study:
     manifest = read_json(manifest_path, ConfigError)
     runs = [_load_run(sweep_dir / run["dir"], run) for run in manifest["runs"]]
     return Study(manifest["name"], manifest.get("description") or "", manifest.get("budget") or "",
-                 [s["name"] for s in manifest["settings"]], runs)
+                 [s["name"] for s in manifest["settings"]], runs, list(manifest.get("cli_overrides") or []))
 
 
 def _load_run(run_dir: Path, entry: dict[str, Any]) -> RunRecord:
@@ -120,7 +122,16 @@ def _load_run(run_dir: Path, entry: dict[str, Any]) -> RunRecord:
     status = "done" if (run_dir / "done.json").exists() else "failed" if failed else "incomplete"
     train_rows = [row for row in read_jsonl(run_dir / "metrics.jsonl") if row.get("kind") == "train"]
     return RunRecord(entry["name"], entry["setting"], entry["seed"], status, failed and failed.get("error"),
-                     evaluations, train_rows)
+                     evaluations, train_rows, _read_config(run_dir / "config.yaml"))
+
+
+def _read_config(path: Path) -> dict[str, Any] | None:
+    from seqrl.config import read_yaml_mapping
+
+    try:
+        return read_yaml_mapping(path) if path.exists() else None
+    except ConfigError:
+        return None
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -273,15 +284,58 @@ def variance_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+# the config keys that make a study's budget, as the report states them
+BUDGET_KEYS = ("data.dataset", "train.steps", "train.eval_every", "eval.episodes", "eval.target_returns",
+               "eval.max_episode_len", "online.rounds", "online.updates_per_round")
+
+
+def settings_used(study: Study) -> list[tuple[str, str]]:
+    """(key, value) of each budget key, read from the runs' own configs; a key whose value differs
+    between runs lists the values."""
+    out = []
+    for key in BUDGET_KEYS:
+        values = [_lookup(r.config, key) for r in study.runs if r.config is not None]
+        values = list(dict.fromkeys(json.dumps(v) for v in values if v is not _MISSING))
+        if values:
+            out.append((key, values[0] if len(values) == 1 else f"{', '.join(values)} (differs between runs)"))
+    return out
+
+
+_MISSING = object()
+
+
+def _lookup(config: dict[str, Any], dotted: str) -> Any:
+    node: Any = config
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return _MISSING
+        node = node[part]
+    return node
+
+
+def settings_section(study: Study) -> list[str]:
+    used = settings_used(study)
+    if not used:
+        return []
+    out = ["## Settings the runs used", "", "| key | value |", "| --- | --- |"]
+    out += [f"| `{key}` | {value} |" for key, value in used]
+    out += ["", "Read from each run's `config.yaml`."]
+    if study.cli_overrides:
+        out[-1] += " Overridden on the command line: " + ", ".join(f"`{o}`" for o in study.cli_overrides) + "."
+    return out + [""]
+
+
 def render_markdown(study: Study, rows: list[Row], plots: list[Path]) -> str:
     counts = {s: sum(r.status == s for r in study.runs) for s in ("done", "failed", "incomplete")}
     out = [f"# Study: {study.name}", ""]
     if study.description:
         out += [study.description, ""]
     if study.budget:
-        out += [f"Budget: {study.budget}", ""]
+        label = "Budget in the spec (the command-line overrides below changed it)" if study.cli_overrides else "Budget"
+        out += [f"{label}: {study.budget}", ""]
     out += [f"Runs: {len(study.runs)} ({', '.join(f'{n} {s}' for s, n in counts.items() if n)}); "
             f"settings: {len(study.settings)}.", ""]
+    out += settings_section(study)
     out += ["## Final evaluation", "", results_table(rows) if rows else "No run has an evaluation yet.", "",
             "Each row aggregates the seeds' final evaluations. A seed's value is the mean over its episodes; "
             "± is the standard deviation across seeds (population std, ddof=0). Normalized scores are D4RL's "

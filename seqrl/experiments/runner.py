@@ -29,14 +29,15 @@ import sys
 import time
 import traceback
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import yaml
 
 from seqrl.config import ConfigError
-from seqrl.experiments.spec import RunPlan, SweepSpec, config_from_dict, entry_point, expand, load_spec
+from seqrl.experiments.spec import (RunPlan, SweepSpec, config_from_dict, dotted_overrides, entry_point, expand,
+                                   load_spec)
 from seqrl.utils.io import atomic_write_json, atomic_write_text
 
 RUNS_DIR = "runs"
@@ -58,6 +59,7 @@ class RunOutcome:
 class SweepResult:
     sweep_dir: Path
     outcomes: list[RunOutcome]
+    missing_datasets: dict[str, list[str]] = field(default_factory=dict)  # dry run: dataset -> runs needing it
 
     def count(self, status: str) -> int:
         return sum(o.status == status for o in self.outcomes)
@@ -75,6 +77,36 @@ class SweepResult:
         lines = ["| run | status | note |", "| --- | --- | --- |"]
         lines += [f"| {o.name} | {o.status} | {o.error or ''} |" for o in self.outcomes]
         return "\n".join(lines)
+
+    def missing_report(self) -> str:
+        """Which datasets the runs need and do not find, and how to make each."""
+        lines = [f"{len(self.missing_datasets)} dataset(s) missing:"]
+        for dataset, runs in self.missing_datasets.items():
+            lines.append(f"  {dataset} ({len(runs)} runs): {how_to_make(dataset)}")
+        return "\n".join(lines)
+
+
+def how_to_make(dataset: str) -> str:
+    from seqrl.collection import atari
+    from seqrl.collection.datasets import standard_transitions
+
+    if standard_transitions(dataset) is not None:
+        return f"seqrl data make {dataset}"
+    if atari.is_atari_dataset_name(dataset):
+        return f"seqrl data make {dataset} --transitions N"
+    return "no such file, folder or Minari id (seqrl data list shows what is in the store)"
+
+
+def missing_datasets(plans: list[RunPlan]) -> dict[str, list[str]]:
+    """{dataset: [run names]} for the datasets of ``plans`` that are neither a path nor in the Minari store."""
+    from seqrl.data.formats import dataset_exists
+
+    missing: dict[str, list[str]] = {}
+    for plan in plans:
+        dataset = (plan.config.get("data") or {}).get("dataset")
+        if dataset and not dataset_exists(dataset):
+            missing.setdefault(dataset, []).append(plan.name)
+    return missing
 
 
 def default_workers() -> int:
@@ -112,7 +144,10 @@ def run_sweep(
     sweep_dir = Path(sweep_dir) if sweep_dir is not None else spec.default_sweep_dir()
     log = log or (lambda line: None)
     if dry_run:
-        return SweepResult(sweep_dir, [_dry_run_outcome(sweep_dir, plan) for plan in plans])
+        missing = missing_datasets(plans)
+        needs = {run: dataset for dataset, runs in missing.items() for run in runs}
+        return SweepResult(sweep_dir, [_dry_run_outcome(sweep_dir, plan, needs.get(plan.name)) for plan in plans],
+                           missing)
 
     with sweep_lock(sweep_dir):
         result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log)
@@ -202,10 +237,12 @@ def run_state(run_dir: Path, plan: RunPlan) -> str:
     return "pending"
 
 
-def _dry_run_outcome(sweep_dir: Path, plan: RunPlan) -> RunOutcome:
+def _dry_run_outcome(sweep_dir: Path, plan: RunPlan, missing_dataset: str | None = None) -> RunOutcome:
     run_dir = run_folder(sweep_dir, plan)
     state = run_state(run_dir, plan)
     note = ", ".join(f"{k}={v}" for k, v in plan.overrides.items())
+    if missing_dataset and state in ("pending", "started", "failed"):
+        return RunOutcome(plan.name, "no dataset", run_dir, error=f"{missing_dataset} is missing")
     if state == "failed":
         note = (_read_json(run_dir / FAILED) or {}).get("error", "")
     return RunOutcome(plan.name, state, run_dir, error=note or None)
@@ -223,6 +260,7 @@ def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) ->
         "name": spec.name,
         "description": spec.description,
         "budget": spec.budget,
+        "cli_overrides": dotted_overrides(spec.cli_overrides),
         "spec": str(spec.path) if spec.path else None,
         "settings": [
             {"name": s, "overrides": next(p.overrides for p in plans if p.setting == s),

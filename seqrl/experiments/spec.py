@@ -172,6 +172,17 @@ def _parse_overrides_field(value: Any, where: str, key: str) -> dict[str, Any]:
     raise ConfigError(f"{where}: '{key}' must be a mapping or a list, got {type(value).__name__}")
 
 
+def dotted_overrides(nested: dict[str, Any], prefix: str = "") -> list[str]:
+    """``{"train": {"steps": 10}}`` -> ``["train.steps=10"]``, the inverse of ``parse_overrides``."""
+    out = []
+    for key, value in nested.items():
+        if isinstance(value, dict):
+            out += dotted_overrides(value, f"{prefix}{key}.")
+        else:
+            out.append(f"{prefix}{key}={json.dumps(value) if isinstance(value, (list, bool)) or value is None else value}")
+    return out
+
+
 def nest(dotted: dict[str, Any]) -> dict[str, Any]:
     """``{"model.n_layer": 4, "train.steps": 10}`` -> ``{"model": {"n_layer": 4}, "train": {"steps": 10}}``."""
     nested: dict[str, Any] = {}
