@@ -64,6 +64,15 @@ def normalized_score(env_id: str, episode_return):
     return 100.0 * (episode_return - info.ref_min_score) / (info.ref_max_score - info.ref_min_score)
 
 
+def score_name(env_id: str) -> str:
+    """What an environment's normalized score is called in tables: 'gamer-normalized' (Atari: 0 =
+    random, 100 = human gamer), 'D4RL-normalized' (MuJoCo: 0 = random, 100 = expert) or 'normalized'."""
+    from seqrl.envs.atari import GAMES
+
+    family = env_family(env_id)
+    return "gamer-normalized" if family in GAMES else "D4RL-normalized" if family else "normalized"
+
+
 def gym_env_id(family: str, version: int = 5) -> str:
     """'hopper', 5 -> 'Hopper-v5'."""
     if family not in SUPPORTED_MUJOCO:

@@ -20,7 +20,7 @@ import torch
 
 from seqrl.envs import VECTOR_ENV_MODES
 from seqrl.envs.make import env_factory, make_vector_env
-from seqrl.envs.scores import normalized_score
+from seqrl.envs.scores import normalized_score, score_name
 from seqrl.evaluation.agent import DTAgent
 from seqrl.utils.io import atomic_write_json
 
@@ -248,7 +248,7 @@ class EvalResult:
     def table(self) -> str:
         """A markdown table: one row per target return."""
         lines = [
-            "| target return | episodes | return mean ± std | length mean ± std | normalized score |",
+            f"| target return | episodes | return mean ± std | length mean ± std | {score_name(self.env_id)} score |",
             "| ---: | ---: | ---: | ---: | ---: |",
         ]
         for s in self.summaries:

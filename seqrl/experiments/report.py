@@ -256,8 +256,12 @@ def _steps(steps: tuple[int, ...]) -> str:
 
 
 def results_table(rows: list[Row]) -> str:
+    from seqrl.envs.scores import score_name
+
+    names = dict.fromkeys(score_name(r.env_id) for r in rows)
+    score = next(iter(names)) if len(names) == 1 else "normalized"
     lines = [
-        "| setting | env | target | step | seeds | episodes | return mean ± std | length mean ± std | normalized score |",
+        f"| setting | env | target | step | seeds | episodes | return mean ± std | length mean ± std | {score} score |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
@@ -325,6 +329,18 @@ def settings_section(study: Study) -> list[str]:
     return out + [""]
 
 
+_SCORE_NOTES = {
+    "D4RL-normalized": "D4RL-normalized scores: 0 = random, 100 = expert (D4RL's reference returns).",
+    "gamer-normalized": "Gamer-normalized scores (Atari, the DT paper's): 0 = random, 100 = human gamer.",
+}
+
+
+def _score_note(rows: list[Row]) -> str:
+    from seqrl.envs.scores import score_name
+
+    return " ".join(_SCORE_NOTES[n] for n in dict.fromkeys(score_name(r.env_id) for r in rows) if n in _SCORE_NOTES)
+
+
 def render_markdown(study: Study, rows: list[Row], plots: list[Path]) -> str:
     counts = {s: sum(r.status == s for r in study.runs) for s in ("done", "failed", "incomplete")}
     out = [f"# Study: {study.name}", ""]
@@ -338,8 +354,7 @@ def render_markdown(study: Study, rows: list[Row], plots: list[Path]) -> str:
     out += settings_section(study)
     out += ["## Final evaluation", "", results_table(rows) if rows else "No run has an evaluation yet.", "",
             "Each row aggregates the seeds' final evaluations. A seed's value is the mean over its episodes; "
-            "± is the standard deviation across seeds (population std, ddof=0). Normalized scores are D4RL's "
-            "(0 = random, 100 = expert).", ""]
+            "± is the standard deviation across seeds (population std, ddof=0). " + _score_note(rows), ""]
     if rows:
         out += ["## Variance across episodes", "", variance_table(rows), "",
                 "Per-episode returns of all seeds pooled. CV (coefficient of variation) = std / |mean|: "
