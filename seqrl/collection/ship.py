@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from seqrl.collection.policies import compress_actor_file, load_behaviour_policy, shipped_policy_dir
-from seqrl.collection.sac import SACConfig, read_metrics
+from seqrl.collection.sac import SACConfig, plot_training_curve, read_metrics
 from seqrl.envs import scores
 from seqrl.utils.io import atomic_write_json
 
@@ -115,8 +115,8 @@ def ship_policies(run_dir: str | Path, out_dir: str | Path | None = None, episod
     for part in schedule:
         if part["file"]:
             compress_actor_file(run_dir / "snapshots" / Path(part["file"]).name, tmp / part["file"])
-    if (run_dir / "eval_return.png").exists():
-        shutil.copy(run_dir / "eval_return.png", tmp / "training_curve.png")
+    plot_training_curve(read_metrics(run_dir), tmp / "training_curve.png", cfg,
+                        {"medium": step_of[medium], "expert": step_of[expert]})
     manifest = {
         "env_id": cfg.env_id,
         "algorithm": "SAC (seqrl.collection.sac)",
