@@ -191,11 +191,19 @@ def cmd_data_make(args) -> int:
 
 
 def cmd_data_export(args) -> int:
-    from seqrl.data.formats import load_dataset, write_d4rl_hdf5
+    from seqrl.data.formats import load_dataset, unterminated_tail, write_d4rl_hdf5
 
     dataset = load_dataset(args.dataset)
-    out = write_d4rl_hdf5(dataset, args.output)
-    print(f"wrote {out} ({dataset.num_transitions} transitions, {dataset.num_episodes} episodes)")
+    out = write_d4rl_hdf5(dataset, args.output, tail_timeout=args.tail_timeout)
+    n, episodes, tail = dataset.num_transitions, dataset.num_episodes, unterminated_tail(dataset)
+    print(f"wrote {out} ({n} transitions, {episodes} episodes)")
+    if tail and args.tail_timeout:
+        print(f"its last {tail} transitions (cut at the dataset's size) end with a timeout (--tail-timeout): "
+              f"readers that split at terminals/timeouts see all {episodes} episodes")
+    elif tail:
+        print(f"note: its last {tail} transitions (cut at the dataset's size) end with neither terminals nor timeouts "
+              f"set: D4RL-style readers (CORL's among them) drop them and see {episodes - 1} episodes of "
+              f"{n - tail} transitions; --tail-timeout marks the cut as a timeout, so that they keep it")
     return 0
 
 
@@ -405,6 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "datasets: single frames and their stacking, read back as the same dataset)")
     p.add_argument("dataset")
     p.add_argument("output")
+    p.add_argument("--tail-timeout", action="store_true",
+                   help="mark the last step of an unterminated final episode (the cut at the dataset's size) as a "
+                   "timeout, so that D4RL-style readers keep it as an episode")
     p.set_defaults(func=cmd_data_export)
 
     sac = sub.add_parser("sac", help="train behaviour policies with SAC").add_subparsers(dest="sac_command", required=True)

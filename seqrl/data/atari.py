@@ -154,7 +154,7 @@ def write_frame_minari(
     description: str | None = None,
     author: str = "seqrl",
     author_email: str = "seqrl@users.noreply.github.com",
-    code_permalink: str = "https://github.com/seqrl/seqrl",
+    code_permalink: str | None = None,  # None: seqrl.data.formats.package_permalink()
     overwrite: bool = False,
 ) -> Path:
     """Write ``dataset`` into the local Minari store, one lossless frame per observation.
@@ -167,7 +167,7 @@ def write_frame_minari(
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    from seqrl.data.formats import minari_store_root, writing_minari
+    from seqrl.data.formats import minari_store_root, package_permalink, writing_minari
 
     root = minari_store_root()
     root.mkdir(parents=True, exist_ok=True)
@@ -199,7 +199,7 @@ def write_frame_minari(
             algorithm_name=algorithm_name,
             author=author,
             author_email=author_email,
-            code_permalink=code_permalink,
+            code_permalink=code_permalink or package_permalink(),
             observation_space=gym.spaces.Box(0, 255, frame_shape, np.uint8),
             action_space=gym.spaces.Discrete(n_actions),
             ref_min_score=ref_min_score,

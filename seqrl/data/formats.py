@@ -145,8 +145,20 @@ def check_d4rl_layout(arrays: dict[str, np.ndarray], path: Path) -> None:
             raise DatasetError(f"{path}: '{key}' must hold 0/1 flags, row {bad[0]} holds {flags[bad[0]].item()!r}")
 
 
-def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike) -> Path:
+def unterminated_tail(dataset: TrajectoryDataset) -> int:
+    """The length of the dataset's last episode when its last step has neither flag set (the cut at
+    a dataset's size, as D4RL leaves it), else 0. seqrl counts it as an episode; D4RL-style readers,
+    which split at terminals or timeouts, drop it."""
+    if dataset.terminals[-1] or dataset.timeouts[-1]:
+        return 0
+    return int(dataset.episode_lengths[-1])
+
+
+def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike, tail_timeout: bool = False) -> Path:
     """Write ``dataset`` in D4RL's flat layout (atomically: the target appears only when complete).
+
+    ``tail_timeout`` marks the last step of an unterminated tail (``unterminated_tail``) as a
+    timeout, so that readers which split at the flags keep it as an episode.
 
     An Atari ``FrameDataset`` keeps its single frames as ``observations`` (N, H, W), as d4rl-atari
     does without stacking, plus its stacking in the attributes ``seqrl_frame_stack`` and
@@ -162,7 +174,11 @@ def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike) -> Path
             f.create_dataset("actions", data=dataset.actions)
             f.create_dataset("rewards", data=dataset.rewards)
             f.create_dataset("terminals", data=dataset.terminals)
-            f.create_dataset("timeouts", data=dataset.timeouts)
+            timeouts = dataset.timeouts
+            if tail_timeout and unterminated_tail(dataset):
+                timeouts = timeouts.copy()
+                timeouts[-1] = True
+            f.create_dataset("timeouts", data=timeouts)
             if dataset.next_observations is not None:
                 f.create_dataset("next_observations", data=dataset.next_observations, compression="gzip", compression_opts=1)
             if dataset.env_id:
@@ -218,6 +234,22 @@ def writing_minari(dataset_id: str, root: Path) -> Iterator[Path]:
         replace_dir(scratch / dataset_id, final_dir)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def package_permalink() -> str:
+    """What a dataset's ``code_permalink`` names: the homepage in seqrl's package metadata and the
+    version that wrote it, e.g. ``https://host/seqrl (seqrl 0.1.0)``; the version alone without one."""
+    import importlib.metadata
+
+    from seqrl._version import __version__
+
+    try:
+        meta = importlib.metadata.metadata("seqrl")
+    except importlib.metadata.PackageNotFoundError:
+        return f"seqrl {__version__}"
+    urls = dict(url.split(", ", 1) for url in meta.get_all("Project-URL") or [] if ", " in url)
+    home = urls.get("Homepage") or urls.get("homepage") or meta.get("Home-page")
+    return f"{home} (seqrl {__version__})" if home else f"seqrl {__version__}"
 
 
 def minari_store_root() -> Path:
@@ -310,7 +342,7 @@ def write_minari(
     algorithm_name: str,
     author: str = "seqrl",
     author_email: str = "seqrl@users.noreply.github.com",
-    code_permalink: str = "https://github.com/seqrl/seqrl",
+    code_permalink: str | None = None,  # None: code_permalink(), the installed seqrl's homepage and version
     ref_min_score: float | None = None,
     ref_max_score: float | None = None,
     description: str | None = None,
@@ -354,7 +386,7 @@ def write_minari(
             algorithm_name=algorithm_name,
             author=author,
             author_email=author_email,
-            code_permalink=code_permalink,
+            code_permalink=code_permalink or package_permalink(),
             ref_min_score=ref_min_score,
             ref_max_score=ref_max_score,
             description=description or f"{dataset.name}: {dataset.num_episodes} episodes, {dataset.num_transitions} steps, written by seqrl",
