@@ -102,7 +102,9 @@ class EvalConfig:
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
     max_episode_len: int = 1000
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
-    vector_env: str = "sync"  # "sync", "async" (a process per copy) or "pipelined" (seqrl.evaluation.rollout)
+    # "sync", "async" (a process per copy) or "pipelined" (seqrl.evaluation.rollout: faster than sync
+    # only with a spare core for its env workers; on one core it is slower)
+    vector_env: str = "sync"
     deterministic: bool = True  # use the mean action of a stochastic policy
 
     def __post_init__(self):

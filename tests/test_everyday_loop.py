@@ -114,3 +114,9 @@ def test_eval_at_end_false_skips_the_final_evaluation(tmp_path, hopper_hdf5):
     assert not (run_dir / "eval").exists() and "Evaluation of" not in proc.stdout
     assert not [r for r in read_jsonl(run_dir / "metrics.jsonl") if r["kind"] == "eval"]
     assert (run_dir / "model" / "model.json").exists()
+
+
+def test_eval_help_says_when_pipelined_pays_and_where_defaults_come_from():
+    text = " ".join(seqrl("eval", "--help").stdout.split())
+    assert "pipelined" in text and "pays only with a spare core (on one core it is slower than sync)" in text
+    assert "the run's own eval section" in text and "--episodes EPISODES episodes per target return (eval.episodes; default: the run's)" in text
