@@ -141,7 +141,9 @@ def test_cli_dry_run_lists_runs_and_writes_nothing(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "seqrl.cli", "sweep", path, "--dry-run", "--sweep-dir", tmp_path / "out"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert "| n_layer=2/seed=1 | pending |" in proc.stdout and "4 runs" in proc.stdout
+    # the test's store is empty: the dry run says the dataset is missing and how to make it
+    assert "| n_layer=2/seed=1 | no dataset | hopper-medium-v5 is missing |" in proc.stdout and "4 runs" in proc.stdout
+    assert "hopper-medium-v5 (4 runs): seqrl data make hopper-medium-v5" in proc.stdout
     assert not (tmp_path / "out").exists()
 
 
