@@ -5,6 +5,7 @@
     python -m benchmarks.run --only eval-speed        # one benchmark (repeat --only for more)
     python -m benchmarks.run --only bf16-quality      # the slow quality check (not in the default set)
     python -m benchmarks.run --only learning          # DT score after 6000 updates, 3 seeds (about an hour)
+    python -m benchmarks.run --only learning-ablation # which difference slowed DT learning (about an hour)
     python -m benchmarks.run --report-only            # rewrite BENCHMARKS.md from the stored results
 
 Each benchmark's figures are kept in ``benchmarks/results/<name>.json``; BENCHMARKS.md is made
@@ -29,7 +30,7 @@ NOTES = Path(__file__).with_name("report_notes.md")
 
 
 def _registry() -> dict[str, Callable[[str, int], Result]]:
-    from benchmarks import evaluation, learning, protocol, resources, sac, sampling, training
+    from benchmarks import evaluation, learning, learning_ablation, protocol, resources, sac, sampling, training
 
     return {
         "train-speed": training.train_speed,
@@ -41,11 +42,13 @@ def _registry() -> dict[str, Callable[[str, int], Result]]:
         "memory": resources.memory,
         "bf16-quality": training.bf16_quality,
         "learning": learning.learning,
+        "learning-ablation": learning_ablation.learning_ablation,
     }
 
 
-NAMES = ("train-speed", "eval-speed", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality", "learning")
-SLOW = ("bf16-quality", "learning")  # run only when asked for by name
+NAMES = ("train-speed", "eval-speed", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality", "learning",
+         "learning-ablation")
+SLOW = ("bf16-quality", "learning", "learning-ablation")  # run only when asked for by name
 DEFAULT = tuple(n for n in NAMES if n not in SLOW)
 
 
@@ -59,7 +62,7 @@ def command_for(result: Result) -> str:
 
 # figures other processes cannot change: peak memory of a child process (a loaded machine slows
 # it, but does not make it use more memory) and evaluation returns (seeded: the same on any load)
-LOAD_INDEPENDENT = {"memory", "bf16-quality", "learning"}
+LOAD_INDEPENDENT = {"memory", "bf16-quality", "learning", "learning-ablation"}
 
 
 # other processes may use this much CPU (in cores, averaged over the benchmark) before its figures

@@ -203,3 +203,29 @@ def test_learning_benchmark_runs_and_reports(tmp_path):
     assert all(np.isfinite(row["value"]) for row in result["rows"])
     assert [goal["met"] for goal in result["goals"]] == [None, None]  # a smoke size judges nothing
     assert "### learning:" in text and "**Preliminary**" in text
+
+
+def test_learning_ablation_runs_every_arm(tmp_path):
+    from benchmarks.learning_ablation import ARMS
+
+    smoke(tmp_path, ["learning-ablation"])
+    result = json.loads((tmp_path / "results" / "learning-ablation.json").read_text())
+    assert [row["label"] for row in result["rows"]] == [f"{name}, seed 0" for name in ARMS]
+    assert all(np.isfinite(row["value"]) and row["value"] > 0 for row in result["rows"])
+
+
+def test_reference_dt_hides_padding_and_the_future():
+    from benchmarks.learning_ablation import ReferenceDT
+
+    torch.manual_seed(0)
+    model = ReferenceDT(state_dim=4, act_dim=2, activation="gelu", width=16, layers=1).eval()
+    states, actions, rtg = torch.randn(1, 20, 4), torch.randn(1, 20, 2), torch.randn(1, 20, 1)
+    timesteps, mask = torch.arange(20)[None], torch.ones(1, 20, dtype=torch.bool)
+    mask[0, 15:] = False
+    out = model(states, actions, rtg, timesteps, mask)
+    changed = states.clone()
+    changed[0, 10:] += 5.0  # a later state and the padding change no earlier action
+    assert torch.allclose(model(changed, actions, rtg, timesteps, mask)[0, :10], out[0, :10], atol=1e-6)
+    later = actions.clone()
+    later[0, 5] += 5.0  # a_5 is read from s_5's token, which comes before a_5
+    assert torch.allclose(model(states, later, rtg, timesteps, mask)[0, :6], out[0, :6], atol=1e-6)
