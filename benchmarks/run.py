@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -177,6 +178,25 @@ def render(results: list[Result]) -> str:
     return "\n".join(parts).rstrip() + "\n"
 
 
+DOCS_WITH_BLOCKS = (ROOT / "docs" / "results.md",)
+BLOCK = re.compile(r"(<!-- benchmark:(?P<name>[\w-]+) -->\n).*?(<!-- /benchmark -->)", re.S)
+
+
+def refresh_blocks(text: str, results: list[Result]) -> str:
+    """``text`` with each ``<!-- benchmark:NAME -->`` ... ``<!-- /benchmark -->`` block holding that
+    benchmark's section as BENCHMARKS.md shows it (blocks of benchmarks not measured are left alone)."""
+    by_name = {r.name: r for r in results}
+
+    def fill(match: re.Match) -> str:
+        result = by_name.get(match["name"])
+        if result is None:
+            return match[0]
+        body = section(result).replace("### ", "#### ", 1)
+        return f"{match[1]}{body}{match[3]}"
+
+    return BLOCK.sub(fill, text)
+
+
 def load_results(folder: Path) -> list[Result]:
     results = []
     for name in NAMES:
@@ -238,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
 
     results = load_results(args.results_dir)
     atomic_write_text(args.output, render(results))
+    if args.output == ROOT / "BENCHMARKS.md":  # the project's own report: its docs quote it too
+        for doc in DOCS_WITH_BLOCKS:
+            atomic_write_text(doc, refresh_blocks(doc.read_text(), results))
     print(f"\n{summary(results)}\n\nwrote {args.output}")
     return 0
 

@@ -229,3 +229,20 @@ def test_reference_dt_hides_padding_and_the_future():
     later = actions.clone()
     later[0, 5] += 5.0  # a_5 is read from s_5's token, which comes before a_5
     assert torch.allclose(model(states, later, rtg, timesteps, mask)[0, :6], out[0, :6], atol=1e-6)
+
+
+def test_docs_blocks_quote_the_committed_benchmark_results():
+    results = run.load_results(run.ROOT / "benchmarks" / "results")
+    for doc in run.DOCS_WITH_BLOCKS:
+        text = doc.read_text()
+        assert run.refresh_blocks(text, results) == text, f"{doc}: run `python -m benchmarks.run --report-only`"
+
+
+def test_refresh_blocks_replaces_only_measured_blocks():
+    from benchmarks.common import Result, Row
+
+    result = Result("learning", "a title", "full", rows=[Row("a row", 1.5, "score")])
+    text = "intro\n<!-- benchmark:learning -->\nold\n<!-- /benchmark -->\n<!-- benchmark:sac -->\nkept\n<!-- /benchmark -->\n"
+    new = run.refresh_blocks(text, [result])
+    assert "old" not in new and "#### learning: a title" in new and "| a row | 1.5 | score |" in new
+    assert "<!-- benchmark:sac -->\nkept\n<!-- /benchmark -->" in new and new.startswith("intro\n")
