@@ -28,8 +28,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from seqrl.data.dataset import DatasetError
     from seqrl.envs.make import EnvError
     from seqrl.training.checkpoint import CheckpointError
+    from seqrl.utils.extras import MissingExtra
 
-    return (ConfigError, DatasetError, EnvError, CheckpointError, FileNotFoundError)
+    return (ConfigError, DatasetError, EnvError, CheckpointError, MissingExtra, FileNotFoundError)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -164,7 +164,14 @@ class FrameRecorder:
 # The log of a learning agent's run (Stable-Baselines3)
 
 
+def _require_sb3() -> None:
+    from seqrl.utils.extras import require
+
+    require("stable_baselines3", "atari", "Atari")
+
+
 def _sb3_env(game: str, num_envs: int, seed: int, env_kwargs: dict[str, Any]):
+    _require_sb3()
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -207,6 +214,7 @@ def train_and_record(
 
     Returns (dataset, policy, training summary).
     """
+    _require_sb3()
     from stable_baselines3 import DQN, PPO
 
     from seqrl.envs.atari import atari_env_id
@@ -275,6 +283,7 @@ def load_agent(folder: str | Path) -> tuple[Callable[[np.ndarray], np.ndarray], 
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{folder}: not a saved Atari agent ({exc.__class__.__name__}: {exc})") from None
     env = make_atari_env(info["game"], **info.get("env_kwargs", {}))
+    _require_sb3()
     if info["learner"] == "dqn":
         from stable_baselines3.dqn.policies import CnnPolicy
     else:

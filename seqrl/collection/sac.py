@@ -513,6 +513,11 @@ class SACRun:
     def train(self, progress: bool = True, stop_after: int | None = None) -> None:
         """Train until ``cfg.total_steps`` (or ``stop_after`` more steps), resuming if possible."""
         import gymnasium as gym
+
+        from seqrl.utils.extras import require
+
+        require("jax", "sac", "SAC training")
+        require("optax", "sac", "SAC training")
         import jax
         import jax.numpy as jnp
 

@@ -14,8 +14,18 @@ from __future__ import annotations
 
 from typing import Iterable
 
-import lz4.block
 import numpy as np
+
+from seqrl.utils.extras import require
+
+_lz4_block = None
+
+
+def _lz4():
+    global _lz4_block
+    if _lz4_block is None:
+        _lz4_block = require("lz4.block", "atari", "Atari")
+    return _lz4_block
 
 
 class CompressedFrames:
@@ -53,7 +63,8 @@ class CompressedFrames:
         frames = np.ascontiguousarray(frames, dtype=np.uint8)
         if frames.shape[1:] != self.frame_shape:
             raise ValueError(f"frames of shape {frames.shape[1:]} added to a store of {self.frame_shape} frames")
-        self._blobs.extend(lz4.block.compress(frame.tobytes(), store_size=False) for frame in frames)
+        compress = _lz4().compress
+        self._blobs.extend(compress(frame.tobytes(), store_size=False) for frame in frames)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -68,7 +79,7 @@ class CompressedFrames:
         return len(self._blobs)
 
     def _frame(self, i: int) -> np.ndarray:
-        raw = lz4.block.decompress(self._blobs[i], uncompressed_size=self._frame_size)
+        raw = _lz4().decompress(self._blobs[i], uncompressed_size=self._frame_size)
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.frame_shape)
 
     def __getitem__(self, key) -> np.ndarray:

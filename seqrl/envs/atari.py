@@ -116,6 +116,7 @@ def make_atari_env(
     from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation, TimeLimit
 
     from seqrl.envs.make import EnvError, check_env_id
+    from seqrl.utils.extras import require
 
     if stack_padding not in STACK_PADDINGS:
         raise EnvError(f"stack_padding must be one of {STACK_PADDINGS}, got '{stack_padding}'")
@@ -125,6 +126,7 @@ def make_atari_env(
         raise EnvError(f"repeat_action_probability must be in [0, 1], got {repeat_action_probability}")
     env_id = atari_env_id(game_or_env_id)
     check_env_id(env_id)  # registers ale_py's environments
+    require("cv2", "atari", "Atari")  # AtariPreprocessing resizes with OpenCV
     # AtariPreprocessing does the frame skipping, so the ALE itself must not skip
     env = gym.make(env_id, frameskip=1, repeat_action_probability=repeat_action_probability,
                    full_action_space=full_action_space, render_mode=render_mode)

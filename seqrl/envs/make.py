@@ -22,12 +22,9 @@ def check_env_id(env_id: str) -> None:
 def _ensure_registered(env_id: str) -> None:
     # ALE environments register themselves when ale_py is imported; import it only when needed
     if env_id.startswith("ALE/"):
-        try:
-            import ale_py
+        from seqrl.utils.extras import require
 
-            gym.register_envs(ale_py)
-        except ImportError:
-            raise EnvError(f"environment '{env_id}' needs the 'ale-py' package (pip install seqrl[atari])") from None
+        gym.register_envs(require("ale_py", "atari", "Atari"))
 
 
 def env_factory(env_id: str, max_episode_steps: int | None = None, **kwargs) -> Callable[[], gym.Env]:

@@ -408,10 +408,9 @@ def run_ray(
     else starts a local one. On a cluster, the sweep folder must be on a filesystem every node
     sees, and seqrl must be installed on every node.
     """
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError("--backend ray needs Ray: pip install 'seqrl[ray]'") from None
+    from seqrl.utils.extras import require
+
+    ray = require("ray", "ray", "--backend ray")
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)

@@ -416,10 +416,11 @@ def hf_tensors_from_seqrl(model: DecisionTransformer, n_positions: int) -> dict[
 
 def export_hf_checkpoint(checkpoint: str | os.PathLike, out_dir: str | os.PathLike, overwrite: bool = False) -> Path:
     """Write a seqrl checkpoint as a folder that ``DecisionTransformerModel.from_pretrained`` loads."""
-    try:
-        from transformers import DecisionTransformerConfig, DecisionTransformerModel
-    except ImportError:
-        raise CheckpointError("export to the Hugging Face format needs transformers (pip install seqrl[interop])") from None
+    from seqrl.utils.extras import require
+
+    transformers = require("transformers", "interop", "Export to the Hugging Face format")
+    DecisionTransformerConfig, DecisionTransformerModel = (transformers.DecisionTransformerConfig,
+                                                           transformers.DecisionTransformerModel)
     from seqrl.training.checkpoint import _plain
 
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
