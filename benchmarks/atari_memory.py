@@ -7,7 +7,7 @@
 Takes the first ``--steps`` steps of a made Atari dataset (``--dataset``, loaded as training loads
 it: frames LZ4-compressed in memory), or builds a synthetic FrameDataset of ``--steps`` 84x84
 frames in episodes of ``--episode-len`` steps (``--raw-frames``: one uint8 array, as before
-compression), sets it up through ``seqrl.api.build`` with configs/atari/breakout.yaml (6 layers, 8 heads, 128,
+compression), sets it up through ``seqrl.api.build`` with atari/breakout (6 layers, 8 heads, 128,
 K = 30), runs ``--updates`` training updates, and prints the resident memory after each phase and
 the peak (ru_maxrss). On a GPU the activations live in GPU memory; on the CPU they add to the peak.
 """
@@ -92,7 +92,7 @@ def main() -> None:
     figures["dataset_steps"] = dataset.num_transitions
     figures["dataset_rss_gib"], figures["dataset_peak_gib"] = rss_gib(), peak_gib()
     figures["dataset_nbytes_per_step"] = dataset.nbytes() / args.steps
-    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "atari" / "breakout.yaml",
+    config = load_config("atari/breakout",
                          [f"train.batch_size={args.batch_size}", f"model.context_length={args.context_length}",
                           f"train.num_threads={args.threads}"])
     setup = api.build(config, dataset)

@@ -3,7 +3,7 @@
 The public API (imported lazily, so that ``import seqrl`` and ``seqrl --help`` stay fast)::
 
     dataset = seqrl.load_dataset("hopper-medium-v5")
-    config = seqrl.load_config("configs/dt/hopper-medium.yaml", ["train.steps=1000"])
+    config = seqrl.load_config("dt/hopper-medium", ["train.steps=1000"])
     result = seqrl.train(config)                      # == seqrl train CONFIG train.steps=1000
     report = seqrl.evaluate_checkpoint(result.run_dir, episodes=100)   # == seqrl eval RUN_DIR
     policy = seqrl.load_policy(result.run_dir)        # act in plain Python, one env

@@ -1,6 +1,6 @@
 """The high-level API; each function is one CLI subcommand.
 
->>> # result = seqrl.train(seqrl.load_config("configs/dt/hopper-medium.yaml"))
+>>> # result = seqrl.train(seqrl.load_config("dt/hopper-medium"))
 >>> # report = seqrl.evaluate_checkpoint(result.run_dir / "model", episodes=100)
 """
 

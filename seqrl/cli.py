@@ -1,6 +1,6 @@
 """The ``seqrl`` command line. Each subcommand calls one function of the Python API.
 
-    seqrl train [CONFIG.yaml] [section.key=value ...] [--run-dir DIR] [--resume]
+    seqrl train [CONFIG] [section.key=value ...] [--run-dir DIR] [--resume]   (CONFIG: dt/hopper-medium or a YAML path)
     seqrl eval CHECKPOINT [--env ENV] [--targets R ...] [--episodes N]
     seqrl finetune [CONFIG.yaml] [section.key=value ...] [--from CHECKPOINT] [--run-dir DIR] [--resume]
     seqrl data stats DATASET
@@ -11,6 +11,7 @@
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
     seqrl report SWEEP_DIR
+    seqrl configs
 """
 
 from __future__ import annotations
@@ -283,6 +284,17 @@ def cmd_sac_ship(args) -> int:
     return 0
 
 
+def cmd_configs(args) -> int:
+    from seqrl.config import CONFIGS_DIR, shipped_configs
+
+    rows = shipped_configs()
+    width = max(len(name) for name, _ in rows)
+    for name, about in rows:
+        print(f"{name:<{width}}  {about}".rstrip())
+    print(f"\n{len(rows)} configs in {CONFIGS_DIR}; pass a name (seqrl train dt/hopper-medium) or a YAML path")
+    return 0
+
+
 # ----------------------------------------------------------------------------------------------
 # sweeps and reports
 
@@ -319,11 +331,15 @@ def cmd_report(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from seqrl.envs import VECTOR_ENV_MODES
 
+    from seqrl._version import __version__
+
     parser = argparse.ArgumentParser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
+    parser.add_argument("--version", action="version", version=f"seqrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="train a Decision Transformer on an offline dataset")
-    p.add_argument("config", nargs="?", help="YAML config (configs/...); omitted: the built-in defaults")
+    p.add_argument("config", nargs="?", help="a shipped config's name (dt/hopper-medium: see seqrl configs) "
+                   "or a YAML file; omitted: the built-in defaults")
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. train.steps=1000")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
@@ -357,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("finetune", help="Online Decision Transformer: pretrain offline, finetune online")
-    p.add_argument("config", nargs="?", help="YAML config (configs/odt/...); omitted: the built-in defaults")
+    p.add_argument("config", nargs="?", help="a shipped config's name (odt/hopper-medium: see seqrl configs) "
+                   "or a YAML file; omitted: the built-in defaults")
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. online.rounds=10")
     p.add_argument("--from", dest="init_from", help="start from this model folder (same as online.init_from=...)")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
@@ -428,7 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export_hf)
 
     p = sub.add_parser("sweep", help="run a study: every setting x seed of a sweep spec, each in its own folder")
-    p.add_argument("spec", help="sweep spec YAML (configs/studies/...)")
+    p.add_argument("spec", help="a shipped spec's name (studies/layers: see seqrl configs) or a YAML file")
     p.add_argument("overrides", nargs="*", help="section.key=value for every run, e.g. train.steps=1000")
     p.add_argument("--workers", type=int, help="runs at once (default: half the cores; with Ray: all, placed by Ray)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
@@ -440,6 +457,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep_dir")
     p.add_argument("--output-dir", help="where report.md and the plots go (default: SWEEP_DIR/report)")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser("configs", help="the configs and sweep specs shipped in the package, by name")
+    p.set_defaults(func=cmd_configs)
     return parser
 
 

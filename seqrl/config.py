@@ -232,11 +232,36 @@ def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
+
+
+def resolve_config(spec: str | Path) -> Path:
+    """A YAML file's path, or the name of a config shipped in the package: ``dt/hopper-medium``
+    (also with ``.yaml``, or as the checkout's old ``configs/dt/hopper-medium.yaml``)."""
+    path = Path(spec)
+    if path.exists() or path.is_absolute():
+        return path
+    name = path.as_posix().removeprefix("configs/")
+    shipped = CONFIGS_DIR / (name if name.endswith((".yaml", ".yml")) else f"{name}.yaml")
+    return shipped if shipped.is_file() else path
+
+
+def shipped_configs() -> list[tuple[str, str]]:
+    """(name, first comment line) of every config shipped in the package, sorted by name."""
+    out = []
+    for path in CONFIGS_DIR.rglob("*.yaml"):
+        first = path.read_text().splitlines()[:1]
+        about = first[0].lstrip("#").strip() if first and first[0].startswith("#") else ""
+        out.append((path.relative_to(CONFIGS_DIR).with_suffix("").as_posix(), about))
+    return sorted(out)
+
+
 def read_yaml_mapping(path: str | Path, kind: str = "config file") -> dict[str, Any]:
     """A YAML file whose top level is a mapping; every problem is a ConfigError naming the file."""
     path = Path(path)
     if not path.exists():
-        raise ConfigError(f"{path}: no such {kind}")
+        shipped = "" if path.is_absolute() or path.suffix else ", nor a shipped config's name (seqrl configs lists them)"
+        raise ConfigError(f"{path}: no such {kind}{shipped}")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
@@ -257,6 +282,8 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None, cls=ExperimentConfig):
+    """``path``: a YAML file or a shipped config's name (``dt/hopper-medium``); then the overrides."""
+    path = resolve_config(path) if path else None
     data = load_yaml(path) if path else {}
     where = str(path) if path else "config"
     if overrides:

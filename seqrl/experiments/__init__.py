@@ -1,6 +1,6 @@
 """Studies: sweep specs expanded into runs, run locally or on Ray, and reported across seeds.
 
-    result = seqrl.experiments.run_sweep("configs/studies/hidden_size.yaml", workers=2)
+    result = seqrl.experiments.run_sweep("studies/hidden_size", workers=2)
     report = seqrl.experiments.make_report(result.sweep_dir)    # == seqrl report SWEEP_DIR
 """
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
-                          read_yaml_mapping)
+                          read_yaml_mapping, resolve_config)
 
 # kind -> (config class, training entry point), as "module:attribute". The entry point is called as
 # ``entry(config, run_dir=..., resume=True, progress=False)``.
@@ -113,7 +113,7 @@ def load_spec(source: str | Path | dict[str, Any], cli_overrides: list[str] | No
     if isinstance(source, dict):
         raw, path, root, where = dict(source), None, Path.cwd(), f"spec '{source.get('name', 'sweep')}'"
     else:
-        path = Path(source)
+        path = resolve_config(source)
         raw = read_yaml_mapping(path, "sweep spec")
         root, where = path.parent, str(path)
     unknown = [k for k in raw if k not in SPEC_KEYS]

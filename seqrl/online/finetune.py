@@ -38,7 +38,8 @@ import numpy as np
 import torch
 
 from seqrl import api
-from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides)
+from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
+                          resolve_config)
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.formats import load_dataset
 from seqrl.data.sampling import SamplerConfig, WindowSampler
@@ -111,6 +112,7 @@ def load_finetune_config(path: str | Path | None = None, overrides: list[str] | 
                          init_from: str | Path | None = None) -> FinetuneConfig:
     """Like ``seqrl.config.load_config``, plus ``init_from``: when it is given and the config names
     no dataset, the dataset is the one the checkpoint was trained on."""
+    path = resolve_config(path) if path else None
     data = load_yaml(path) if path else {}
     where = str(path) if path else "config"
     if overrides:

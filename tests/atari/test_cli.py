@@ -1,14 +1,13 @@
 """End to end on the command line: make a tiny Breakout dataset, train a tiny CNN-DT, evaluate it."""
 
 import json
-from pathlib import Path
 
 import pytest
 
 from seqrl.envs.atari import gamer_normalized_score
 from tests.test_cli import seqrl
 
-CONFIG = Path(__file__).resolve().parents[2] / "configs" / "atari" / "breakout.yaml"
+CONFIG = "atari/breakout"
 TINY_CNN_DT = [
     "model.embed_dim=16",
     "model.n_layer=1",

@@ -19,7 +19,7 @@ from seqrl.utils.logger import read_jsonl
 from tests.atari.test_cli import TINY_CNN_DT
 from tests.test_cli import seqrl
 
-CONFIG = "configs/odt/atari-breakout.yaml"
+CONFIG = "odt/atari-breakout"
 
 
 def hand_stacks(frames, padding, depth=4):

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from seqrl.config import ConfigError
+from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments import spec as spec_module
 from seqrl.experiments.spec import expand, format_value, load_spec
 
@@ -155,7 +155,7 @@ def test_cli_bad_spec_is_one_line_and_exit_code_2(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-STUDIES = Path(__file__).resolve().parents[2] / "configs" / "studies"
+STUDIES = CONFIGS_DIR / "studies"
 
 
 @pytest.mark.parametrize("path", sorted(STUDIES.glob("*.yaml")), ids=lambda p: p.stem)

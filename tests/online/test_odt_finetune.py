@@ -6,13 +6,13 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from seqrl.cli import main
+from seqrl.config import CONFIGS_DIR
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online import finetune, load_finetune_config
 from seqrl.online.finetune import as_stochastic
@@ -21,7 +21,6 @@ from seqrl.training.trainer import Trainer
 from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
 
-REPO = Path(__file__).resolve().parents[2]
 TINY_ONLINE = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=30", "online.rounds=2",
                "online.updates_per_round=3", "online.episodes_per_round=2", "online.pretrain_updates=4",
                "online.eval_every=1"]
@@ -176,7 +175,7 @@ def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, capsys
     assert not run.exists()
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs" / "odt").glob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((CONFIGS_DIR / "odt").glob("*.yaml")), ids=lambda p: p.name)
 def test_shipped_configs_load(path):
     config = load_finetune_config(path)
     head = "categorical" if path.name.startswith("atari-") else "tanh_gaussian"  # Atari: discrete actions
@@ -185,7 +184,7 @@ def test_shipped_configs_load(path):
 
 
 def test_the_report_config_is_the_seed_002_setting():
-    config = load_finetune_config(REPO / "configs" / "odt" / "hopper-medium-report002.yaml")
+    config = load_finetune_config("odt/hopper-medium-report002")
     m = config.model
     assert (m.n_layer, m.n_head, m.embed_dim, m.context_length) == (3, 1, 128, 20)
     assert config.online.exploration_return == 7200 and config.eval.target_returns == (3600.0,)

@@ -4,7 +4,7 @@
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
 #
-#   seqrl sweep configs/studies/token_order.yaml [--workers N] [--backend ray]
+#   seqrl sweep studies/token_order [--workers N] [--backend ray]
 #   seqrl report sweeps/token_order
 name: token_order
 description: >-

@@ -1,6 +1,6 @@
 # Seed-002 report, sections 3.2.2, 4.2 and 4.3, Figures 10-12 and Table 13: the Online Decision
 # Transformer with context length K = 10, 20, 30 on Hopper, Walker2d and HalfCheetah medium.
-# Everything else is the report's ODT setting, configs/odt/report002.yaml (the DT architecture for
+# Everything else is the report's ODT setting, odt/report002 (the DT architecture for
 # both phases, batch 8, 25k pretraining updates, then 100 rounds of 1 rollout + 300 updates, replay
 # buffer 1000); exploration returns-to-go as the report's Table 5 (7200 / 10000 / 12000, the
 # per-task files beside report002.yaml). Evaluated at both of the DT paper's target returns, as
@@ -8,7 +8,7 @@
 # report itself evaluates finetuned ODT at 3600 / 5000 / 6000. Runs with kind `odt` call
 # seqrl.online.finetune (evaluation files eval/round_*.json, read by `seqrl report`).
 #
-#   seqrl sweep configs/studies/context_length_odt.yaml [--workers N] [--backend ray]
+#   seqrl sweep studies/context_length_odt [--workers N] [--backend ray]
 #   seqrl report sweeps/context_length_odt
 name: context_length_odt
 kind: odt

@@ -5,7 +5,7 @@
 # (read as the DT code's 5 iterations of 10k updates). Other values are the DT gym code's
 # (shared/guides/reference-facts.md). The ODT half of the study: context_length_odt.yaml.
 #
-#   seqrl sweep configs/studies/context_length_dt.yaml [--workers N] [--backend ray]
+#   seqrl sweep studies/context_length_dt [--workers N] [--backend ray]
 #   seqrl report sweeps/context_length_dt
 name: context_length_dt
 description: >-

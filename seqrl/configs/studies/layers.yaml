@@ -4,12 +4,12 @@
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
 #
-#   seqrl sweep configs/studies/hidden_size.yaml [--workers N] [--backend ray]
-#   seqrl report sweeps/hidden_size
-name: hidden_size
+#   seqrl sweep studies/layers [--workers N] [--backend ray]
+#   seqrl report sweeps/layers
+name: layers
 description: >-
-  DT on HalfCheetah medium with hidden (embedding) size 32, 64, 128 (default), 256, 512 (seed-001
-  report, Figure 6).
+  DT on HalfCheetah medium with 1, 2, 3 (default), 4, 6 transformer layers (seed-001 report,
+  Figure 7).
 budget: >-
   5 settings x 3 seeds = 15 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x
   100 episodes (up to 2M environment steps).
@@ -42,4 +42,4 @@ evaluation:
 seeds: 3
 resources: {cpus: 1, gpus: 0}   # per run; on a GPU cluster e.g. {cpus: 2, gpus: 0.25} packs 4 runs per GPU
 grid:
-  model.embed_dim: [32, 64, 128, 256, 512]
+  model.n_layer: [1, 2, 3, 4, 6]

@@ -4,17 +4,13 @@
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
 #
-#   seqrl sweep configs/studies/information_integration.yaml [--workers N] [--backend ray]
-#   seqrl report sweeps/information_integration
-name: information_integration
+#   seqrl sweep studies/heads [--workers N] [--backend ray]
+#   seqrl report sweeps/heads
+name: heads
 description: >-
-  DT on HalfCheetah medium predicting the next state and return-to-go from the action token alone
-  (off, the original) or from the sum of the state and action tokens (on) (seed-001 report,
-  sections 4.4 and 5.3, Figure 11). Both arms train the state and return heads (loss weight 1
-  each), without which the variant changes nothing; actions are predicted from the state token in
-  both.
+  DT on HalfCheetah medium with 1 (default), 2, 4, 8 attention heads (seed-001 report, Figure 8).
 budget: >-
-  2 settings x 3 seeds = 6 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x
+  4 settings x 3 seeds = 12 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x
   100 episodes (up to 2M environment steps).
 base:
   name: dt
@@ -44,10 +40,5 @@ evaluation:
   episodes: 100             # the DT code's num_eval_episodes
 seeds: 3
 resources: {cpus: 1, gpus: 0}   # per run; on a GPU cluster e.g. {cpus: 2, gpus: 0.25} packs 4 runs per GPU
-overrides:
-  model.predict_state: true
-  model.predict_return: true
-  train.state_loss_weight: 1.0
-  train.return_loss_weight: 1.0
 grid:
-  model.information_integration: [false, true]
+  model.n_head: [1, 2, 4, 8]

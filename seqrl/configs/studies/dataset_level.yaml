@@ -4,7 +4,7 @@
 # two target returns. Datasets are the ones seqrl makes (`seqrl data make hopper-medium-v5`; see
 # `seqrl data list` for those this installation can make); 3 seeds, 100 episodes per target.
 #
-#   seqrl sweep configs/studies/dataset_level.yaml [--workers N] [--backend ray]
+#   seqrl sweep studies/dataset_level [--workers N] [--backend ray]
 #   seqrl report sweeps/dataset_level
 name: dataset_level
 description: >-

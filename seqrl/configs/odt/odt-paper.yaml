@@ -4,8 +4,8 @@
 # beside this one set the dataset and the two return targets; the values here are the recorded
 # hopper-medium ones, used for every task (reference-facts records no per-task table).
 #
-#   seqrl finetune configs/odt/hopper-medium.yaml            (pretrain 5000 updates, then 1500 rounds)
-#   seqrl finetune configs/odt/hopper-medium.yaml --from runs/<offline run>/model online.pretrain_updates=0
+#   seqrl finetune odt/hopper-medium            (pretrain 5000 updates, then 1500 rounds)
+#   seqrl finetune odt/hopper-medium --from runs/<offline run>/model online.pretrain_updates=0
 #
 # Departures from the ODT code: AdamW instead of LAMB (torch has no LAMB; the paper's lr and weight
 # decay are kept); evaluation conditions on the model's full K = 20 window (the ODT code evaluates

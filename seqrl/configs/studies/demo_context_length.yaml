@@ -3,8 +3,8 @@
 # docs/experiments.md. Make the dataset first (50k transitions are enough for the demo):
 #
 #   seqrl data make hopper-medium-v5 --transitions 50000
-#   seqrl sweep configs/studies/demo_context_length.yaml --workers 2
-#   seqrl sweep configs/studies/demo_context_length.yaml --backend ray     # the same, on Ray
+#   seqrl sweep studies/demo_context_length --workers 2
+#   seqrl sweep studies/demo_context_length --backend ray     # the same, on Ray
 #   seqrl report sweeps/demo_context_length
 name: demo_context_length
 description: >-

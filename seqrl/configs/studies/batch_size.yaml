@@ -4,14 +4,15 @@
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
 #
-#   seqrl sweep configs/studies/heads.yaml [--workers N] [--backend ray]
-#   seqrl report sweeps/heads
-name: heads
+#   seqrl sweep studies/batch_size [--workers N] [--backend ray]
+#   seqrl report sweeps/batch_size
+name: batch_size
 description: >-
-  DT on HalfCheetah medium with 1 (default), 2, 4, 8 attention heads (seed-001 report, Figure 8).
+  DT on HalfCheetah medium with batch size 16, 32, 64 (default), 128, 256 (seed-001 report, Figure
+  9). Every setting takes the same number of updates, so larger batches see more data.
 budget: >-
-  4 settings x 3 seeds = 12 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x
-  100 episodes (up to 2M environment steps).
+  5 settings x 3 seeds = 15 runs; each 100k updates and 10 evaluations x 2 targets x 100 episodes
+  (up to 2M environment steps); batch 256 costs about 4x the compute of batch 64 per update.
 base:
   name: dt
   data:
@@ -41,4 +42,4 @@ evaluation:
 seeds: 3
 resources: {cpus: 1, gpus: 0}   # per run; on a GPU cluster e.g. {cpus: 2, gpus: 0.25} packs 4 runs per GPU
 grid:
-  model.n_head: [1, 2, 4, 8]
+  train.batch_size: [16, 32, 64, 128, 256]

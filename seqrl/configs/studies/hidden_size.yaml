@@ -4,15 +4,15 @@
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
 #
-#   seqrl sweep configs/studies/batch_size.yaml [--workers N] [--backend ray]
-#   seqrl report sweeps/batch_size
-name: batch_size
+#   seqrl sweep studies/hidden_size [--workers N] [--backend ray]
+#   seqrl report sweeps/hidden_size
+name: hidden_size
 description: >-
-  DT on HalfCheetah medium with batch size 16, 32, 64 (default), 128, 256 (seed-001 report, Figure
-  9). Every setting takes the same number of updates, so larger batches see more data.
+  DT on HalfCheetah medium with hidden (embedding) size 32, 64, 128 (default), 256, 512 (seed-001
+  report, Figure 6).
 budget: >-
-  5 settings x 3 seeds = 15 runs; each 100k updates and 10 evaluations x 2 targets x 100 episodes
-  (up to 2M environment steps); batch 256 costs about 4x the compute of batch 64 per update.
+  5 settings x 3 seeds = 15 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x
+  100 episodes (up to 2M environment steps).
 base:
   name: dt
   data:
@@ -42,4 +42,4 @@ evaluation:
 seeds: 3
 resources: {cpus: 1, gpus: 0}   # per run; on a GPU cluster e.g. {cpus: 2, gpus: 0.25} packs 4 runs per GPU
 grid:
-  train.batch_size: [16, 32, 64, 128, 256]
+  model.embed_dim: [32, 64, 128, 256, 512]

@@ -1,0 +1,50 @@
+"""Configs ship in the package and are addressed by name from any folder; ``seqrl configs`` lists them."""
+
+import pytest
+
+from seqrl import __version__
+from seqrl.cli import main
+from seqrl.config import CONFIGS_DIR, ConfigError, load_config, resolve_config, shipped_configs
+from seqrl.experiments import load_spec
+from seqrl.online import load_finetune_config
+
+
+def test_names_resolve_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    by_path = load_config(CONFIGS_DIR / "dt" / "hopper-medium.yaml", ["train.steps=10"])
+    for spec in ("dt/hopper-medium", "dt/hopper-medium.yaml", "configs/dt/hopper-medium.yaml"):
+        assert load_config(spec, ["train.steps=10"]) == by_path, spec
+    assert by_path.name == "dt-hopper-medium" and by_path.train.steps == 10 and by_path.model.n_layer == 3
+    assert load_finetune_config("odt/hopper-medium").data.dataset == "hopper-medium-v5"
+    assert load_spec("studies/layers").name == "layers"
+
+
+def test_a_file_in_the_folder_wins_over_a_shipped_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "dt").mkdir()
+    (tmp_path / "dt" / "hopper-medium.yaml").write_text("name: mine\n")
+    assert load_config("dt/hopper-medium.yaml").name == "mine"
+    assert resolve_config("dt/hopper-medium") == CONFIGS_DIR / "dt" / "hopper-medium.yaml"
+
+
+def test_unknown_name_is_a_one_line_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match=r"^dt/hoper-medium: no such config file, nor a shipped config's name"):
+        load_config("dt/hoper-medium")
+    assert main(["train", "dt/hoper-medium"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_configs_lists_every_shipped_file(capsys):
+    assert main(["configs"]) == 0
+    out = capsys.readouterr().out
+    names = [name for name, _ in shipped_configs()]
+    assert len(names) == len(list(CONFIGS_DIR.rglob("*.yaml"))) and names == sorted(names)
+    for name in ("dt/hopper-medium", "odt/hopper-medium", "atari/breakout", "studies/layers"):
+        assert f"\n{name} " in f"\n{out}", name
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out == f"seqrl {__version__}\n"
