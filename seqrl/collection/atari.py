@@ -256,15 +256,13 @@ def train_and_record(
 
 
 def save_agent(folder: Path, policy, learner: str, game: str, env_kwargs: dict[str, Any], summary: dict[str, Any]) -> Path:
-    from safetensors.torch import save_file
-
-    from seqrl.utils.io import atomic_write_json
+    from seqrl.utils.io import atomic_write_json, save_safetensors
 
     folder.mkdir(parents=True, exist_ok=True)
     # clone: PPO's actor and critic share one features extractor, and safetensors refuses tensors
     # that share memory
     weights = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
-    save_file(weights, str(folder / "policy.safetensors"))
+    save_safetensors(folder / "policy.safetensors", weights)
     atomic_write_json(folder / "agent.json", {"learner": learner, "game": game, "env_kwargs": env_kwargs, "training": summary})
     return folder
 

@@ -86,14 +86,12 @@ def shipped_manifest(env_id: str) -> dict[str, Any] | None:
 def compress_actor_file(source: str | Path, target: str | Path, extra_metadata: dict[str, Any] | None = None) -> None:
     """Re-save an actor in float16 (half the bytes; the shipped file *is* the behaviour policy)."""
     from safetensors import safe_open
-    from safetensors.torch import save_file
 
-    from seqrl.utils.io import atomic_path
+    from seqrl.utils.io import save_safetensors
 
     with safe_open(str(source), framework="pt") as f:
         meta = dict(f.metadata() or {})
         tensors = {k: f.get_tensor(k).to(torch.float16) for k in f.keys()}
     for key, value in (extra_metadata or {}).items():
         meta[key] = json.dumps(value)
-    with atomic_path(target) as tmp:
-        save_file(tensors, str(tmp), metadata=meta)
+    save_safetensors(target, tensors, meta)

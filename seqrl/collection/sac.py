@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text
+from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text, save_safetensors
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -346,17 +346,12 @@ def actor_to_torch_layout(actor_params) -> dict[str, np.ndarray]:
 
 
 def save_actor(path: Path, actor_params, metadata: dict[str, Any]) -> None:
-    from safetensors.numpy import save_file
-
     meta = {k: json.dumps(v) for k, v in metadata.items()}
     atomic_save_tensors(path, actor_to_torch_layout(actor_params), meta)
 
 
 def atomic_save_tensors(path: Path, tensors: dict[str, np.ndarray], metadata: dict[str, str] | None = None):
-    from safetensors.numpy import save_file
-
-    with atomic_path(path) as tmp:
-        save_file(tensors, str(tmp), metadata=metadata)
+    save_safetensors(path, tensors, metadata)
 
 
 # ----------------------------------------------------------------------------------------------

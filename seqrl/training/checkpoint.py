@@ -26,7 +26,7 @@ import torch
 
 from seqrl._version import __version__
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
-from seqrl.utils.io import atomic_save, atomic_write_json, read_json, replace_dir
+from seqrl.utils.io import atomic_write_json, read_json, replace_dir, save_safetensors
 
 FORMAT_VERSION = 1
 
@@ -41,14 +41,12 @@ class CheckpointError(ValueError):
 
 def save_model(folder: str | os.PathLike, model: DecisionTransformer, info: dict[str, Any]) -> Path:
     """Write ``model.safetensors`` + ``model.json`` into ``folder`` (replacing it atomically)."""
-    from safetensors.torch import save_file
-
     folder = Path(folder)
     tmp = folder.with_name(f".{folder.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    atomic_save(tmp / "model.safetensors", lambda path: save_file(tensors, str(path)))
+    save_safetensors(tmp / "model.safetensors", tensors)
     meta = {
         "format_version": FORMAT_VERSION,
         "seqrl_version": __version__,
@@ -119,13 +117,11 @@ def save_training_checkpoint(
     keep: int = 1,
 ) -> Path:
     """``root/step_XXXXXXXX/`` with the model folder files plus trainer state; then ``latest.json``."""
-    from safetensors.torch import save_file
-
     root = Path(root)
     folder = root / f"step_{step:08d}"
     save_model(folder, model, model_info)
     tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
-    atomic_save(folder / "trainer.safetensors", lambda path: save_file(tensors, str(path)))
+    save_safetensors(folder / "trainer.safetensors", tensors)
     atomic_write_json(folder / "trainer.json", _plain({"step": step, **state}))
     atomic_write_json(root / "latest.json", {"step": step, "folder": folder.name})
     steps = sorted(root.glob("step_*"))

@@ -63,6 +63,31 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+def safetensors_bytes(tensors: dict[str, Any], metadata: dict[str, str] | None = None) -> bytes:
+    """``tensors`` (torch or numpy) serialised as safetensors, the header's keys in sorted order.
+
+    safetensors writes its metadata map in a random order (a Rust ``HashMap``: a new order in every
+    process), so the same tensors and metadata would give different bytes, and git would store
+    every copy of a file again. The data section is kept as it is; only the header is rewritten.
+    """
+    import torch
+
+    if any(isinstance(t, torch.Tensor) for t in tensors.values()):
+        from safetensors.torch import save
+    else:
+        from safetensors.numpy import save
+    data = save(tensors, metadata=dict(metadata) if metadata else None)
+    size = int.from_bytes(data[:8], "little")
+    header = json.dumps(json.loads(data[8:8 + size]), sort_keys=True, separators=(",", ":")).encode()
+    header += b" " * (-len(header) % 8)  # the data starts 8-byte aligned, as safetensors writes it
+    return len(header).to_bytes(8, "little") + header + data[8 + size:]
+
+
+def save_safetensors(path: str | os.PathLike, tensors: dict[str, Any], metadata: dict[str, str] | None = None) -> None:
+    """Write ``safetensors_bytes(tensors, metadata)`` to ``path`` atomically."""
+    atomic_write_bytes(path, safetensors_bytes(tensors, metadata))
+
+
 def atomic_save(path: str | os.PathLike, save: Callable[[Path], None]) -> None:
     """Call ``save(tmp_path)`` (e.g. ``safetensors.save_file``) and rename the result into place."""
     with atomic_path(path) as tmp:
