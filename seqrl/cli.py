@@ -416,7 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="1 pins XLA to one thread (two runs side by side)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sac_train)
-    p = sac.add_parser("pack", help="copy a run's small resumable part (no replay buffer) to commit it")
+    p = sac.add_parser("pack", help="copy a run's record (config, log, float16 snapshots; no learner "
+                       "checkpoint) to commit it")
     p.add_argument("run_dir")
     p.add_argument("out")
     p.set_defaults(func=cmd_sac_pack)

@@ -15,7 +15,8 @@ A run directory holds::
     snapshots/actor_XXXXXXXX.safetensors   actor weights every ``snapshot_every`` steps
     checkpoint/              full training state (params, optimiser, replay buffer, RNGs, env)
 
-and resumes exactly from ``checkpoint/`` after an interruption.
+and resumes exactly from ``checkpoint/`` after an interruption. ``pack_run`` copies the rest (the
+run's record) to be committed.
 """
 
 from __future__ import annotations
@@ -517,6 +518,11 @@ class SACRun:
         import jax.numpy as jnp
 
         cfg = self.cfg
+        if (self.run_dir / PACK_MARKER).exists() and self._load_checkpoint() is None:
+            from seqrl.config import ConfigError
+
+            raise ConfigError(f"{self.run_dir}: a pack (seqrl sac pack) holds no learner checkpoint: ship it with "
+                              f"seqrl sac ship, or continue the run in its own folder")
         self.run_dir.mkdir(parents=True, exist_ok=True)
         cfg_path = self.run_dir / "config.json"
         if cfg_path.exists():
@@ -548,8 +554,8 @@ class SACRun:
             if (ckpt / "replay.npz").exists():
                 buffer.load(ckpt / "replay.npz")
             else:
-                # a checkpoint committed without its replay buffer (too big to ship): refill the
-                # buffer with the current policy before updating again; not bitwise-exact
+                # a checkpoint copied without its replay buffer (too big to move): refill the buffer
+                # with the current policy before updating again; not bitwise-exact
                 refill_until = saved_step(ckpt) + min(cfg.learning_starts, cfg.buffer_size)
                 print(f"{ckpt}: no replay buffer; refilling {refill_until - saved_step(ckpt)} steps before updates resume")
             saved = json.loads((ckpt / "state.json").read_text())
@@ -651,15 +657,24 @@ def read_metrics(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
-    """Copy the small, committable part of a run: config, log, plot, the latest checkpoint
-    without its replay buffer, and the actor snapshots in float16.
+PACK_MARKER = "pack.json"
 
-    ``SACRun(cfg, out_dir).train()`` resumes from a pack (refilling the replay buffer first).
+
+def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
+    """Copy the record of a run to commit it: config, log, plot, the actor snapshots in float16 and
+    the final actor; everything ``seqrl sac ship`` reads, so a pack can be shipped on any machine.
+
+    No learner checkpoint or optimiser state: rewritten at every pack, they made most of the
+    repository's history. An unfinished run continues from its own folder (``checkpoint/``,
+    optionally copied between machines outside git); if that folder is lost, the pack still ships
+    the policies of the steps it reached. A ``checkpoint/`` left in ``out_dir`` by an older pack
+    is removed; ``pack.json`` marks the folder as a pack, which ``SACRun`` refuses to resume.
     """
     from seqrl.collection.policies import compress_actor_file
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if not (run_dir / "config.json").exists():
+        raise FileNotFoundError(f"{run_dir}: no config.json (is it a seqrl sac train run folder?)")
     (out_dir / "snapshots").mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "metrics.jsonl", "eval_return.png"):
         if (run_dir / name).exists():
@@ -670,17 +685,9 @@ def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
             compress_actor_file(snap, target)
     if (run_dir / "actor_final.safetensors").exists():
         shutil.copy(run_dir / "actor_final.safetensors", out_dir / "actor_final.safetensors")
+    shutil.rmtree(out_dir / "checkpoint", ignore_errors=True)
     pointer = run_dir / "checkpoint" / "latest.json"
-    if pointer.exists():
-        info = json.loads(pointer.read_text())
-        source = run_dir / "checkpoint" / info["dir"]
-        target = out_dir / "checkpoint" / info["dir"]
-        if not target.exists():
-            target.mkdir(parents=True)
-            for name in ("learner.safetensors", "state.json"):
-                shutil.copy(source / name, target / name)
-            atomic_write_json(out_dir / "checkpoint" / "latest.json", info)
-            for old in (out_dir / "checkpoint").glob("step_*"):
-                if old.name != target.name:
-                    shutil.rmtree(old, ignore_errors=True)
+    step = json.loads(pointer.read_text())["step"] if pointer.exists() else None
+    atomic_write_json(out_dir / PACK_MARKER, {"run_dir": str(run_dir.resolve()), "checkpoint_step": step,
+                                              "finished": (run_dir / "actor_final.safetensors").exists()})
     return out_dir

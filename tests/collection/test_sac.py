@@ -1,10 +1,11 @@
-"""The SAC trainer for behaviour policies: learning signal, resume from a committed pack."""
+"""The SAC trainer for behaviour policies: learning signal, resume, what a pack keeps."""
 
 import json
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 SCRIPT = """
 import os, sys
@@ -21,22 +22,36 @@ def run(run_dir, total):
     subprocess.run([sys.executable, "-c", SCRIPT, str(run_dir), str(total)], check=True, timeout=600)
 
 
-def test_pack_has_no_replay_and_resumes(tmp_path):
-    from seqrl.collection.sac import pack_run, read_metrics
+def test_pack_keeps_the_record_not_the_learner(tmp_path):
+    from seqrl.collection.sac import SACConfig, SACRun, pack_run, read_metrics
+    from seqrl.config import ConfigError
 
     run(tmp_path / "run", 600)
     assert (tmp_path / "run" / "checkpoint").exists()
+    (tmp_path / "pack" / "checkpoint" / "step_00000300").mkdir(parents=True)  # an older pack's checkpoint
     pack = pack_run(tmp_path / "run", tmp_path / "pack")
-    files = {p.name for p in pack.rglob("*") if p.is_file()}
-    assert "replay.npz" not in files and "learner.safetensors" in files
-    assert len(list((pack / "snapshots").glob("*.safetensors"))) == 2
-    # resuming the pack refills the buffer with the current policy, then trains on to the end
-    config = json.loads((pack / "config.json").read_text())
-    assert config["total_steps"] == 600
+    files = {p.relative_to(pack).as_posix() for p in pack.rglob("*") if p.is_file()}
+    assert files == {"config.json", "metrics.jsonl", "eval_return.png", "pack.json", "actor_final.safetensors",
+                     "snapshots/actor_00000300.safetensors", "snapshots/actor_00000600.safetensors"}
+    assert json.loads((pack / "pack.json").read_text())["checkpoint_step"] == 600
+    # the same snapshots packed again elsewhere are the same bytes (git stores them once)
+    again = pack_run(tmp_path / "run", tmp_path / "again")
+    for name in ("actor_00000300", "actor_00000600"):
+        path = f"snapshots/{name}.safetensors"
+        assert (pack / path).read_bytes() == (again / path).read_bytes()
+    cfg = SACConfig.from_dict(json.loads((pack / "config.json").read_text()))
+    with pytest.raises(ConfigError, match="a pack .* holds no learner checkpoint"):
+        SACRun(cfg, pack).train(progress=False)
+
+    # the run itself continues from its checkpoint, even one moved without its replay buffer
+    # (refilled with the current policy first)
+    for replay in (tmp_path / "run" / "checkpoint").glob("*/replay.npz"):
+        replay.unlink()
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
     config["total_steps"] = 900
-    (pack / "config.json").write_text(json.dumps(config))
-    run(pack, 900)
-    rows = read_metrics(pack)
+    (tmp_path / "run" / "config.json").write_text(json.dumps(config))
+    run(tmp_path / "run", 900)
+    rows = read_metrics(tmp_path / "run")
     assert max(r["step"] for r in rows) == 900
     assert [r["step"] for r in rows if r["kind"] == "eval"] == [300, 600, 900]
     evals = [r["return_mean"] for r in rows if r["kind"] == "eval"]
