@@ -23,7 +23,7 @@ documented to do, written for this project (no code copied). They run seqrl's ow
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np

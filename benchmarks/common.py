@@ -8,7 +8,8 @@ import platform
 import statistics
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -60,7 +61,7 @@ class Result:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Result":
+    def from_dict(cls, d: dict[str, Any]) -> Result:
         d = dict(d)
         d["rows"] = [Row(**r) for r in d.get("rows", [])]
         d["goals"] = [Goal(**g) for g in d.get("goals", [])]

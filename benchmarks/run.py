@@ -19,7 +19,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 from benchmarks.common import SIZES, ForeignLoad, Result, load_average, machine_info
 

@@ -50,8 +50,9 @@ def sampling(size: str, threads: int, precision: str = "bf16") -> Result:
         sampler = WindowSampler(dataset, SamplerConfig(context_length=K, batch_size=batch_size), mean, std, seed=0)
         reference = ReferenceBatcher(dataset, mean, std, K, seed=0)
         rates = interleaved_rates({
-            "reference": lambda: reference.sample(batch_size),
-            "seqrl": lambda: batch_to_tensors(sampler.sample(batch_size), torch.device("cpu")),
+            "reference": lambda reference=reference, batch_size=batch_size: reference.sample(batch_size),
+            "seqrl": lambda sampler=sampler, batch_size=batch_size: batch_to_tensors(sampler.sample(batch_size),
+                                                                                    torch.device("cpu")),
         }, calls=s["calls"], repeats=s["repeats"])
         ms = {k: 1000.0 / v for k, v in rates.items()}
         update_ms = 1000.0 * update_seconds(dataset, mean, std, size, batch_size, precision, s["update_calls"], threads)

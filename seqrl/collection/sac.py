@@ -26,7 +26,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +63,7 @@ class SACConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SACConfig":
+    def from_dict(cls, d: dict[str, Any]) -> SACConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:

@@ -35,7 +35,8 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -94,7 +95,7 @@ class FrameDataset(TrajectoryDataset):
         """Stacks (..., frame_stack, H, W) for flat step indices of any shape (...)."""
         return stack_frames(self.observations, self.episode_starts, indices, self.frame_stack, self.stack_padding)
 
-    def select_episodes(self, indices: np.ndarray, name: str | None = None) -> "FrameDataset":
+    def select_episodes(self, indices: np.ndarray, name: str | None = None) -> FrameDataset:
         rows = np.concatenate(
             [np.arange(self.episode_starts[i], self.episode_starts[i] + self.episode_lengths[i]) for i in indices]
         )

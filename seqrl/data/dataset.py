@@ -78,7 +78,7 @@ class TrajectoryDataset:
             **({} if self.next_observations is None else {"next_observations": self.next_observations[s : s + n]}),
         }
 
-    def select_episodes(self, indices: np.ndarray, name: str | None = None) -> "TrajectoryDataset":
+    def select_episodes(self, indices: np.ndarray, name: str | None = None) -> TrajectoryDataset:
         """A new dataset made of the given episodes, in the given order."""
         rows = np.concatenate(
             [np.arange(self.episode_starts[i], self.episode_starts[i] + self.episode_lengths[i]) for i in indices]

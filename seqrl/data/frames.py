@@ -12,7 +12,7 @@ K + 3 decompressions.
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -40,7 +40,7 @@ class CompressedFrames:
         self._frame_size = int(np.prod(self.frame_shape))
 
     @classmethod
-    def from_array(cls, frames: np.ndarray) -> "CompressedFrames":
+    def from_array(cls, frames: np.ndarray) -> CompressedFrames:
         frames = np.asarray(frames)
         if frames.ndim != 3 or frames.dtype != np.uint8:
             raise ValueError(f"frames must be (N, H, W) uint8, got {frames.shape} {frames.dtype}")
@@ -49,13 +49,13 @@ class CompressedFrames:
         return store
 
     @classmethod
-    def concatenate(cls, parts: Iterable["CompressedFrames"], frame_shape: tuple[int, int]) -> "CompressedFrames":
+    def concatenate(cls, parts: Iterable[CompressedFrames], frame_shape: tuple[int, int]) -> CompressedFrames:
         blobs: list[bytes] = []
         for part in parts:
             blobs.extend(part._blobs)
         return cls(frame_shape, blobs)
 
-    def take(self, rows: np.ndarray) -> "CompressedFrames":
+    def take(self, rows: np.ndarray) -> CompressedFrames:
         """The frames at ``rows``, still compressed (no decompression)."""
         return CompressedFrames(self.frame_shape, [self._blobs[int(i)] for i in np.asarray(rows).ravel()])
 

@@ -14,7 +14,8 @@ so the choice does not change any real output (a test checks exactly that).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 

@@ -10,7 +10,7 @@ as ``make_vector_env``) living in a child process; results come back through a p
 from __future__ import annotations
 
 import multiprocessing as mp
-from typing import Callable
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np

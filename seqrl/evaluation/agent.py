@@ -46,7 +46,7 @@ class DTAgent:
         self.n = 0
         self.t = 0
 
-    def spawn(self) -> "DTAgent":
+    def spawn(self) -> DTAgent:
         """Another agent with the same model and settings, for another group of episodes."""
         return DTAgent(self.model, self.state_mean, self.state_std, self.return_scale, self.device,
                        self.deterministic, self.generator, self.precision)

@@ -8,11 +8,11 @@ model's forward pass for the other half.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -238,15 +238,15 @@ def summarize(env_id: str, rollouts: Rollouts) -> EvalResult:
         })
     for target in dict.fromkeys(rollouts.target_returns.tolist()):
         sel = rollouts.target_returns == target
-        r, l = rollouts.returns[sel], rollouts.lengths[sel]
+        r, n = rollouts.returns[sel], rollouts.lengths[sel]
         scores = normalized_score(env_id, r)
         summaries.append({
             "target_return": float(target),
             "episodes": int(sel.sum()),
             "return_mean": float(r.mean()),
             "return_std": float(r.std()),
-            "length_mean": float(l.mean()),
-            "length_std": float(l.std()),
+            "length_mean": float(n.mean()),
+            "length_std": float(n.std()),
             "normalized_mean": None if scores is None else float(np.mean(scores)),
             "normalized_std": None if scores is None else float(np.std(scores)),
         })

@@ -18,7 +18,7 @@ Predictions are read from hidden states so that no target is ever visible to its
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn

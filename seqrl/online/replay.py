@@ -69,7 +69,7 @@ class TrajectoryReplay:
 
     @classmethod
     def from_dataset(cls, dataset: TrajectoryDataset, capacity: int, config: SamplerConfig,
-                     state_mean: np.ndarray, state_std: np.ndarray, seed: int = 0) -> "TrajectoryReplay":
+                     state_mean: np.ndarray, state_std: np.ndarray, seed: int = 0) -> TrajectoryReplay:
         """A buffer holding the ``capacity`` episodes of ``dataset`` with the highest returns (a frame
         dataset gives a buffer of frames with its stacking)."""
         buffer = cls(capacity, config, state_mean, state_std, seed, getattr(dataset, "frame_stack", None),

@@ -16,7 +16,8 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
+from collections.abc import Callable, Iterator
 
 
 def read_json(path: str | os.PathLike, error: type[Exception] = ValueError) -> Any:

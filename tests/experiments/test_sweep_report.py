@@ -20,7 +20,7 @@ def write_eval(run_dir, step, by_target):
     """``by_target``: {target: (returns, lengths)} -> run_dir/eval/step_XXXXXXXX.json as seqrl.api.train writes it."""
     targets = [t for t, (r, _) in by_target.items() for _ in r]
     returns = np.concatenate([np.asarray(r, float) for r, _ in by_target.values()])
-    lengths = np.concatenate([np.asarray(l) for _, l in by_target.values()])
+    lengths = np.concatenate([np.asarray(n) for _, n in by_target.values()])
     rollouts = Rollouts(returns, lengths, np.zeros(len(returns), bool), np.asarray(targets, float),
                         list(range(len(returns))), int(lengths.sum()), 1.0)
     result = summarize("Hopper-v5", rollouts)

@@ -10,7 +10,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 from tests.reliability.resume_checks import assert_same_tensors
 from tests.reliability.test_kill_resume import kill_when_logged
