@@ -88,25 +88,18 @@ def tiny_model(seed: int) -> DecisionTransformer:
 
 @pytest.mark.parametrize("failing", ["weights", "config"])
 def test_save_model_interrupted_keeps_the_previous_model_folder(out, monkeypatch, failing):
-    import safetensors.torch
-
     folder = out / "model"
     old, new = tiny_model(0), tiny_model(1)
     save_model(folder, old, {"return_scale": 1000.0})
     before = {name: (folder / name).read_bytes() for name in ("model.safetensors", "model.json")}
-    real_save = safetensors.torch.save_file
+    real_write, broken_write = pathlib.Path.write_bytes, half_then_fail(pathlib.Path.write_bytes)
+    target = {"weights": "model.safetensors", "config": "model.json"}[failing]
 
-    def save_half(tensors, filename, metadata=None):
-        real_save(tensors, filename, metadata)
-        data = pathlib.Path(filename).read_bytes()
-        pathlib.Path(filename).write_bytes(data[: len(data) // 2])
-        raise Interrupted(filename)
+    def write(path, data):  # the temporary file of ``target`` is written half, then the save fails
+        return (broken_write if f".{target}." in path.name else real_write)(path, data)
 
     with monkeypatch.context() as patch, pytest.raises(Interrupted):
-        if failing == "weights":
-            patch.setattr(safetensors.torch, "save_file", save_half)
-        else:
-            patch.setattr(pathlib.Path, "write_bytes", half_then_fail(pathlib.Path.write_bytes))
+        patch.setattr(pathlib.Path, "write_bytes", write)
         save_model(folder, new, {"return_scale": 2000.0})
     assert {name: (folder / name).read_bytes() for name in before} == before
     loaded, info = load_model(folder)
