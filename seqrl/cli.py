@@ -65,7 +65,9 @@ def _print_train_result(result) -> int:
 def cmd_quickstart(args) -> int:
     from seqrl import api
 
-    result = api.quickstart(args.overrides, run_dir=args.run_dir, progress=not args.no_progress,
+    sizes = [f"{key}={value}" for key, value in (("train.steps", args.steps), ("eval.episodes", args.episodes))
+             if value is not None]
+    result = api.quickstart([*sizes, *args.overrides], run_dir=args.run_dir, progress=not args.no_progress,
                             transitions=args.transitions)
     return _print_train_result(result)
 
@@ -350,6 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.steps=100000 eval.episodes=100")
     p.add_argument("--run-dir")
     p.add_argument("--transitions", type=int, default=1_000_000, help="size of the dataset made on first use")
+    p.add_argument("--steps", type=int, help="training steps (default 2000; the same as train.steps=N)")
+    p.add_argument("--episodes", type=int, help="evaluation episodes per target return (default 10; eval.episodes=N)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_quickstart)
 

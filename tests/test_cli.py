@@ -114,3 +114,12 @@ def test_corrupt_checkpoint_is_reported(tmp_path, hopper_hdf5):
     weights.write_bytes(weights.read_bytes()[:100])
     proc = seqrl("eval", run_dir, check=False)
     assert proc.returncode == 2 and "model.safetensors: unreadable safetensors file" in proc.stderr
+
+
+def test_quickstart_at_small_sizes(tmp_path, minari_store):
+    tiny = [a for a in TINY_MODEL if not a.startswith("eval.episodes=")]
+    proc = seqrl("quickstart", "--transitions", 400, "--steps", 4, "--episodes", 1, *tiny, "train.num_threads=1",
+                 "eval.max_episode_len=20", "--run-dir", tmp_path / "run", "--no-progress")
+    assert "making hopper-medium-v5" in proc.stdout and "after 4 training steps" in proc.stdout
+    assert "| 3600 | 1 |" in proc.stdout and "| 1800 | 1 |" in proc.stdout
+    assert load_dataset("hopper-medium-v5").num_transitions == 400
