@@ -1,6 +1,6 @@
 """The ``seqrl`` command line. Each subcommand calls one function of the Python API.
 
-    seqrl train [CONFIG.yaml] [section.key=value ...] [--run-dir DIR] [--resume]
+    seqrl train [CONFIG] [section.key=value ...] [--run-dir DIR] [--resume]   (CONFIG: dt/hopper-medium or a YAML path)
     seqrl eval CHECKPOINT [eval.key=value ...] [--env ENV] [--targets R ...] [--episodes N]
     seqrl finetune [CONFIG.yaml] [section.key=value ...] [--from CHECKPOINT] [--run-dir DIR] [--resume]
     seqrl data stats DATASET
@@ -11,6 +11,7 @@
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
     seqrl report SWEEP_DIR
+    seqrl configs
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from seqrl.data.dataset import DatasetError
     from seqrl.envs.make import EnvError
     from seqrl.training.checkpoint import CheckpointError
+    from seqrl.utils.extras import MissingExtra
 
-    return (ConfigError, DatasetError, EnvError, CheckpointError, FileNotFoundError)
+    return (ConfigError, DatasetError, EnvError, CheckpointError, MissingExtra, FileNotFoundError)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -71,7 +73,9 @@ def _print_train_result(result) -> int:
 def cmd_quickstart(args) -> int:
     from seqrl import api
 
-    result = api.quickstart(args.overrides, run_dir=args.run_dir, progress=not args.no_progress,
+    sizes = [f"{key}={value}" for key, value in (("train.steps", args.steps), ("eval.episodes", args.episodes))
+             if value is not None]
+    result = api.quickstart([*sizes, *args.overrides], run_dir=args.run_dir, progress=not args.no_progress,
                             transitions=args.transitions, log=say)
     return _print_train_result(result)
 
@@ -299,6 +303,17 @@ def cmd_sac_ship(args) -> int:
     return 0
 
 
+def cmd_configs(args) -> int:
+    from seqrl.config import CONFIGS_DIR, shipped_configs
+
+    rows = shipped_configs()
+    width = max(len(name) for name, _ in rows)
+    for name, about in rows:
+        print(f"{name:<{width}}  {about}".rstrip())
+    print(f"\n{len(rows)} configs in {CONFIGS_DIR}; pass a name (seqrl train dt/hopper-medium) or a YAML path")
+    return 0
+
+
 # ----------------------------------------------------------------------------------------------
 # sweeps and reports
 
@@ -342,11 +357,15 @@ VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): sync steps every copy 
 def build_parser() -> argparse.ArgumentParser:
     from seqrl.envs import VECTOR_ENV_MODES
 
+    from seqrl._version import __version__
+
     parser = argparse.ArgumentParser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
+    parser.add_argument("--version", action="version", version=f"seqrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="train a Decision Transformer on an offline dataset")
-    p.add_argument("config", nargs="?", help="YAML config (configs/...); omitted: the built-in defaults")
+    p.add_argument("config", nargs="?", help="a shipped config's name (dt/hopper-medium: see seqrl configs) "
+                   "or a YAML file; omitted: the built-in defaults")
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. train.steps=1000")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
@@ -357,6 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.steps=100000 eval.episodes=100")
     p.add_argument("--run-dir")
     p.add_argument("--transitions", type=int, default=1_000_000, help="size of the dataset made on first use")
+    p.add_argument("--steps", type=int, help="training steps (default 2000; the same as train.steps=N)")
+    p.add_argument("--episodes", type=int, help="evaluation episodes per target return (default 10; eval.episodes=N)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_quickstart)
 
@@ -382,7 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("finetune", help="Online Decision Transformer: pretrain offline, finetune online")
-    p.add_argument("config", nargs="?", help="YAML config (configs/odt/...); omitted: the built-in defaults")
+    p.add_argument("config", nargs="?", help="a shipped config's name (odt/hopper-medium: see seqrl configs) "
+                   "or a YAML file; omitted: the built-in defaults")
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. online.rounds=10")
     p.add_argument("--from", dest="init_from", help="start from this model folder (same as online.init_from=...)")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
@@ -427,7 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="1 pins XLA to one thread (two runs side by side)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sac_train)
-    p = sac.add_parser("pack", help="copy a run's small resumable part (no replay buffer) to commit it")
+    p = sac.add_parser("pack", help="copy a run's record (config, log, float16 snapshots; no learner "
+                       "checkpoint) to commit it")
     p.add_argument("run_dir")
     p.add_argument("out")
     p.set_defaults(func=cmd_sac_pack)
@@ -456,7 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export_hf)
 
     p = sub.add_parser("sweep", help="run a study: every setting x seed of a sweep spec, each in its own folder")
-    p.add_argument("spec", help="sweep spec YAML (configs/studies/...)")
+    p.add_argument("spec", help="a shipped spec's name (studies/layers: see seqrl configs) or a YAML file")
     p.add_argument("overrides", nargs="*", help="section.key=value for every run, e.g. train.steps=1000")
     p.add_argument("--workers", type=int, help="runs at once (default: half the cores; with Ray: all, placed by Ray)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
@@ -468,6 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep_dir")
     p.add_argument("--output-dir", help="where report.md and the plots go (default: SWEEP_DIR/report)")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser("configs", help="the configs and sweep specs shipped in the package, by name")
+    p.set_defaults(func=cmd_configs)
     return parser
 
 
