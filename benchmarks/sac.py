@@ -115,11 +115,11 @@ PACKS = Path(__file__).resolve().parents[1] / "training" / "sac"
 
 
 def learning_curves(result: Result) -> None:
-    """Rows from the committed SAC runs (training/sac/*/metrics.jsonl): evaluation return at 100k,
+    """Rows from the committed SAC runs (training/sac/*/evaluations.jsonl): evaluation return at 100k,
     500k and 1M steps, beside the published Stable-Baselines3 result at 1M: the speed-up is only
     worth having if the runs learn as well."""
     for env, sb3 in SB3_AT_1M.items():
-        metrics = PACKS / f"{env}-v5_seed0" / "metrics.jsonl"
+        metrics = PACKS / f"{env}-v5_seed0" / "evaluations.jsonl"
         if not metrics.exists():
             continue
         evals = {r["step"]: r["return_mean"] for r in map(json.loads, metrics.read_text().splitlines()) if r["kind"] == "eval"}
