@@ -14,6 +14,7 @@ A spec names a base config, the settings to compare, the seeds and the evaluatio
     evaluation: {every: 10000, target_returns: [12000, 6000], episodes: 100}
     resources: {cpus: 1, gpus: 0}           # per run, for --backend ray
     budget: "15 runs x 100k steps"          # free text, for the reader
+    also_evaluate: [{env_version: 4}]       # seqrl campaign only: each finished run's model again in Hopper-v4 etc.
 
 A run's config is the base, then ``overrides``, ``evaluation``, the setting's keys, the seed
 (``train.seed``) and last any overrides given on the command line. Every run's config is checked
@@ -50,8 +51,9 @@ KIND_DEFAULTS = {
 }
 
 SPEC_KEYS = ("name", "description", "kind", "base", "overrides", "grid", "settings", "seeds", "evaluation",
-             "resources", "output_dir", "budget")
+             "resources", "output_dir", "budget", "also_evaluate")
 EVALUATION_KEYS = {"every": "train.eval_every", "target_returns": "eval.target_returns", "episodes": "eval.episodes"}
+ALSO_EVALUATE_KEYS = ("env_version", "episodes")  # episodes: default the run's eval.episodes
 
 
 class KindUnavailable(ConfigError):
@@ -94,6 +96,7 @@ class SweepSpec:
     output_dir: str | None = None
     description: str = ""
     budget: str = ""
+    also_evaluate: tuple[dict[str, int], ...] = ()  # read by seqrl.experiments.campaign, not by run_sweep
     raw: dict[str, Any] = field(default_factory=dict)  # the spec as written
 
     @property
@@ -139,6 +142,7 @@ def load_spec(source: str | Path | dict[str, Any], cli_overrides: list[str] | No
         output_dir=raw.get("output_dir"),
         description=str(raw.get("description", "")).strip(),
         budget=str(raw.get("budget", "")).strip(),
+        also_evaluate=_also_evaluate(raw.get("also_evaluate"), where),
         raw=raw,
     )
 
@@ -285,6 +289,25 @@ def _evaluation(value: Any, where: str) -> dict[str, Any]:
     if unknown:
         raise ConfigError(f"{where}: unknown key 'evaluation.{unknown[0]}' (known: {', '.join(EVALUATION_KEYS)})")
     return nest({EVALUATION_KEYS[k]: v for k, v in value.items()})
+
+
+def _also_evaluate(value: Any, where: str) -> tuple[dict[str, int], ...]:
+    """``[{env_version: 4, episodes: 100}]``: evaluate each finished run's model again in that
+    version of its environment (``seqrl campaign run`` does; ``seqrl sweep`` ignores the key)."""
+    if value is None:
+        return ()
+    if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
+        raise ConfigError(f"{where}: 'also_evaluate' must be a list of mappings ({', '.join(ALSO_EVALUATE_KEYS)})")
+    for entry in value:
+        unknown = [k for k in entry if k not in ALSO_EVALUATE_KEYS]
+        if unknown:
+            raise ConfigError(f"{where}: unknown key 'also_evaluate.{unknown[0]}' (known: {', '.join(ALSO_EVALUATE_KEYS)})")
+        if "env_version" not in entry:
+            raise ConfigError(f"{where}: every 'also_evaluate' entry needs 'env_version' (e.g. 4 for Hopper-v4)")
+        for key, amount in entry.items():
+            if isinstance(amount, bool) or not isinstance(amount, int) or amount < 1:
+                raise ConfigError(f"{where}: 'also_evaluate.{key}' must be an integer >= 1, got {amount!r}")
+    return tuple(dict(entry) for entry in value)
 
 
 def _resources(value: Any, where: str) -> dict[str, float]:

@@ -1,0 +1,49 @@
+# Results campaign, step 1: the main table (issue 20). The DT paper's gym config
+# (configs/dt/base.yaml) on all 20 v5 datasets seqrl makes (hopper, halfcheetah, walker2d, ant x
+# random, medium, medium-replay, medium-expert, expert), seed 0, bf16 autocast, one torch thread
+# per run; evaluated at the end with 100 episodes per target return (each environment's DT-paper
+# pair) in the v5 environment the data comes from, and by `seqrl campaign run` also in its v4
+# version (also_evaluate: eval_envs/Hopper-v4.json beside eval/). Seeds 1 and 2 of the medium and
+# expert rows: 06_main_table_seeds.yaml.
+#
+#   seqrl campaign run --only 01_main_table
+name: main_table
+description: >-
+  DT (paper config) on the 20 v5 datasets, seed 0; 100 episodes per target return in v5 and in v4.
+budget: >-
+  20 runs; each 30k steps (about 30 minutes at 0.06 s per step) and 100 episodes per target in v5
+  and in v4 (2-10 minutes per environment version; HalfCheetah's episodes always run 1000 steps):
+  about 7 hours with two runs at once.
+base: ../dt/base.yaml
+overrides:
+  train.steps: 30000          # placeholder: the calibration (00_calibration.yaml) decides the budget
+  train.precision: bf16
+  train.num_threads: 1
+  train.checkpoint_every: 5000
+evaluation:
+  every: 0                    # only at the end
+  episodes: 100
+also_evaluate:
+  - {env_version: 4}          # Hopper-v4 etc., same episodes and seeds; Ant-v4's observation (27) differs from Ant-v5's (105): recorded as skipped
+settings:                     # target returns: each environment's DT-paper pair (seqrl/envs/scores.py)
+  - {name: hopper-random, data.dataset: hopper-random-v5}
+  - {name: hopper-medium, data.dataset: hopper-medium-v5}
+  - {name: hopper-medium-replay, data.dataset: hopper-medium-replay-v5}
+  - {name: hopper-medium-expert, data.dataset: hopper-medium-expert-v5}
+  - {name: hopper-expert, data.dataset: hopper-expert-v5}
+  - {name: halfcheetah-random, data.dataset: halfcheetah-random-v5}
+  - {name: halfcheetah-medium, data.dataset: halfcheetah-medium-v5}
+  - {name: halfcheetah-medium-replay, data.dataset: halfcheetah-medium-replay-v5}
+  - {name: halfcheetah-medium-expert, data.dataset: halfcheetah-medium-expert-v5}
+  - {name: halfcheetah-expert, data.dataset: halfcheetah-expert-v5}
+  - {name: walker2d-random, data.dataset: walker2d-random-v5}
+  - {name: walker2d-medium, data.dataset: walker2d-medium-v5}
+  - {name: walker2d-medium-replay, data.dataset: walker2d-medium-replay-v5}
+  - {name: walker2d-medium-expert, data.dataset: walker2d-medium-expert-v5}
+  - {name: walker2d-expert, data.dataset: walker2d-expert-v5}
+  - {name: ant-random, data.dataset: ant-random-v5}
+  - {name: ant-medium, data.dataset: ant-medium-v5}
+  - {name: ant-medium-replay, data.dataset: ant-medium-replay-v5}
+  - {name: ant-medium-expert, data.dataset: ant-medium-expert-v5}
+  - {name: ant-expert, data.dataset: ant-expert-v5}
+seeds: [0]

@@ -1,0 +1,38 @@
+# Results campaign, step 4a: tokenization (issue 20; seed-001 report, section 5.3, Figures 10-11).
+# The DT paper's gym config (configs/dt/base.yaml) on halfcheetah-medium-v5 with the six stacking
+# orders of return-to-go (R), state (S) and action (A) tokens (RSA is the original; orders starting
+# with A get a learned begin token), and information integration off/on (both arms train the state
+# and return heads with loss weight 1, without which the variant changes nothing). Two seeds, bf16
+# autocast, one torch thread per run, 100 episodes per target return at the end. (Step 3 of the
+# campaign, offline vs online with ODT, comes later.)
+#
+#   seqrl campaign run --only 04_tokenization
+name: tokenization
+description: >-
+  DT on halfcheetah-medium-v5: the six token orders and information integration off/on, 2 seeds.
+budget: >-
+  16 runs (8 settings x 2 seeds); each 30k steps (about 30 minutes; the integration arms a little
+  more) and 2 x 100 HalfCheetah episodes of 1000 steps (about 5-10 minutes): about 5 hours with
+  two runs at once.
+base: ../dt/base.yaml
+overrides:
+  data.dataset: halfcheetah-medium-v5
+  train.steps: 30000          # placeholder: the calibration (00_calibration.yaml) decides the budget
+  train.precision: bf16
+  train.num_threads: 1
+  train.checkpoint_every: 5000
+evaluation:
+  every: 0
+  episodes: 100
+settings:
+  - {name: token_order=RSA, model.token_order: RSA}
+  - {name: token_order=RAS, model.token_order: RAS}
+  - {name: token_order=SRA, model.token_order: SRA}
+  - {name: token_order=SAR, model.token_order: SAR}
+  - {name: token_order=ARS, model.token_order: ARS}
+  - {name: token_order=ASR, model.token_order: ASR}
+  - {name: integration=off, model.information_integration: false, model.predict_state: true, model.predict_return: true,
+     train.state_loss_weight: 1.0, train.return_loss_weight: 1.0}
+  - {name: integration=on, model.information_integration: true, model.predict_state: true, model.predict_return: true,
+     train.state_loss_weight: 1.0, train.return_loss_weight: 1.0}
+seeds: 2

@@ -1,0 +1,32 @@
+# Results campaign, step 5: seeds 1 and 2 of the main table's medium and expert rows (issue 20),
+# with everything else as 01_main_table.yaml (same setting names, so the main table joins them).
+#
+#   seqrl campaign run --only 06_main_table_seeds
+name: main_table_seeds
+description: >-
+  Seeds 1 and 2 of the main table's medium and expert rows (DT paper config, 100 episodes per
+  target return in v5 and in v4).
+budget: >-
+  16 runs (4 environments x medium, expert x 2 seeds); each as a main-table run (about 35-40
+  minutes): about 5.5 hours with two runs at once.
+base: ../dt/base.yaml
+overrides:
+  train.steps: 30000          # placeholder: as 01_main_table.yaml (the calibration decides)
+  train.precision: bf16
+  train.num_threads: 1
+  train.checkpoint_every: 5000
+evaluation:
+  every: 0
+  episodes: 100
+also_evaluate:
+  - {env_version: 4}
+settings:
+  - {name: hopper-medium, data.dataset: hopper-medium-v5}
+  - {name: hopper-expert, data.dataset: hopper-expert-v5}
+  - {name: halfcheetah-medium, data.dataset: halfcheetah-medium-v5}
+  - {name: halfcheetah-expert, data.dataset: halfcheetah-expert-v5}
+  - {name: walker2d-medium, data.dataset: walker2d-medium-v5}
+  - {name: walker2d-expert, data.dataset: walker2d-expert-v5}
+  - {name: ant-medium, data.dataset: ant-medium-v5}
+  - {name: ant-expert, data.dataset: ant-expert-v5}
+seeds: [1, 2]
