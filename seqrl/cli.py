@@ -11,6 +11,9 @@
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
     seqrl report SWEEP_DIR
+    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC ...] [--workers N] [--dry-run]
+    seqrl campaign collect [--root DIR] [--dest results/campaign]
+    seqrl campaign report [--check]
 """
 
 from __future__ import annotations
@@ -331,6 +334,77 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_campaign_run(args) -> int:
+    from seqrl.experiments import campaign
+
+    if args.dry_run:
+        from seqrl.experiments import run_sweep
+        from seqrl.experiments.spec import load_spec
+
+        for path in campaign.campaign_specs(args.specs, args.only):
+            spec = load_spec(path, list(args.overrides))
+            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True)
+            print(f"{path.name}: {result.summary()}" + (f"\n{result.missing_report()}" if result.missing_datasets else ""))
+        return 0
+    result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
+                                   make_datasets=not args.no_make_datasets)
+    for line in result.failed:
+        print(f"seqrl: failed: {line}", file=sys.stderr)
+    return 1 if result.failed else 0
+
+
+def cmd_campaign_collect(args) -> int:
+    from seqrl.experiments.campaign import collect
+
+    summary = collect(args.root, args.dest)
+    print(f"{summary.runs} finished runs, {summary.unfinished} unfinished; {len(summary.copied)} files written to {args.dest}")
+    return 0
+
+
+def cmd_campaign_report(args) -> int:
+    from seqrl.experiments import campaign_report as report
+
+    paths = (args.specs, args.results, args.doc, args.images)
+    if args.check:
+        if report.check_report(*paths):
+            print(f"{args.doc}: the campaign block matches {args.results}")
+            return 0
+        print(f"seqrl: {args.doc}: the campaign block differs from what {args.results} gives (run seqrl campaign report)",
+              file=sys.stderr)
+        return 1
+    plots = report.write_report(*paths)
+    print(f"wrote the campaign block of {args.doc} and {len(plots)} plots in {args.images}")
+    return 0
+
+
+def add_campaign_parser(sub) -> None:
+    from seqrl.experiments import campaign
+    from seqrl.experiments import campaign_report as report
+
+    commands = sub.add_parser("campaign", help="the results campaign: configs/campaign/ run in order, collected, reported")
+    commands = commands.add_subparsers(dest="campaign_command", required=True)
+    p = commands.add_parser("run", help="run (or resume) every campaign spec in order, with its datasets and extra evaluations")
+    p.add_argument("overrides", nargs="*", help="section.key=value for every run (e.g. a smoke test's train.steps=20)")
+    p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="the folder of campaign specs (default: %(default)s)")
+    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder, outside the repository (default: %(default)s)")
+    p.add_argument("--only", nargs="+", help="only these specs (file stem or spec name, e.g. 00_calibration)")
+    p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
+    p.add_argument("--no-make-datasets", action="store_true", help="do not make the missing datasets first")
+    p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
+    p.set_defaults(func=cmd_campaign_run)
+    p = commands.add_parser("collect", help="copy the finished runs' small result files into the repository")
+    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="default: %(default)s")
+    p.add_argument("--dest", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
+    p.set_defaults(func=cmd_campaign_collect)
+    p = commands.add_parser("report", help="write the campaign block of docs/results.md and its plots from results/campaign/")
+    p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="default: %(default)s")
+    p.add_argument("--results", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
+    p.add_argument("--doc", default=str(report.DOC), help="default: %(default)s")
+    p.add_argument("--images", default=str(report.IMAGES), help="default: %(default)s")
+    p.add_argument("--check", action="store_true", help="only say whether the page matches the files (exit 1 if not)")
+    p.set_defaults(func=cmd_campaign_report)
+
+
 # ----------------------------------------------------------------------------------------------
 
 
@@ -468,6 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep_dir")
     p.add_argument("--output-dir", help="where report.md and the plots go (default: SWEEP_DIR/report)")
     p.set_defaults(func=cmd_report)
+    add_campaign_parser(sub)
     return parser
 
 

@@ -1,0 +1,318 @@
+"""The campaign part of ``docs/results.md``, made from the committed ``results/campaign/`` files.
+
+``render`` reads the campaign specs (what should exist) and the collected result files (what does:
+``seqrl.experiments.campaign.collect``), and writes markdown: the status of every spec, the
+calibration curves, the main table (v5 and v4 scores beside the DT paper's and CORL's published
+D4RL numbers), and one table per study. ``write_report`` puts it between ``BEGIN`` and ``END`` in
+the results page and draws the plots; ``seqrl campaign report --check`` says whether the page
+holds what the files give. Conventions: a run's result is its last evaluation; a seed's value is
+the mean over its episodes; "± across seeds" is numpy's population std (ddof = 0) of those means.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from seqrl.config import ConfigError
+from seqrl.experiments.campaign import EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, other_version
+from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
+from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
+from seqrl.utils.io import atomic_write_text
+
+DOC = Path("docs/results.md")
+IMAGES = Path("docs/images/campaign")
+BEGIN = "<!-- campaign:begin (made by `seqrl campaign report` from results/campaign/: do not edit by hand) -->"
+END = "<!-- campaign:end -->"
+
+# Published normalized scores on D4RL's v2 datasets (other data than seqrl's v5 datasets): the DT
+# paper's (Chen et al. 2021, Table 2) and CORL's DT (last and best evaluation); "" where none is published.
+PUBLISHED = {
+    "halfcheetah-medium": ("42.6 ± 0.1", "42.20 / 42.73"),
+    "halfcheetah-medium-replay": ("36.6 ± 0.8", "38.91 / 40.31"),
+    "halfcheetah-medium-expert": ("86.8 ± 1.3", "91.55 / 93.40"),
+    "hopper-medium": ("67.6 ± 1.0", "65.10 / 69.42"),
+    "hopper-medium-replay": ("82.7 ± 7.0", "81.77 / 88.74"),
+    "hopper-medium-expert": ("107.6 ± 1.8", "110.44 / 111.18"),
+    "walker2d-medium": ("74.0 ± 1.4", "67.63 / 74.70"),
+    "walker2d-medium-replay": ("66.6 ± 3.0", "59.86 / 68.22"),
+    "walker2d-medium-expert": ("108.1 ± 0.2", "107.11 / 108.71"),
+}
+MAIN, MAIN_SEEDS, CALIBRATION = "main_table", "main_table_seeds", "calibration"
+
+
+@dataclass
+class RunResult:
+    plan: RunPlan
+    state: str  # done | stale (finished with another config than the spec's now) | started | failed | pending
+    step: int | None = None  # started/failed: the last step logged when collected
+    record: RunRecord | None = None
+    extra: dict[str, dict[str, Any]] = field(default_factory=dict)  # env id -> eval_envs/<env id>.json
+
+
+@dataclass
+class SpecResults:
+    path: Path
+    spec: SweepSpec
+    runs: list[RunResult]
+
+    def finished(self) -> list[RunResult]:
+        return [r for r in self.runs if r.record is not None and r.record.evaluations]
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading
+
+
+def load_campaign(specs_dir: str | Path = SPECS_DIR, results_dir: str | Path = RESULTS_DIR) -> list[SpecResults]:
+    out = []
+    for path in campaign_specs(specs_dir):
+        spec = load_spec(path)
+        folder = Path(results_dir) / spec.name
+        progress = _read_json(folder / PROGRESS).get("runs", {})
+        out.append(SpecResults(path, spec, [_run_result(plan, folder, progress.get(plan.name)) for plan in expand(spec)]))
+    return out
+
+
+def _run_result(plan: RunPlan, folder: Path, progress: dict[str, Any] | None) -> RunResult:
+    run_dir = folder / plan.setting / f"seed={plan.seed}"
+    done = _read_json(run_dir / "done.json")
+    if not done:
+        if progress:
+            return RunResult(plan, progress["state"], progress.get("step"))
+        return RunResult(plan, "pending")
+    record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
+    extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
+    state = "done" if done.get("config_sha256") == plan.config_sha256 else "stale"
+    return RunResult(plan, state, record=record, extra=extra)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+# ----------------------------------------------------------------------------------------------
+# Numbers (per seed: the mean and std over the episodes of its final evaluation)
+
+
+def by_target(evaluation: dict[str, Any]) -> dict[float, dict[str, np.ndarray]]:
+    """{target: {"returns", "normalized"}} of one evaluation (its env is the evaluation's)."""
+    return {target: groups for (_, target), groups in episodes_by_target(evaluation).items()}
+
+
+def final(run: RunResult) -> dict[str, Any]:
+    return run.record.evaluations[-1]
+
+
+def _pm(values: np.ndarray | None, digits: int = 1) -> str:
+    return "n/a" if values is None or not len(values) else f"{values.mean():.{digits}f} ± {values.std():.{digits}f}"
+
+
+def _se(values: np.ndarray) -> str:
+    return f"{values.mean():.1f} ± {values.std() / np.sqrt(len(values)):.1f}"
+
+
+# ----------------------------------------------------------------------------------------------
+# Sections
+
+
+def status_section(specs: list[SpecResults]) -> list[str]:
+    out = ["### Status", "",
+           "Computed from the specs in `configs/campaign/` and the files committed in `results/campaign/`; "
+           "\"in progress\" is the step a run had logged when its files were last collected.", ""]
+    for s in specs:
+        counts = {state: [r for r in s.runs if r.state == state] for state in ("done", "stale", "started", "failed", "pending")}
+        parts = [f"{len(counts['done'])} done"]
+        if counts["started"]:
+            steps = ", ".join(f"{r.plan.name} at step {r.step} of {r.plan.config['train']['steps']}" for r in counts["started"])
+            parts.append(f"{len(counts['started'])} in progress ({steps})")
+        if counts["failed"]:
+            parts.append(f"{len(counts['failed'])} failed ({', '.join(r.plan.name for r in counts['failed'])})")
+        if counts["stale"]:
+            parts.append(f"{len(counts['stale'])} finished with another config than the spec's now "
+                         f"({', '.join(r.plan.name for r in counts['stale'])})")
+        parts.append(f"{len(counts['pending'])} pending")
+        out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}")
+    return out + [""]
+
+
+def calibration_section(s: SpecResults, image: str | None) -> list[str]:
+    out = [f"### Budget calibration (`{s.path.name}`)", ""]
+    runs = s.finished()
+    if not runs:
+        return out + ["No evaluations committed yet.", ""]
+    columns = [(r, target) for r in runs for target in by_target(final(r))]
+    steps = sorted({int(e["step"]) for r in runs for e in r.record.evaluations})
+    out += ["| step | " + " | ".join(f"{r.plan.setting}, target {t:g}" for r, t in columns) + " |",
+            "| ---: | " + " | ".join("---:" for _ in columns) + " |"]
+    for step in steps:
+        cells = []
+        for r, target in columns:
+            evaluation = next((e for e in r.record.evaluations if int(e["step"]) == step), None)
+            groups = by_target(evaluation).get(target) if evaluation else None
+            cells.append("" if groups is None or groups["normalized"] is None else _se(groups["normalized"]))
+        out.append(f"| {step} | " + " | ".join(cells) + " |")
+    out += ["", "D4RL-normalized score, mean ± standard error over the evaluation's episodes (seed 0)."]
+    if image:
+        out += ["", f"![Calibration: normalized score vs. training step]({image})"]
+    return out + [""]
+
+
+def main_table_section(main: SpecResults, seeds: SpecResults | None) -> list[str]:
+    out = [f"### Main table (`{main.path.name}`)", ""]
+    runs = main.finished()
+    if not runs:
+        return out + ["No finished runs committed yet.", ""]
+    others = [] if seeds is None else seeds.finished()
+    out += ["| dataset | target | v5, seed 0 | v4, seed 0 | seeds 0-2 | DT paper (D4RL v2) | CORL last / best (D4RL v2) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in runs:
+        for i, (target, groups) in enumerate(by_target(final(r)).items()):
+            published = PUBLISHED.get(r.plan.setting, ("", "")) if i == 0 else ("", "")
+            out.append(f"| {r.plan.setting} | {target:g} | {_pm(groups['normalized'])} | {_v4_cell(r, target)} "
+                       f"| {_seeds_cell([r, *(o for o in others if o.plan.setting == r.plan.setting)], target)} | {published[0]} | {published[1]} |")
+    out += ["", "D4RL-normalized scores (0 = random, 100 = expert, D4RL's reference returns) of the final model; "
+            "v5 and v4: mean ± std over the episodes of seed 0 (the same episode seeds in both); seeds 0-2: "
+            "mean ± std across the seeds' means, where seeds 1 and 2 are done (`06_main_table_seeds.yaml`). "
+            "The published columns are on D4RL's v2 datasets (other data, made with other behaviour policies "
+            "in the v2 environments), for orientation only.", ""]
+    return out
+
+
+def _v4_cell(run: RunResult, target: float) -> str:
+    env_id = other_version(final(run)["env_id"], 4)
+    data = run.extra.get(env_id)
+    if data is None:
+        return "pending"
+    if "skipped" in data:
+        return f"skipped ({data['skipped']})"
+    groups = by_target(data).get(target)
+    return "n/a" if groups is None else _pm(groups["normalized"])
+
+
+def _seeds_cell(runs: list[RunResult], target: float) -> str:
+    means = [g["normalized"].mean() for r in runs if (g := by_target(final(r)).get(target)) is not None
+             and g["normalized"] is not None]
+    return "" if len(means) < 2 else f"{_pm(np.array(means))} ({len(means)} seeds)"
+
+
+def settings_section(s: SpecResults) -> list[str]:
+    """One row per setting and target: the seeds' final evaluations."""
+    out = [f"### {s.spec.name.replace('_', ' ').capitalize()} (`{s.path.name}`)", ""]
+    out += [s.spec.description, ""] if s.spec.description else []
+    runs = s.finished()
+    if not runs:
+        return out + ["No finished runs committed yet.", ""]
+    out += ["| setting | env | target | seeds | return: mean ± std across seeds | return std over episodes (mean over seeds) "
+            "| D4RL-normalized: mean ± std across seeds |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for setting in dict.fromkeys(r.plan.setting for r in runs):
+        mine = [r for r in runs if r.plan.setting == setting]
+        for target in dict.fromkeys(t for r in mine for t in by_target(final(r))):
+            groups = [g for r in mine if (g := by_target(final(r)).get(target)) is not None]
+            means = np.array([g["returns"].mean() for g in groups])
+            spreads = np.array([g["returns"].std() for g in groups])
+            normalized = None if any(g["normalized"] is None for g in groups) else np.array([g["normalized"].mean() for g in groups])
+            out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)} | {_pm(means)} "
+                       f"| {spreads.mean():.1f} | {_pm(normalized)} |")
+    return out + ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return.", ""]
+
+
+def _episodes(runs: list[RunResult]) -> str:
+    counts = sorted({int(g["returns"].size) for r in runs for g in by_target(final(r)).values()})
+    return ", ".join(str(c) for c in counts)
+
+
+# ----------------------------------------------------------------------------------------------
+# The block, the page, the plots
+
+
+def render(specs: list[SpecResults], image_link: str | None) -> str:
+    """The markdown between the markers; ``image_link``: the calibration plot's link, if it is drawn."""
+    by_name = {s.spec.name: s for s in specs}
+    out = ["## Results campaign (issue 20)", "",
+           "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
+           "(specs: `configs/campaign/`); every number below is computed by `seqrl campaign report` from "
+           "the files in `results/campaign/` (each run's config, metrics and every evaluation episode).", ""]
+    out += status_section(specs)
+    for s in specs:
+        if s.spec.name == CALIBRATION:
+            out += calibration_section(s, image_link)
+        elif s.spec.name == MAIN:
+            out += main_table_section(s, by_name.get(MAIN_SEEDS))
+        elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
+            out += settings_section(s)
+    return "\n".join(out).rstrip() + "\n"
+
+
+def plot_calibration(s: SpecResults, path: Path) -> Path | None:
+    """Normalized score vs. step, a panel per dataset, a line per target (± standard error over episodes)."""
+    import matplotlib
+
+    from seqrl.experiments.report import _STYLE, _figure, _save
+
+    runs = s.finished()
+    if not runs:
+        return None
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _figure(len(runs))
+        for ax, run in zip(axes, runs, strict=True):
+            for target in dict.fromkeys(t for e in run.record.evaluations for t in by_target(e)):
+                points = [(int(e["step"]), g["normalized"]) for e in run.record.evaluations
+                          if (g := by_target(e).get(target)) is not None and g["normalized"] is not None]
+                steps = np.array([p[0] for p in points])
+                mean = np.array([p[1].mean() for p in points])
+                se = np.array([p[1].std() / np.sqrt(p[1].size) for p in points])
+                ax.plot(steps, mean, marker="o", markersize=3, label=f"target {target:g}")
+                ax.fill_between(steps, mean - se, mean + se, alpha=0.2, linewidth=0)
+            ax.set(title=run.plan.setting, xlabel="training step", ylabel="D4RL-normalized score")
+            ax.legend(frameon=False)
+        fig.suptitle("Budget calibration: mean ± standard error over episodes, seed 0")
+        return _save(fig, path)
+
+
+def replace_block(text: str, block: str, where: str) -> str:
+    if BEGIN not in text or END not in text:
+        raise ConfigError(f"{where}: no campaign block (the lines '{BEGIN}' and '{END}')")
+    head, rest = text.split(BEGIN, 1)
+    return head + BEGIN + "\n" + block + END + rest.split(END, 1)[1]
+
+
+def current_block(text: str, where: str) -> str:
+    if BEGIN not in text or END not in text:
+        raise ConfigError(f"{where}: no campaign block (the lines '{BEGIN}' and '{END}')")
+    return text.split(BEGIN, 1)[1].split(END, 1)[0].removeprefix("\n")
+
+
+def image_link(doc: Path, images: Path) -> str:
+    return Path(os.path.relpath(images / "calibration.png", doc.parent)).as_posix()
+
+
+def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> tuple[str, list[SpecResults]]:
+    specs = load_campaign(specs_dir, results_dir)
+    return render(specs, image_link(Path(doc), Path(images))), specs
+
+
+def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> list[Path]:
+    """Rewrite the campaign block of ``doc`` and draw the plots into ``images``; returns the plots."""
+    block, specs = make_block(specs_dir, results_dir, doc, images)
+    doc = Path(doc)
+    atomic_write_text(doc, replace_block(doc.read_text(), block, str(doc)))
+    calibration = next((s for s in specs if s.spec.name == CALIBRATION), None)
+    plot = plot_calibration(calibration, Path(images) / "calibration.png") if calibration else None
+    return [plot] if plot else []
+
+
+def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> bool:
+    """Whether ``doc``'s campaign block is what the committed files give."""
+    block, _ = make_block(specs_dir, results_dir, doc, images)
+    return current_block(Path(doc).read_text(), str(doc)) == block
+

@@ -1,0 +1,303 @@
+"""The results campaign: its specs, collecting finished runs, and the results page made from them."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from seqrl.cli import main
+from seqrl.config import ConfigError
+from seqrl.envs.scores import normalized_score
+from seqrl.experiments import campaign
+from seqrl.experiments import campaign_report as report
+from seqrl.experiments.spec import expand, load_spec
+
+REPO = Path(__file__).resolve().parents[2]
+SPECS = REPO / "configs" / "campaign"
+ENVS = ("hopper", "halfcheetah", "walker2d", "ant")
+LEVELS = ("random", "medium", "medium-replay", "medium-expert", "expert")
+
+
+def spec_named(name):
+    return next(load_spec(p) for p in campaign.campaign_specs(SPECS) if load_spec(p).name == name)
+
+
+# ----------------------------------------------------------------------------------------------
+# The specs
+
+
+def test_campaign_specs_run_in_order_with_the_fast_settings():
+    paths = campaign.campaign_specs(SPECS)
+    assert [p.stem for p in paths] == ["00_calibration", "01_main_table", "02_context_length", "04_tokenization",
+                                       "05_architecture", "06_main_table_seeds"]
+    for path in paths:
+        for plan in expand(load_spec(path)):
+            train, evaluation = plan.config["train"], plan.config["eval"]
+            assert (train["precision"], train["num_threads"]) == ("bf16", 1), plan.name
+            if path.stem == "00_calibration":
+                assert (train["steps"] >= 50000, train["eval_every"], evaluation["episodes"]) == (True, 5000, 20)
+            else:
+                assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"]) == (0, True, 100), plan.name
+
+
+def test_main_table_covers_every_v5_dataset_and_is_also_evaluated_in_v4():
+    main, seeds = spec_named("main_table"), spec_named("main_table_seeds")
+    plans = expand(main)
+    assert sorted(p.config["data"]["dataset"] for p in plans) == sorted(f"{e}-{lv}-v5" for e in ENVS for lv in LEVELS)
+    assert {p.seed for p in plans} == {0} and main.also_evaluate == ({"env_version": 4},)
+    seed_plans = expand(seeds)
+    assert {p.setting for p in seed_plans} == {f"{e}-{lv}" for e in ENVS for lv in ("medium", "expert")}
+    assert {p.seed for p in seed_plans} == {1, 2} and seeds.also_evaluate == main.also_evaluate
+    # the extra seeds are the main table's runs but for the seed
+    main_configs = {p.setting: p.config for p in plans}
+    for plan in seed_plans:
+        assert {**plan.config, "train": {**plan.config["train"], "seed": 0}} == main_configs[plan.setting]
+
+
+def test_studies_vary_what_the_reports_vary():
+    context = expand(spec_named("context_length"))
+    assert len(context) == 27
+    assert {(p.config["data"]["dataset"], p.config["model"]["context_length"]) for p in context} == {
+        (f"{e}-medium-v5", k) for e in ("hopper", "halfcheetah", "walker2d") for k in (10, 20, 30)}
+    tokens = expand(spec_named("tokenization"))
+    assert {p.config["model"]["token_order"] for p in tokens} == {"RSA", "RAS", "SRA", "SAR", "ARS", "ASR"}
+    assert {p.config["model"]["information_integration"] for p in tokens} == {False, True}
+    assert min(sum(p.setting == s for p in tokens) for s in {p.setting for p in tokens}) >= 2
+    architecture = expand(spec_named("architecture"))
+    assert {p.config["model"]["embed_dim"] for p in architecture} == {32, 64, 128, 256, 512}
+    assert {p.config["model"]["n_layer"] for p in architecture} == {1, 2, 3, 4, 6}
+    assert {p.config["model"]["n_head"] for p in architecture} == {1, 2, 4, 8}
+    assert {p.config["train"]["batch_size"] for p in architecture} == {16, 32, 64, 128, 256}
+
+
+@pytest.mark.parametrize("value, message", [
+    ([{"env_version": 0}], "'also_evaluate.env_version' must be an integer >= 1"),
+    ([{"episodes": 5}], "needs 'env_version'"),
+    ([{"env_version": 4, "env": "x"}], "unknown key 'also_evaluate.env'"),
+    ({"env_version": 4}, "'also_evaluate' must be a list"),
+])
+def test_bad_also_evaluate_names_the_key(tmp_path, value, message):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({"name": "s", "also_evaluate": value}))
+    with pytest.raises(ConfigError, match=message):
+        load_spec(path)
+
+
+def test_cli_unknown_spec_is_one_line_and_exit_code_2(capsys):
+    assert main(["campaign", "run", "--specs", str(SPECS), "--only", "99_nothing"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--only 99_nothing: no such campaign spec" in err and len(err.splitlines()) == 1
+
+
+def test_other_version():
+    assert campaign.other_version("Hopper-v5", 4) == "Hopper-v4"
+    assert campaign.other_version("HalfCheetah-v5", 4) == "HalfCheetah-v4"
+
+
+# ----------------------------------------------------------------------------------------------
+# Fake results: what a finished run leaves, with known episode returns
+
+
+def evaluation(env_id, returns_by_target, step):
+    episodes = [{"target_return": float(t), "return": float(r), "length": 100, "seed": 1000000 + i,
+                 "normalized_score": normalized_score(env_id, r)}
+                for t, returns in returns_by_target.items() for i, r in enumerate(returns)]
+    return {"env_id": env_id, "summaries": [], "episodes": episodes, "env_steps": 100 * len(episodes), "seconds": 1.0,
+            "step": step}
+
+
+def write_run(run_dir, plan, evaluations, extra=None, tensorboard=True):
+    """A finished run's folder as seqrl sweep leaves it, with the heavy files results never hold."""
+    (run_dir / "eval").mkdir(parents=True)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(plan.config))
+    (run_dir / "metrics.jsonl").write_text("".join(json.dumps({"kind": "train", "step": s, "loss": 1.0 / s}) + "\n"
+                                                   for s in (10, 20)))
+    (run_dir / "run.json").write_text(json.dumps({"name": plan.name, "config_sha256": plan.config_sha256}))
+    for e in evaluations:
+        (run_dir / "eval" / f"step_{e['step']:08d}.json").write_text(json.dumps(e))
+    for env_id, data in (extra or {}).items():
+        (run_dir / campaign.EXTRA_EVAL_DIR).mkdir(exist_ok=True)
+        (run_dir / campaign.EXTRA_EVAL_DIR / f"{env_id}.json").write_text(json.dumps(data))
+    for heavy in ("checkpoints/step_00000020/trainer.pt", "model/model.safetensors", "log.txt",
+                  *(["tensorboard/events.out"] if tensorboard else [])):
+        (run_dir / heavy).parent.mkdir(parents=True, exist_ok=True)
+        (run_dir / heavy).write_bytes(b"\0" * 64)
+    (run_dir / "done.json").write_text(json.dumps({"name": plan.name, "config_sha256": plan.config_sha256,
+                                                   "final_step": evaluations[-1]["step"]}))
+
+
+def tiny_specs(folder):
+    """Small specs named as the campaign's, on made-up datasets (nothing here reads a dataset)."""
+    folder.mkdir()
+    common = {"base": {"train": {"steps": 20}}, "evaluation": {"episodes": 3}}
+    specs = {
+        "00_calibration": {"name": "calibration", "settings": [{"name": "hopper-medium", "data.dataset": "hopper-medium-v5"}],
+                           **common, "evaluation": {"every": 10, "episodes": 3}},
+        "01_main_table": {"name": "main_table", "also_evaluate": [{"env_version": 4}],
+                          "settings": [{"name": n, "data.dataset": f"{n}-v5"} for n in ("hopper-medium", "ant-medium")], **common},
+        "04_tokenization": {"name": "tokenization", "description": "Token orders.", "grid": {"model.token_order": ["RSA", "SAR"]},
+                            "base": {"data": {"dataset": "hopper-medium-v5"}, "train": {"steps": 20}}, "seeds": 2},
+        "06_main_table_seeds": {"name": "main_table_seeds", "settings": [{"name": "hopper-medium", "data.dataset": "hopper-medium-v5"}],
+                                "seeds": [1, 2], **common},
+    }
+    for stem, spec in specs.items():
+        (folder / f"{stem}.yaml").write_text(yaml.safe_dump(spec))
+    return folder
+
+
+RETURNS = {"hopper-medium/seed=0": [1000.0, 2000.0, 3000.0], "hopper-medium/seed=1": [1500.0, 1500.0, 1500.0]}
+
+
+def fake_campaign_root(root, specs_dir):
+    """A campaign folder: calibration, main table and one extra seed finished; a tokenization run half-way."""
+    plans = {load_spec(p).name: expand(load_spec(p)) for p in campaign.campaign_specs(specs_dir)}
+    calibration = plans["calibration"][0]
+    write_run(root / "calibration/runs/hopper-medium/seed=0", calibration,
+              [evaluation("Hopper-v5", {3600: [500.0, 700.0], 1800: [400.0]}, 10),
+               evaluation("Hopper-v5", {3600: [900.0, 1100.0], 1800: [800.0]}, 20)])
+    hopper, ant = plans["main_table"]
+    write_run(root / "main_table/runs/hopper-medium/seed=0", hopper,
+              [evaluation("Hopper-v5", {3600: RETURNS["hopper-medium/seed=0"]}, 20)],
+              {"Hopper-v4": evaluation("Hopper-v4", {3600: [100.0, 200.0, 300.0]}, 20)})
+    write_run(root / "main_table/runs/ant-medium/seed=0", ant, [evaluation("Ant-v5", {6000: [1000.0]}, 20)],
+              {"Ant-v4": {"env_id": "Ant-v4", "skipped": "Ant-v4 observations have shape [27], the model's [105]"}})
+    seed1 = next(p for p in plans["main_table_seeds"] if p.seed == 1)
+    write_run(root / "main_table_seeds/runs/hopper-medium/seed=1", seed1,
+              [evaluation("Hopper-v5", {3600: RETURNS["hopper-medium/seed=1"]}, 20)], tensorboard=False)
+    for name, spec_plans in plans.items():
+        (root / name).mkdir(parents=True, exist_ok=True)
+        (root / name / "sweep.json").write_text(json.dumps({"name": name, "runs": [
+            {"name": p.name, "setting": p.setting, "seed": p.seed, "dir": f"runs/{p.setting}/seed={p.seed}"} for p in spec_plans]}))
+    started = root / "tokenization/runs/token_order=SAR/seed=1"
+    started.mkdir(parents=True)
+    (started / "metrics.jsonl").write_text(json.dumps({"kind": "train", "step": 10, "loss": 0.5}) + "\n")
+    return plans
+
+
+@pytest.fixture
+def collected(tmp_path):
+    specs_dir = tiny_specs(tmp_path / "specs")
+    root, dest = tmp_path / "campaign", tmp_path / "repo" / "results" / "campaign"
+    fake_campaign_root(root, specs_dir)
+    summary = campaign.collect(root, dest)
+    return specs_dir, root, dest, summary
+
+
+# ----------------------------------------------------------------------------------------------
+# Collecting
+
+
+def test_collect_copies_only_the_small_result_files_and_is_idempotent(collected):
+    specs_dir, root, dest, summary = collected
+    assert (summary.runs, summary.unfinished) == (4, 1)
+    files = sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file())
+    hopper = "main_table/hopper-medium/seed=0/"
+    assert [f for f in files if f.startswith(hopper)] == [hopper + f for f in (
+        "config.yaml", "done.json", "eval/step_00000020.json", "eval_envs/Hopper-v4.json", "metrics.jsonl", "run.json")]
+    assert not any(part in f for f in files for part in ("checkpoints", "model", "tensorboard", "log.txt"))
+    source = root / "main_table/runs" / hopper.split("/", 1)[1]
+    assert (dest / hopper / "eval/step_00000020.json").read_bytes() == (source / "eval/step_00000020.json").read_bytes()
+    assert json.loads((dest / "tokenization" / campaign.PROGRESS).read_text()) == {
+        "runs": {"token_order=SAR/seed=1": {"state": "started", "step": 10}}}
+    mtimes = {p: p.stat().st_mtime_ns for p in dest.rglob("*") if p.is_file()}
+    assert campaign.collect(root, dest).copied == []
+    assert {p: p.stat().st_mtime_ns for p in dest.rglob("*") if p.is_file()} == mtimes
+
+
+def test_collect_picks_up_what_changed_since(collected):
+    specs_dir, root, dest, _ = collected
+    run = root / "tokenization/runs/token_order=SAR/seed=1"
+    plan = next(p for p in expand(load_spec(specs_dir / "04_tokenization.yaml")) if p.name == "token_order=SAR/seed=1")
+    (run / "metrics.jsonl").unlink()
+    run.rmdir()
+    write_run(run, plan, [evaluation("Hopper-v5", {3600: [10.0]}, 20)])
+    copied = campaign.collect(root, dest).copied
+    assert {p.relative_to(dest).parts[:3] for p in copied} == {("tokenization", "token_order=SAR", "seed=1")}
+    assert not (dest / "tokenization" / campaign.PROGRESS).exists()
+
+
+def test_collect_of_a_missing_root_is_a_clear_error(tmp_path, capsys):
+    assert main(["campaign", "collect", "--root", str(tmp_path / "nothing"), "--dest", str(tmp_path / "d")]) == 2
+    assert "no campaign folder there" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------------
+# The report
+
+
+def doc_with_block(path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f"# Results\n\nIntro.\n\n{report.BEGIN}\nold text\n{report.END}\n\n## Other results\n\nKept.\n")
+    return path
+
+
+def test_report_of_collected_results(collected, tmp_path):
+    specs_dir, _, dest, _ = collected
+    doc, images = doc_with_block(tmp_path / "docs" / "results.md"), tmp_path / "docs" / "images" / "campaign"
+    plots = report.write_report(specs_dir, dest, doc, images)
+    text = doc.read_text()
+    assert text.startswith("# Results\n\nIntro.\n\n") and text.endswith(f"{report.END}\n\n## Other results\n\nKept.\n")
+    assert "old text" not in text
+    # status, from the specs and the committed files
+    assert "- `01_main_table.yaml` (main_table, 2 runs): 2 done, 0 pending" in text
+    assert "- `04_tokenization.yaml` (tokenization, 4 runs): 0 done, 1 in progress (token_order=SAR/seed=1 at step 10 of 20), 3 pending" in text
+    assert "- `06_main_table_seeds.yaml` (main_table_seeds, 2 runs): 1 done, 1 pending" in text
+    # the main table: v5 and v4 of seed 0, seeds 0-1 across seeds, published numbers
+    v5 = np.array([normalized_score("Hopper-v5", r) for r in RETURNS["hopper-medium/seed=0"]])
+    v4 = np.array([normalized_score("Hopper-v4", r) for r in (100.0, 200.0, 300.0)])
+    seed_means = np.array([v5.mean(), normalized_score("Hopper-v5", 1500.0)])
+    row = (f"| hopper-medium | 3600 | {v5.mean():.1f} ± {v5.std():.1f} | {v4.mean():.1f} ± {v4.std():.1f} "
+           f"| {seed_means.mean():.1f} ± {seed_means.std():.1f} (2 seeds) | 67.6 ± 1.0 | 65.10 / 69.42 |")
+    assert row in text
+    assert "| ant-medium | 6000 |" in text and "skipped (Ant-v4 observations have shape [27], the model's [105])" in text
+    # the calibration: every step, the plot
+    first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
+    assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
+    assert "![Calibration: normalized score vs. training step](images/campaign/calibration.png)" in text
+    assert plots == [images / "calibration.png"] and plots[0].read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    # a spec without a finished run says so; seeds spec has no section of its own
+    assert "### Tokenization (`04_tokenization.yaml`)\n\nToken orders.\n\nNo finished runs committed yet." in text
+    assert "### Main table seeds" not in text
+    assert report.check_report(specs_dir, dest, doc, images)
+
+
+def test_check_fails_on_a_hand_edit_and_on_new_results(collected, tmp_path):
+    specs_dir, root, dest, _ = collected
+    doc, images = doc_with_block(tmp_path / "results.md"), tmp_path / "images"
+    report.write_report(specs_dir, dest, doc, images)
+    assert main(["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
+                 "--images", str(images)]) == 0
+    doc.write_text(doc.read_text().replace("2 done", "3 done", 1))
+    assert not report.check_report(specs_dir, dest, doc, images)
+    report.write_report(specs_dir, dest, doc, images)
+    assert report.check_report(specs_dir, dest, doc, images)
+    (dest / "tokenization" / campaign.PROGRESS).unlink()  # e.g. the run finished and was collected
+    assert main(["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
+                 "--images", str(images)]) == 1
+
+
+def test_a_result_of_another_config_is_flagged(collected, tmp_path):
+    specs_dir, _, dest, _ = collected
+    spec = yaml.safe_load((specs_dir / "01_main_table.yaml").read_text())
+    spec["base"]["train"]["steps"] = 40  # the calibration decided another budget
+    (specs_dir / "01_main_table.yaml").write_text(yaml.safe_dump(spec))
+    block, _ = report.make_block(specs_dir, dest, tmp_path / "results.md", tmp_path / "images")
+    assert ("- `01_main_table.yaml` (main_table, 2 runs): 0 done, 2 finished with another config than the spec's now "
+            "(hopper-medium/seed=0, ant-medium/seed=0), 0 pending") in block
+
+
+def test_a_page_without_the_markers_is_a_clear_error(tmp_path, capsys):
+    doc = tmp_path / "results.md"
+    doc.write_text("# Results\n")
+    assert main(["campaign", "report", "--specs", str(SPECS), "--results", str(tmp_path / "r"), "--doc", str(doc),
+                 "--images", str(tmp_path / "i")]) == 2
+    assert "no campaign block" in capsys.readouterr().err
+
+
+def test_committed_results_page_matches_the_committed_results():
+    """docs/results.md's campaign block is what `seqrl campaign report` makes of results/campaign/."""
+    assert report.check_report(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
+                               REPO / "docs" / "images" / "campaign"), \
+        "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
