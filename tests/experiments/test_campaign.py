@@ -301,3 +301,58 @@ def test_committed_results_page_matches_the_committed_results():
     assert report.check_report(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
                                REPO / "docs" / "images" / "campaign"), \
         "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
+
+
+def test_missing_datasets_seqrl_makes_are_made_first(monkeypatch, tmp_path):
+    from seqrl.collection import datasets
+
+    made = []
+    monkeypatch.setattr(datasets, "make_dataset", lambda name, transitions, progress: made.append((name, transitions)) or name)
+    plans = expand(load_spec({"name": "s", "settings": [{"name": "a", "data.dataset": "hopper-medium-v5"},
+                                                       {"name": "b", "data.dataset": str(tmp_path / "none.hdf5")}]}))
+    campaign.make_missing_datasets(plans, log=lambda line: None)
+    assert made == [("hopper-medium-v5", 1_000_000)]
+
+
+# ----------------------------------------------------------------------------------------------
+# End to end: seqrl campaign run -> collect -> report, on a tiny dataset
+
+SMOKE = ["train.steps=20", "train.warmup_steps=5", "train.log_every=5", "train.checkpoint_every=10", "train.eval_every=10",
+         "model.embed_dim=16", "model.n_layer=1", "model.n_head=2", "model.context_length=5", "train.batch_size=8",
+         "eval.episodes=2", "eval.max_episode_len=50"]
+
+
+def smoke_specs(folder):
+    """The campaign's calibration and main-table specs, cut to their hopper-medium setting."""
+    folder.mkdir()
+    for stem in ("00_calibration", "01_main_table"):
+        spec = yaml.safe_load((SPECS / f"{stem}.yaml").read_text())
+        spec["base"] = str((SPECS / spec["base"]).resolve())
+        spec["settings"] = [s for s in spec["settings"] if s["name"] == "hopper-medium"]
+        (folder / f"{stem}.yaml").write_text(yaml.safe_dump(spec))
+    return folder
+
+
+@pytest.mark.slow
+def test_campaign_run_collect_report_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert main(["data", "make", "hopper-medium-v5", "--transitions", "2000", "--num-envs", "4", "--no-progress"]) == 0
+    specs, root, dest = smoke_specs(tmp_path / "specs"), tmp_path / "campaign", tmp_path / "results"
+    run = ["campaign", "run", *SMOKE, "--specs", str(specs), "--root", str(root), "--no-make-datasets"]
+    assert main(run) == 0
+    v4 = json.loads((root / "main_table/runs/hopper-medium/seed=0/eval_envs/Hopper-v4.json").read_text())
+    assert v4["env_id"] == "Hopper-v4" and v4["trained_env_id"] == "Hopper-v5" and v4["step"] == 20
+    assert len(v4["episodes"]) == 4 and {e["seed"] for e in v4["episodes"]} == {1000000, 1000001}
+    mtime = (root / "main_table/runs/hopper-medium/seed=0/eval_envs/Hopper-v4.json").stat().st_mtime_ns
+    assert main(run) == 0  # again: every run and evaluation is skipped
+    assert (root / "main_table/runs/hopper-medium/seed=0/eval_envs/Hopper-v4.json").stat().st_mtime_ns == mtime
+    assert main(["campaign", "collect", "--root", str(root), "--dest", str(dest)]) == 0
+    assert sorted(p.name for p in (dest / "calibration/hopper-medium/seed=0/eval").iterdir()) == [
+        "step_00000010.json", "step_00000020.json"]
+    doc, images = doc_with_block(tmp_path / "docs/results.md"), tmp_path / "docs/images/campaign"
+    paths = ["--specs", str(specs), "--results", str(dest), "--doc", str(doc), "--images", str(images)]
+    assert main(["campaign", "report", *paths]) == 0
+    text = doc.read_text()
+    assert "(main_table, 1 runs): 0 done, 1 finished with another config" in text  # the smoke's overrides
+    assert "| hopper-medium | 3600 |" in text and "| 10 |" in text and (images / "calibration.png").exists()
+    assert main(["campaign", "report", "--check", *paths]) == 0
