@@ -105,7 +105,10 @@ def make_missing_datasets(plans: list[RunPlan], log: Callable[[str], None]) -> N
         if transitions is None:
             continue  # not one seqrl makes: the runs fail, naming it
         log(f"making {dataset} ({transitions} transitions)")
-        log(f"wrote {make_dataset(dataset, transitions=transitions, progress=False)}")
+        try:
+            log(f"wrote {make_dataset(dataset, transitions=transitions, progress=False)}")
+        except Exception as exc:  # noqa: BLE001 -- its runs fail, naming the dataset; the campaign goes on
+            log(f"could not make {dataset}: {exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
 
 
 @dataclass(frozen=True)

@@ -356,3 +356,16 @@ def test_campaign_run_collect_report_end_to_end(tmp_path, monkeypatch):
     assert "(main_table, 1 runs): 0 done, 1 finished with another config" in text  # the smoke's overrides
     assert "| hopper-medium | 3600 |" in text and "| 10 |" in text and (images / "calibration.png").exists()
     assert main(["campaign", "report", "--check", *paths]) == 0
+
+
+def test_a_dataset_that_cannot_be_made_is_logged_and_the_campaign_goes_on(monkeypatch):
+    from seqrl.collection import datasets
+    from seqrl.data.dataset import DatasetError
+
+    def fail(name, transitions, progress):
+        raise DatasetError(f"{name}: no shipped policy")
+
+    monkeypatch.setattr(datasets, "make_dataset", fail)
+    lines = []
+    campaign.make_missing_datasets(expand(load_spec({"name": "s", "base": {"data": {"dataset": "walker2d-expert-v5"}}})), lines.append)
+    assert lines[-1] == "could not make walker2d-expert-v5: DatasetError: walker2d-expert-v5: no shipped policy"
