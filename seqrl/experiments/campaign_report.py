@@ -235,8 +235,8 @@ def _episodes(runs: list[RunResult]) -> str:
 # The block, the page, the plots
 
 
-def render(specs: list[SpecResults], image_link: str | None) -> str:
-    """The markdown between the markers; ``image_link``: the calibration plot's link, if it is drawn."""
+def render(specs: list[SpecResults], calibration_image: str | None) -> str:
+    """The markdown between the markers; ``calibration_image``: the link to the calibration plot (shown with its data)."""
     by_name = {s.spec.name: s for s in specs}
     out = ["## Results campaign (issue 20)", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
@@ -245,7 +245,7 @@ def render(specs: list[SpecResults], image_link: str | None) -> str:
     out += status_section(specs)
     for s in specs:
         if s.spec.name == CALIBRATION:
-            out += calibration_section(s, image_link)
+            out += calibration_section(s, calibration_image)
         elif s.spec.name == MAIN:
             out += main_table_section(s, by_name.get(MAIN_SEEDS))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
