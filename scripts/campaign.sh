@@ -17,7 +17,7 @@ case "${1:-}" in
     shift
     if running; then echo "the campaign is already running (pid $(cat "$PIDFILE"), log $ROOT/campaign.log)"; exit 0; fi
     mkdir -p "$ROOT"
-    export OMP_NUM_THREADS=1
+    export OMP_NUM_THREADS=1 PYTHONUNBUFFERED=1   # the log shows each line as it comes
     cd "$REPO"
     # setsid: a new session, hence a new autogroup, whose niceness is set too (as scripts/sac_launch.sh)
     setsid nohup bash -c 'echo "${NICE:-19}" > /proc/self/autogroup 2>/dev/null; exec "$@"' _ \
