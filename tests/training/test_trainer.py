@@ -20,7 +20,14 @@ def setup(hopper_hdf5, seed=0):
 
 
 def test_training_lowers_the_loss(hopper_hdf5):
+    # actions that are a function of the state, so that there is something to learn (the fixture's
+    # are random: a model starting near their mean has nothing left to lower)
+    import dataclasses
+
     sampler, model = setup(hopper_hdf5)
+    data = sampler.dataset
+    learnable = dataclasses.replace(data, actions=np.tanh(data.observations[:, :3] * 3.0).astype(np.float32))
+    sampler = WindowSampler(learnable, SamplerConfig(context_length=5, batch_size=16), seed=0)
     cfg = TrainConfig(steps=150, batch_size=16, learning_rate=1e-3, warmup_steps=10, log_every=1, num_threads=1)
     trainer = Trainer(model, cfg, progress=False)
     losses = []
