@@ -38,6 +38,7 @@ import yaml
 from seqrl.config import ConfigError
 from seqrl.experiments.spec import RunPlan, SweepSpec, config_from_dict, entry_point, expand, load_spec
 from seqrl.utils.io import atomic_write_json, atomic_write_text
+from seqrl.utils.runs import RunFolderBusy, run_lock
 
 RUNS_DIR = "runs"
 DONE = "done.json"
@@ -280,7 +281,15 @@ def execute_run(payload: dict[str, Any]) -> dict[str, Any]:
     if payload.get("die_with_parent"):
         _die_with_parent()
     run_dir = Path(payload["run_dir"])
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with run_lock(run_dir):  # held through done.json; train() takes it again (re-entrant)
+            return _execute_locked(payload, run_dir)
+    except RunFolderBusy as exc:
+        _write_failure(run_dir, payload["name"], str(exc))
+        return {"name": payload["name"], "status": "failed", "seconds": 0.0, "error": str(exc)}
+
+
+def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     (run_dir / FAILED).unlink(missing_ok=True)
     start = time.perf_counter()
     cwd = payload.get("cwd")
