@@ -7,6 +7,7 @@ checks; an unknown key or a wrong type is a ``ConfigError`` naming the file and 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -15,12 +16,21 @@ from typing import Any
 
 import yaml
 
-from seqrl.envs import VECTOR_ENV_MODES
+from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
 from seqrl.models.decision_transformer import DTConfig
 
 
 class ConfigError(ValueError):
     pass
+
+
+def check_finite_fields(section: Any, name: str) -> None:
+    """NaN and inf pass checks such as ``x <= 0``: refuse them in every float field first."""
+    for f in dataclasses.fields(section):
+        value = getattr(section, f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            raise ConfigError(f"{name}.{f.name} must be finite, got {value}")
 
 
 @dataclass(frozen=True)
@@ -32,6 +42,7 @@ class DataConfig:
     top_fraction: float = 1.0  # keep only the best fraction of episodes by return (%BC); 1.0 keeps all
 
     def __post_init__(self):
+        check_finite_fields(self, "data")
         if not 0.0 < self.discount <= 1.0:
             raise ConfigError(f"data.discount must be in (0, 1], got {self.discount}")
         if self.return_scale is not None and self.return_scale <= 0:
@@ -64,6 +75,7 @@ class TrainConfig:
     num_threads: int | None = None  # torch intra-op threads; None leaves torch's default
 
     def __post_init__(self):
+        check_finite_fields(self, "train")
         for key in ("steps", "batch_size", "log_every", "checkpoint_every"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"train.{key} must be >= 1, got {getattr(self, key)}")
@@ -77,8 +89,10 @@ class TrainConfig:
             raise ConfigError(f"train.betas must be in [0, 1), got {list(self.betas)}")
         if self.grad_clip <= 0:
             raise ConfigError(f"train.grad_clip must be > 0, got {self.grad_clip}")
-        if self.seed < 0:
-            raise ConfigError(f"train.seed must be >= 0, got {self.seed}")
+        check_seed("train.seed", self.seed)
+        for key in ("state_loss_weight", "return_loss_weight"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"train.{key} must be >= 0, got {getattr(self, key)}")
         if self.num_threads is not None and self.num_threads < 1:
             raise ConfigError(f"train.num_threads must be >= 1 (or null for torch's default), got {self.num_threads}")
         if self.device != "auto":
@@ -105,12 +119,19 @@ class EvalConfig:
     deterministic: bool = True  # use the mean action of a stochastic policy
 
     def __post_init__(self):
+        check_finite_fields(self, "eval")
         if self.episodes < 1:
             raise ConfigError(f"eval.episodes must be >= 1, got {self.episodes}")
         if self.max_episode_len < 1:
             raise ConfigError(f"eval.max_episode_len must be >= 1, got {self.max_episode_len}")
         if self.vector_env not in VECTOR_ENV_MODES:
             raise ConfigError(f"eval.vector_env must be one of {', '.join(VECTOR_ENV_MODES)}, got '{self.vector_env}'")
+        check_seed("eval.seed", self.seed)
+
+
+def check_seed(key: str, seed: int) -> None:
+    if not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"{key} must be in [0, {MAX_SEED}], got {seed}")
 
 
 @dataclass(frozen=True)
@@ -121,6 +142,13 @@ class ExperimentConfig:
     model: DTConfig = field(default_factory=DTConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self):
+        # a loss weight for a head the model does not have would fail at the first update
+        for head, weight in (("state", self.train.state_loss_weight), ("return", self.train.return_loss_weight)):
+            if weight and not getattr(self.model, f"predict_{head}"):
+                raise ConfigError(f"train.{head}_loss_weight is {weight}, but the model has no {head} head "
+                                  f"(set model.predict_{head}=true, or the weight to 0)")
 
     def to_dict(self) -> dict[str, Any]:
         return _to_plain(dataclasses.asdict(self))
@@ -187,12 +215,15 @@ def _coerce(value: Any, hint: Any, where: str, key: str) -> Any:
             return value
         raise ConfigError(f"{where}: '{key}' must be true or false, got {value!r}")
     if hint is int:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+        if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                or int(value) != value):
             raise ConfigError(f"{where}: '{key}' must be an integer, got {value!r}")
         return int(value)
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: '{key}' must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: '{key}' must be a finite number, got {value!r}")
         return float(value)
     if hint is str:
         if not isinstance(value, str):
@@ -237,8 +268,12 @@ def read_yaml_mapping(path: str | Path, kind: str = "config file") -> dict[str, 
     path = Path(path)
     if not path.exists():
         raise ConfigError(f"{path}: no such {kind}")
+    if not path.is_file():
+        raise ConfigError(f"{path}: is a folder, not a {kind}")
     try:
         data = yaml.safe_load(path.read_text()) or {}
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file (expected a YAML {kind})") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
@@ -246,12 +281,17 @@ def read_yaml_mapping(path: str | Path, kind: str = "config file") -> dict[str, 
     return data
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
+def load_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     path = Path(path)
+    if path.resolve() in _chain:
+        raise ConfigError(f"{path}: 'base:' chain comes back to this file ({' -> '.join(p.name for p in _chain)} -> {path.name})")
     data = read_yaml_mapping(path)
     # `base: other.yaml` composes configs (paths relative to this file)
     if "base" in data:
-        base = load_yaml(path.parent / data.pop("base"))
+        base_name = data.pop("base")
+        if not isinstance(base_name, str):
+            raise ConfigError(f"{path}: 'base' must be a file name, got {base_name!r}")
+        base = load_yaml(path.parent / base_name, (*_chain, path.resolve()))
         data = deep_merge(base, data)
     return data
 

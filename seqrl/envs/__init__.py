@@ -3,3 +3,6 @@
 # how evaluation steps its environments (seqrl.evaluation.rollout.run_episodes); kept here, in a
 # module with no imports, so that the CLI can list them without loading torch
 VECTOR_ENV_MODES = ("sync", "async", "pipelined")
+
+# the largest seed any seed setting takes (numpy's legacy seeding and JAX keys stop at 32 bits)
+MAX_SEED = 2**32 - 1

@@ -61,7 +61,7 @@ class DTConfig:
         for key in ("embed_dim", "n_layer", "n_head"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
-        if self.layer_norm_eps <= 0:
+        if not 0 < self.layer_norm_eps < float("inf"):  # (NaN fails it too)
             raise ValueError(f"layer_norm_eps must be > 0, got {self.layer_norm_eps}")
         if sorted(self.token_order) != ["A", "R", "S"]:
             raise ValueError(f"token_order must be a permutation of 'RSA', got '{self.token_order}'")
