@@ -197,6 +197,8 @@ def make_dataset(
     dataset_id = resolve_minari_id(name)
     if (minari_store_root() / dataset_id).exists() and not overwrite:
         raise DatasetError(f"{name}: already in the Minari store as {dataset_id} (pass --overwrite to make it again)")
+    if hdf5_path and Path(hdf5_path).exists() and not overwrite:
+        raise DatasetError(f"--hdf5 {hdf5_path}: exists already (pass --overwrite to replace it)")
     segments = recipe(level, manifest, transitions)
     dataset = collect(env_id, segments, policy_dir, seed, num_envs, max_episode_steps, progress)
     info = scores.ENV_INFO[family]

@@ -14,6 +14,10 @@ import numpy as np
 from seqrl.data import transforms
 
 
+# the largest magnitude whose square is a finite float32 (losses square targets and predictions)
+FLOAT32_SAFE = float(np.sqrt(np.finfo(np.float32).max))
+
+
 class DatasetError(ValueError):
     """A dataset that cannot be used: the message names the file and the key."""
 
@@ -125,9 +129,22 @@ def validate_arrays(dataset: TrajectoryDataset, source: str) -> None:
         raise DatasetError(f"{source}: 'observations' has shape {dataset.observations.shape}, expected (N, observation size)")
     for key in ("observations", "actions", "rewards", "next_observations"):
         array = getattr(dataset, key)
-        if array is not None and np.issubdtype(array.dtype, np.floating) and not np.all(np.isfinite(array)):
-            bad = int(np.argwhere(~np.isfinite(array.reshape(array.shape[0], -1)).any(axis=1))[0, 0])
+        if array is None or not np.issubdtype(array.dtype, np.floating):
+            continue
+        rows = array.reshape(array.shape[0], -1)
+        if not np.all(np.isfinite(rows)):
+            bad = int(np.flatnonzero((~np.isfinite(rows)).any(axis=1))[0])
             raise DatasetError(f"{source}: '{key}' holds NaN or inf (first at row {bad})")
+        too_large = np.abs(rows) > FLOAT32_SAFE
+        if too_large.any():
+            bad = int(np.flatnonzero(too_large.any(axis=1))[0])
+            raise DatasetError(f"{source}: '{key}' holds {float(rows[bad][too_large[bad]][0]):g} at row {bad}: "
+                               f"beyond {FLOAT32_SAFE:.1e}, its square overflows float32 in training")
+    returns = np.abs(dataset.episode_returns())
+    if returns.max() > FLOAT32_SAFE:
+        episode = int(np.argmax(returns > FLOAT32_SAFE))
+        raise DatasetError(f"{source}: 'rewards' of episode {episode} (from row {int(dataset.episode_starts[episode])}) "
+                           f"sum to {returns[episode]:g}: returns-to-go beyond {FLOAT32_SAFE:.1e} overflow float32 in training")
     if dataset.discrete_actions and dataset.actions.min() < 0:
         bad = int(np.flatnonzero(dataset.actions < 0)[0])
         raise DatasetError(f"{source}: 'actions' holds a negative discrete action (first at row {bad})")

@@ -66,6 +66,9 @@ def load_d4rl_hdf5(path: str | os.PathLike) -> TrajectoryDataset:
         missing = [key for key in D4RL_REQUIRED_KEYS if key not in f]
         if missing:
             raise DatasetError(f"{path}: missing key '{missing[0]}' (a D4RL file needs {', '.join(D4RL_REQUIRED_KEYS)})")
+        for key in (*D4RL_REQUIRED_KEYS, "timeouts", "next_observations", FINAL_FRAMES_KEY):
+            if key in f and not isinstance(f[key], h5py.Dataset):
+                raise DatasetError(f"{path}: '{key}' is an HDF5 {type(f[key]).__name__.lower()}, expected a dataset (an array)")
         try:
             arrays = {key: f[key][()] for key in D4RL_REQUIRED_KEYS}
             timeouts = f["timeouts"][()] if "timeouts" in f else np.zeros_like(arrays["terminals"])
@@ -226,33 +229,16 @@ def load_minari(id_or_path: str | os.PathLike) -> TrajectoryDataset:
         raise DatasetError(f"{source}: no such dataset file, folder or Minari id in {minari_store_root()}{hint}") from None
     except ValueError as exc:
         raise DatasetError(f"{source}: {exc}") from None
+    except (OSError, KeyError) as exc:
+        raise _unreadable_minari(source, exc) from None
     from seqrl.data.atari import is_frame_minari, load_frame_minari
 
-    if is_frame_minari(dataset):  # Atari frames stored once; stacks are rebuilt at sampling time
-        return load_frame_minari(dataset, source)
-
-    observations, next_observations, actions, rewards, terminals, timeouts = [], [], [], [], [], []
-    total_episodes = dataset.total_episodes
-    for number, episode in enumerate(dataset.iterate_episodes()):
-        n = len(episode.rewards)
-        if n == 0:
-            continue
-        obs = np.asarray(episode.observations)
-        if obs.shape[0] != n + 1:
-            raise DatasetError(f"{source}: episode {episode.id} has {obs.shape[0]} observations for {n} steps (expected {n + 1})")
-        observations.append(obs[:-1])
-        next_observations.append(obs[1:])
-        actions.append(np.asarray(episode.actions))
-        rewards.append(np.asarray(episode.rewards, dtype=np.float32))
-        term = np.asarray(episode.terminations, dtype=bool)
-        trunc = np.asarray(episode.truncations, dtype=bool)
-        if not (term[-1] or trunc[-1]) and number < total_episodes - 1:
-            # an episode cut without either flag is still an episode: mark its end so that the
-            # flat layout does not join it to the next one (a last such episode is a tail anyway)
-            trunc = trunc.copy()
-            trunc[-1] = True
-        terminals.append(term)
-        timeouts.append(trunc)
+    try:  # a truncated or damaged data file fails only when the episodes are read
+        if is_frame_minari(dataset):  # Atari frames stored once; stacks are rebuilt at sampling time
+            return load_frame_minari(dataset, source)
+        observations, next_observations, actions, rewards, terminals, timeouts = _read_minari_episodes(dataset, source)
+    except (OSError, KeyError) as exc:
+        raise _unreadable_minari(source, exc) from None
     if not rewards:
         raise DatasetError(f"{source}: Minari dataset has no steps")
     metadata = dict(dataset.storage.metadata)
@@ -275,6 +261,37 @@ def load_minari(id_or_path: str | os.PathLike) -> TrajectoryDataset:
     )
     validate_arrays(result, source)
     return result
+
+
+def _unreadable_minari(source: str, exc: Exception) -> DatasetError:
+    detail = str(exc).splitlines()[0] if str(exc) else ""
+    return DatasetError(f"{source}: unreadable Minari dataset ({exc.__class__.__name__}: {detail})")
+
+
+def _read_minari_episodes(dataset, source: str) -> tuple[list[np.ndarray], ...]:
+    observations, next_observations, actions, rewards, terminals, timeouts = [], [], [], [], [], []
+    total_episodes = dataset.total_episodes
+    for number, episode in enumerate(dataset.iterate_episodes()):
+        n = len(episode.rewards)
+        if n == 0:
+            continue
+        obs = np.asarray(episode.observations)
+        if obs.shape[0] != n + 1:
+            raise DatasetError(f"{source}: episode {episode.id} has {obs.shape[0]} observations for {n} steps (expected {n + 1})")
+        observations.append(obs[:-1])
+        next_observations.append(obs[1:])
+        actions.append(np.asarray(episode.actions))
+        rewards.append(np.asarray(episode.rewards, dtype=np.float32))
+        term = np.asarray(episode.terminations, dtype=bool)
+        trunc = np.asarray(episode.truncations, dtype=bool)
+        if not (term[-1] or trunc[-1]) and number < total_episodes - 1:
+            # an episode cut without either flag is still an episode: mark its end so that the
+            # flat layout does not join it to the next one (a last such episode is a tail anyway)
+            trunc = trunc.copy()
+            trunc[-1] = True
+        terminals.append(term)
+        timeouts.append(trunc)
+    return observations, next_observations, actions, rewards, terminals, timeouts
 
 
 def write_minari(
