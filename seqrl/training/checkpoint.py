@@ -15,6 +15,7 @@ therefore leaves ``latest.json`` naming a complete checkpoint (or no ``latest.js
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import shutil
@@ -31,8 +32,36 @@ from seqrl.utils.io import atomic_save, atomic_write_json, read_json, replace_di
 FORMAT_VERSION = 1
 
 
+SHA256_KEY = "sha256"  # {weights file name: hex digest}, in the JSON file beside the weights
+
+
 class CheckpointError(ValueError):
     pass
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def verify_checksums(folder: Path, meta: dict[str, Any], meta_path: Path) -> None:
+    """Compare each weights file with the digest recorded when it was written (folders written
+    before seqrl recorded digests have none, and are not checked)."""
+    recorded = meta.get(SHA256_KEY, {})
+    if not isinstance(recorded, dict):
+        raise CheckpointError(f"{meta_path}: '{SHA256_KEY}' must map file names to digests")
+    for name, expected in recorded.items():
+        if file_sha256(folder / name) != expected:
+            raise CheckpointError(f"{folder / name}: checksum mismatch with {meta_path.name} (the file is corrupt)")
+
+
+def check_finite_tensors(tensors: dict[str, torch.Tensor], path: Path) -> None:
+    for name, value in tensors.items():
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise CheckpointError(f"{path}: tensor '{name}' holds NaN or inf")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -48,12 +77,14 @@ def save_model(folder: str | os.PathLike, model: DecisionTransformer, info: dict
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    check_finite_tensors(tensors, folder / "model.safetensors")
     atomic_save(tmp / "model.safetensors", lambda path: save_file(tensors, str(path)))
     meta = {
         "format_version": FORMAT_VERSION,
         "seqrl_version": __version__,
         "model": _plain(dataclasses.asdict(model.config)),
         **_plain(info),
+        SHA256_KEY: {"model.safetensors": file_sha256(tmp / "model.safetensors")},
     }
     atomic_write_json(tmp / "model.json", meta)
     replace_dir(tmp, folder)
@@ -98,6 +129,9 @@ def load_model(folder: str | os.PathLike, device: str | torch.device = "cpu") ->
             raise CheckpointError(
                 f"{weights_path}: tensor '{name}' has shape {tuple(value.shape)}, the config in {meta_path.name} needs {tuple(expected[name].shape)}"
             )
+    verify_checksums(folder, meta, meta_path)
+    check_finite_tensors(tensors, weights_path)
+    meta.pop(SHA256_KEY, None)
     model.load_state_dict(tensors)
     for key in ("state_mean", "state_std"):
         if meta.get(key) is not None:
@@ -126,7 +160,8 @@ def save_training_checkpoint(
     save_model(folder, model, model_info)
     tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
     atomic_save(folder / "trainer.safetensors", lambda path: save_file(tensors, str(path)))
-    atomic_write_json(folder / "trainer.json", _plain({"step": step, **state}))
+    digests = {SHA256_KEY: {"trainer.safetensors": file_sha256(folder / "trainer.safetensors")}}
+    atomic_write_json(folder / "trainer.json", _plain({"step": step, **state, **digests}))
     atomic_write_json(root / "latest.json", {"step": step, "folder": folder.name})
     steps = sorted(root.glob("step_*"))
     for old in steps[:-keep]:
@@ -141,9 +176,12 @@ def latest_training_checkpoint(root: str | os.PathLike) -> Path | None:
     if not pointer.exists():
         return None
     try:
-        folder = root / json.loads(pointer.read_text())["folder"]
-    except (json.JSONDecodeError, KeyError) as exc:
-        raise CheckpointError(f"{pointer}: corrupt checkpoint pointer ({exc})") from None
+        name = json.loads(pointer.read_text())["folder"]
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{pointer}: corrupt checkpoint pointer ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(name, str) or not name.startswith("step_") or Path(name).name != name:
+        raise CheckpointError(f"{pointer}: corrupt checkpoint pointer ('folder' must name a step_* folder, got {name!r})")
+    folder = root / name
     for name in ("model.safetensors", "model.json", "trainer.safetensors", "trainer.json"):
         if not (folder / name).exists():
             raise CheckpointError(f"{folder / name}: missing from the latest checkpoint")
@@ -158,6 +196,10 @@ def load_training_state(folder: Path) -> tuple[dict[str, torch.Tensor], dict[str
         state = json.loads((folder / "trainer.json").read_text())
     except Exception as exc:  # noqa: BLE001 - any failure is reported as the file's problem
         raise CheckpointError(f"{folder}: unreadable trainer state ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{folder / 'trainer.json'}: must hold a JSON object")
+    verify_checksums(folder, state, folder / "trainer.json")
+    state.pop(SHA256_KEY, None)
     return tensors, state
 
 

@@ -16,7 +16,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 import torch
 
-from seqrl.config import TrainConfig
+from seqrl.config import ConfigError, TrainConfig
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.losses import DTObjective, Objective
 from seqrl.training.optim import learning_rate_at, make_optimizer, set_learning_rate
@@ -29,10 +29,24 @@ class BatchSource(Protocol):
     def set_state(self, state: Any) -> None: ...
 
 
+class TrainingDiverged(RuntimeError):
+    """The loss or the gradient norm became NaN or inf; nothing after the last checkpoint is saved."""
+
+
 def resolve_device(name: str = "auto") -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+def check_device(name: str, key: str = "train.device") -> None:
+    """Refuse a CUDA device this machine does not have (before a run writes anything)."""
+    device = resolve_device(name)
+    if device.type != "cuda":
+        return
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if (device.index or 0) >= count:
+        raise ConfigError(f"{key}: '{name}' is not present on this machine ({count} CUDA devices)")
 
 
 def batch_to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
@@ -72,6 +86,7 @@ class Trainer:
         self.logger = logger or RunLogger(self.run_dir)
         self.progress = progress
         self.step = 0
+        self._first_bad: torch.Tensor | None = None  # (1-based step, loss, grad norm) of the first non-finite update
         self._begun = False  # set once the run has been seeded fresh or restored from a checkpoint
         self._forward_model = torch.compile(self.model) if config.compile else self.model
 
@@ -89,12 +104,36 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
+        self._watch(loss.detach(), grad_norm.detach())
         self.optimizer.step()
         metrics.update(self.objective.after_step(self._forward_model, batch, None))
         self.step += 1
         metrics["loss"] = loss.detach()
         metrics["grad_norm"] = grad_norm.detach()
         return metrics
+
+    def _watch(self, loss: torch.Tensor, grad_norm: torch.Tensor) -> None:
+        """Remember the first update whose loss or gradient norm is not finite, without a device
+        sync; ``check_finite`` reads it where the loop syncs anyway (logs, evaluations, checkpoints)."""
+        step = torch.full((), float(self.step + 1), dtype=torch.float64, device=loss.device)  # a fill, not a copy
+        values = torch.stack([step, loss.double(), grad_norm.double()])
+        if self._first_bad is None:
+            self._first_bad = torch.zeros(3, dtype=torch.float64, device=loss.device)
+        fresh = (self._first_bad[0] == 0) & ~(torch.isfinite(loss) & torch.isfinite(grad_norm))
+        self._first_bad = torch.where(fresh, values, self._first_bad)
+
+    def check_finite(self) -> None:
+        """Raise ``TrainingDiverged`` naming the first update that went non-finite, if any did."""
+        if self._first_bad is None:
+            return
+        step, loss, grad_norm = self._first_bad.tolist()
+        if step == 0:
+            return
+        kept = ""
+        if self.run_dir is not None and (self.checkpoint_root / "latest.json").exists():
+            kept = f"; the last checkpoint, {ckpt.latest_training_checkpoint(self.checkpoint_root)}, is kept"
+        raise TrainingDiverged(f"training stopped at step {int(step)}: the loss is {loss:g} and the gradient norm "
+                               f"{grad_norm:g}; nothing after the last checkpoint was saved{kept}")
 
     # -- the loop -------------------------------------------------------------------------------
     def fit(
@@ -128,7 +167,12 @@ class Trainer:
             batch = batch_to_tensors(source.sample(cfg.batch_size), self.device)
             metrics = self.train_step(batch)
             window_steps += 1
-            if self.step % cfg.log_every == 0 or self.step == total:
+            at_end = self.step == total
+            due_log = self.step % cfg.log_every == 0 or at_end
+            due_eval = evaluate is not None and ((cfg.eval_every and self.step % cfg.eval_every == 0) or at_end)
+            if due_log or due_eval:
+                self.check_finite()  # (checkpoints check it themselves)
+            if due_log:
                 elapsed = time.perf_counter() - window_start
                 row = {k: float(v) for k, v in metrics.items()}
                 row["learning_rate"] = self.optimizer.param_groups[0]["lr"]
@@ -139,13 +183,9 @@ class Trainer:
                 window_start, window_steps = time.perf_counter(), 0
             if bar is not None:
                 bar.update(1)
-            due_eval = evaluate is not None and (
-                (cfg.eval_every and self.step % cfg.eval_every == 0) or self.step == total
-            )
             if due_eval:
                 result = evaluate(self)
                 results.append(result)
-            at_end = self.step == total
             periodic = not at_end and self.step % cfg.checkpoint_every == 0
             if self.run_dir is not None and (periodic or (at_end and checkpoint_end)):
                 self.save_checkpoint(source)
@@ -168,6 +208,7 @@ class Trainer:
         return self.run_dir / "checkpoints"
 
     def save_checkpoint(self, source: BatchSource) -> Path:
+        self.check_finite()
         tensors, optim_plain = ckpt.optimizer_to_tensors(self.optimizer)
         tensors["rng.torch"] = torch.get_rng_state()
         if torch.cuda.is_available():

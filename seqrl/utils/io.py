@@ -12,6 +12,7 @@ import ctypes
 import errno
 import json
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -26,6 +27,13 @@ def read_json(path: str | os.PathLike, error: type[Exception] = ValueError) -> A
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise error(f"{path}: not valid JSON ({exc})") from None
+
+
+def named_os_error(exc: OSError, path: str | os.PathLike) -> OSError:
+    """``exc`` naming ``path`` where it names no file (a write failing on a full disk does not)."""
+    if exc.filename is not None:
+        return exc
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
 
 
 @contextlib.contextmanager
@@ -45,6 +53,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        raise named_os_error(exc, path) from exc
+    except Exception as exc:
+        # safetensors reports a failed write (a full disk) as its own error, with the OS error's code
+        code = re.search(r"Os \{ code: (\d+)", str(exc))
+        if code is None:
+            raise
+        raise named_os_error(OSError(int(code[1]), os.strerror(int(code[1]))), path) from exc
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from seqrl.utils.io import atomic_write_text
+from seqrl.utils.io import atomic_write_text, named_os_error
 
 
 class RunLogger:
@@ -34,7 +34,7 @@ class RunLogger:
         lines = [line for line in self.path.read_text().splitlines() if line.strip()]
         if lines and not _is_json(lines[-1]):
             lines.pop()  # a row cut short by a crash mid-write; it came after the checkpoint
-        kept = [line for line in lines if json.loads(line)["step"] <= step]
+        kept = [line for number, line in enumerate(lines, 1) if _row_step(line, self.path, number) <= step]
         atomic_write_text(self.path, "".join(line + "\n" for line in kept))
 
     def log(self, step: int, kind: str, metrics: dict[str, Any]) -> None:
@@ -42,8 +42,11 @@ class RunLogger:
         row.update({k: _plain(v) for k, v in metrics.items()})
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            with open(self.path, "a") as f:
-                f.write(json.dumps(row) + "\n")
+            try:
+                with open(self.path, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+            except OSError as exc:
+                raise named_os_error(exc, self.path) from exc
         if self.tensorboard:
             writer = self._tb()
             if writer is not None:
@@ -77,6 +80,18 @@ def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
     if not path.exists():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _row_step(line: str, path: Path, number: int) -> int:
+    try:
+        step = json.loads(line)["step"]
+    except (json.JSONDecodeError, TypeError, KeyError):
+        step = None
+    if not isinstance(step, int):
+        from seqrl.utils.runs import RunFolderError
+
+        raise RunFolderError(f"{path}: line {number} is not a metrics row with a 'step' (the file was edited or damaged)")
+    return step
 
 
 def _is_json(line: str) -> bool:
