@@ -24,10 +24,11 @@ from seqrl.envs import scores
 from seqrl.envs.make import EnvError, check_env_id
 from seqrl.evaluation.agent import DTAgent
 from seqrl.evaluation.rollout import EvalResult, evaluate
-from seqrl.models.decision_transformer import DecisionTransformer
+from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.training.checkpoint import load_model, save_model
-from seqrl.training.trainer import Trainer, resolve_device
+from seqrl.training.trainer import Trainer, check_device, resolve_device
 from seqrl.utils.io import atomic_write_text
+from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir, run_lock
 
 
 # ----------------------------------------------------------------------------------------------
@@ -229,19 +230,62 @@ def train(
 ) -> TrainResult:
     """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says."""
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
+    check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} --resume "
+                                                    f"reads this file)")
+    check_device(config.train.device)
+    setup = build(config, dataset)
+    check_batch_memory(config, setup.model.config)
+    with run_lock(run_dir):
+        check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
+        return _train(config, setup, run_dir, resume, progress)
+
+
+def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint: str = "") -> None:
+    """Refuse a folder that is not this run's: another process's, the user's own, a finished run
+    without its checkpoints, or (with ``resume``) a run of another config. Reads only."""
+    from seqrl.config import from_dict, load_yaml
+
+    check_run_dir(run_dir, DT_RUN_NAMES, resume, ("config.yaml", "run.json"), finished="model",
+                  checkpoint=run_dir / "checkpoints" / "latest.json")
     config_path = run_dir / "config.yaml"
     if resume and config_path.exists():
-        from seqrl.config import from_dict, load_yaml
-
-        saved = from_dict(ExperimentConfig, load_yaml(config_path), str(config_path))
+        saved = from_dict(type(config), load_yaml(config_path), str(config_path))
         if saved != config:
-            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one, "
-                              f"or with none (seqrl train --run-dir {run_dir} --resume reads this file)")
-    elif (run_dir / "checkpoints" / "latest.json").exists():
-        raise ConfigError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another --run-dir")
-    setup = build(config, dataset)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(config_path, config.to_yaml())
+            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one{hint}")
+
+
+def batch_memory_bytes(config: ExperimentConfig, model: DTConfig) -> int:
+    """A rough lower bound on the memory one training batch needs: the batch itself and the
+    activations the backward pass keeps (per token and layer: ~16 vectors of the embedding size,
+    and 3 attention rows per head)."""
+    B, K, C = config.train.batch_size, model.context_length, model.embed_dim
+    tokens = B * (3 * K + 1)
+    per_token = model.n_layer * (16 * C + 3 * model.n_head * (3 * K + 1)) + 8 * C
+    batch = B * K * (int(np.prod(model.observation_shape)) + model.act_dim + 4)
+    return 4 * (tokens * per_token + batch)
+
+
+def machine_memory_bytes(device: str) -> tuple[int, str]:
+    import torch
+
+    resolved = resolve_device(device)
+    if resolved.type == "cuda":
+        return torch.cuda.get_device_properties(resolved).total_memory, f"GPU {resolved}"
+    import os
+
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine"
+
+
+def check_batch_memory(config: ExperimentConfig, model: DTConfig) -> None:
+    need = batch_memory_bytes(config, model)
+    have, where = machine_memory_bytes(config.train.device)
+    if need > have:
+        raise ConfigError(f"train.batch_size={config.train.batch_size}: one batch needs about {need / 2**30:,.1f} GiB "
+                          f"(batch and activations, estimated), {where} has {have / 2**30:,.1f} GiB")
+
+
+def _train(config: ExperimentConfig, setup: Setup, run_dir: Path, resume: bool, progress: bool) -> TrainResult:
+    atomic_write_text(run_dir / "config.yaml", config.to_yaml())
     trainer = Trainer(setup.model, config.train, objective=objective_for(setup.model),
                       run_dir=run_dir, model_info=setup.model_info, progress=progress)
     targets = target_returns_for(config, setup.env_id, setup.dataset)
@@ -296,6 +340,8 @@ def evaluate_checkpoint(
     ``deterministic=None`` acts as the run's ``eval.deterministic`` said (mean or argmax action
     unless the config asked for sampling, as the DT Atari configs do).
     """
+    check_eval_options(episodes, max_episode_len, seed, vector_env)
+    check_device(device, "--device")
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
@@ -304,6 +350,7 @@ def evaluate_checkpoint(
     if not env_id:
         raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
     check_env_id(env_id)
+    check_model_fits_env(model.config, env_id, info.get("env_kwargs") or {}, path)
     if state_mean is not None:
         info["state_mean"], info["state_std"] = state_mean, state_std
     if return_scale is not None:
@@ -315,6 +362,38 @@ def evaluate_checkpoint(
     agent = make_agent(model, info, deterministic=deterministic, precision=precision)
     return evaluate(agent, env_id, targets, episodes, max_episode_len, seed, vector_env, progress=progress,
                     env_kwargs=info.get("env_kwargs"))
+
+
+def check_eval_options(episodes: int, max_episode_len: int, seed: int, vector_env: str) -> None:
+    """The checks of the eval section of a config, named as ``seqrl eval``'s options."""
+    from seqrl.config import EvalConfig
+
+    try:
+        EvalConfig(episodes=episodes, max_episode_len=max_episode_len, seed=seed, vector_env=vector_env)
+    except ConfigError as exc:
+        key, rest = str(exc).split(" ", 1)
+        raise ConfigError(f"--{key.removeprefix('eval.').replace('_', '-')} {rest}") from None
+
+
+def check_model_fits_env(model_config: DTConfig, env_id: str, env_kwargs: dict[str, Any], path: Path) -> None:
+    import gymnasium as gym
+
+    from seqrl.envs.make import env_factory
+
+    env = env_factory(env_id, **env_kwargs)()
+    try:
+        obs_shape, space = tuple(env.observation_space.shape), env.action_space
+    finally:
+        env.close()
+    if obs_shape != model_config.observation_shape:
+        raise ConfigError(f"--env {env_id}: observations have shape {obs_shape}, the model in {path} takes "
+                          f"{model_config.observation_shape}")
+    discrete = isinstance(space, gym.spaces.Discrete)
+    size = int(space.n) if discrete else int(space.shape[0])
+    if discrete != model_config.discrete_actions or size != model_config.act_dim:
+        kind = "discrete actions" if discrete else "continuous actions"
+        raise ConfigError(f"--env {env_id}: {size} {kind}, the model in {path} has {model_config.act_dim} "
+                          f"({model_config.action_head} head)")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@
     seqrl data list
     seqrl data make NAME [--seed S] [--transitions N] [--hdf5 PATH]   (MuJoCo levels; Atari: breakout-dqn-replay-v5 ...)
     seqrl sac train ENV_ID --run-dir DIR [--steps N] [--seed S]
+    seqrl sac ship RUN_DIR (--out DIR | --into-package) [--force]
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
@@ -28,8 +29,16 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from seqrl.data.dataset import DatasetError
     from seqrl.envs.make import EnvError
     from seqrl.training.checkpoint import CheckpointError
+    from seqrl.training.trainer import TrainingDiverged
+    from seqrl.utils.runs import RunFolderError
 
-    return (ConfigError, DatasetError, EnvError, CheckpointError, FileNotFoundError)
+    return (ConfigError, DatasetError, EnvError, CheckpointError, RunFolderError, TrainingDiverged, OSError)
+
+
+def _error_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and not isinstance(exc, FileNotFoundError):
+        return f"{exc.filename}: {exc.strerror or exc}"  # e.g. a full disk: the file it could not write
+    return str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
 
 
 # ----------------------------------------------------------------------------------------------
@@ -275,9 +284,14 @@ def cmd_sac_pack(args) -> int:
 
 
 def cmd_sac_ship(args) -> int:
-    from seqrl.collection.ship import ship_policies
+    from seqrl.collection.ship import ShipError, package_policy_dir, ship_policies
 
-    manifest = ship_policies(args.run_dir, args.out, episodes=args.episodes, progress=not args.no_progress)
+    if (args.out is None) == (not args.into_package):
+        raise ShipError("pass --out DIR, or --into-package to replace the policies shipped in seqrl/policies/<env>/")
+    out = package_policy_dir(args.run_dir) if args.into_package else args.out
+    manifest = ship_policies(args.run_dir, out, episodes=args.episodes, progress=not args.no_progress,
+                             force=args.force)
+    print(f"wrote {out}")
     print(json.dumps({k: manifest[k] for k in ("env_id", "medium", "expert", "trained_steps")}, indent=2))
     return 0
 
@@ -402,9 +416,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("out")
     p.set_defaults(func=cmd_sac_pack)
-    p = sac.add_parser("ship", help="pick the medium/expert policies of a run and write them into the package")
+    p = sac.add_parser("ship", help="pick the medium/expert policies of a run and write them (into the package "
+                       "with --into-package)")
     p.add_argument("run_dir")
-    p.add_argument("--out", help="target folder (default: seqrl/policies/<env>/ in the package)")
+    target = p.add_mutually_exclusive_group()
+    target.add_argument("--out", help="target folder")
+    target.add_argument("--into-package", action="store_true",
+                        help="replace seqrl/policies/<env>/ in the installed package (what `seqrl data make` uses)")
+    p.add_argument("--force", action="store_true", help="ship picks that miss their levels (medium within 25%% of "
+                   "its target, expert at least 80%% of its own)")
     p.add_argument("--episodes", type=int, default=20, help="episodes per candidate measurement")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sac_ship)
@@ -458,8 +478,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except _user_errors() as exc:
-        message = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
-        print(f"seqrl: error: {message}", file=sys.stderr)
+        print(f"seqrl: error: {_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("seqrl: interrupted", file=sys.stderr)

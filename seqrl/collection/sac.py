@@ -31,7 +31,9 @@ from typing import Any
 
 import numpy as np
 
+from seqrl.envs import MAX_SEED
 from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text
+from seqrl.utils.runs import SAC_RUN_NAMES, check_run_dir, run_lock
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -55,6 +57,13 @@ class SACConfig:
     checkpoint_every: int = 50_000
     log_every: int = 1_000
     max_episode_steps: int = 1000
+
+    def __post_init__(self):
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
+        if self.total_steps <= self.learning_starts:
+            raise ValueError(f"total_steps (--steps {self.total_steps}) must be more than learning_starts "
+                             f"({self.learning_starts}): those first steps act at random, so nothing would be trained")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -512,12 +521,17 @@ class SACRun:
     # -- main loop ----------------------------------------------------------------------------
     def train(self, progress: bool = True, stop_after: int | None = None) -> None:
         """Train until ``cfg.total_steps`` (or ``stop_after`` more steps), resuming if possible."""
+        check_run_dir(self.run_dir, SAC_RUN_NAMES, True, ("config.json",))
+        with run_lock(self.run_dir):
+            check_run_dir(self.run_dir, SAC_RUN_NAMES, True, ("config.json",))  # again, now that it is ours
+            self._train(progress, stop_after)
+
+    def _train(self, progress: bool, stop_after: int | None) -> None:
         import gymnasium as gym
         import jax
         import jax.numpy as jnp
 
         cfg = self.cfg
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         cfg_path = self.run_dir / "config.json"
         if cfg_path.exists():
             saved = SACConfig.from_dict(json.loads(cfg_path.read_text()))

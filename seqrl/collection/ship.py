@@ -19,8 +19,9 @@ import torch
 
 from seqrl.collection.policies import compress_actor_file, load_behaviour_policy, shipped_policy_dir
 from seqrl.collection.sac import SACConfig, read_metrics
+from seqrl.config import ConfigError
 from seqrl.envs import scores
-from seqrl.utils.io import atomic_write_json
+from seqrl.utils.io import atomic_write_json, replace_dir
 
 # D4RL v2 dataset means (Table 2 of the seed-001 report): what the made datasets aim at
 D4RL_MEDIUM_MEAN = {"hopper": 1422.1, "halfcheetah": 4770.3, "walker2d": 2852.1}
@@ -54,13 +55,39 @@ def measure_policy(env_id: str, policy_file: Path, episodes: int = 20, seed: int
             "length_mean": float(lengths.mean())}
 
 
-def ship_policies(run_dir: str | Path, out_dir: str | Path | None = None, episodes: int = 20,
+# how far a pick may be from its level: medium within 25% of its target, expert at least 80% of
+# its own (the shipped hopper, halfcheetah and walker2d picks are within 16%)
+MEDIUM_TOLERANCE = 0.25
+EXPERT_FLOOR = 0.8
+
+
+class ShipError(ConfigError):
+    """A run whose picks miss their levels, or an unclear target (the CLI's one-line error)."""
+
+
+def package_policy_dir(run_dir: str | Path) -> Path:
+    """Where ``seqrl sac ship --into-package`` writes a run's policies: ``seqrl/policies/<env>/``."""
+    return shipped_policy_dir(SACConfig.from_dict(json.loads((Path(run_dir) / "config.json").read_text())).env_id)
+
+
+def check_levels(manifest: dict[str, Any]) -> None:
+    medium, expert = manifest["medium"], manifest["expert"]
+    if abs(medium["return_mean"] - medium["target_return"]) > MEDIUM_TOLERANCE * medium["target_return"]:
+        raise ShipError(f"medium pick (step {medium['step']}) returns {medium['return_mean']:.0f}, its target is "
+                        f"{medium['target_return']:.0f} ± {MEDIUM_TOLERANCE:.0%}: train longer, or pass --force")
+    if expert["return_mean"] < EXPERT_FLOOR * expert["target_return"]:
+        raise ShipError(f"expert pick (step {expert['step']}) returns {expert['return_mean']:.0f}, below "
+                        f"{EXPERT_FLOOR:.0%} of its target {expert['target_return']:.0f}: train longer, or pass --force")
+
+
+def ship_policies(run_dir: str | Path, out_dir: str | Path, episodes: int = 20,
                   medium_target: float | None = None, expert_candidates: int = 8,
-                  progress: bool = True) -> dict[str, Any]:
-    run_dir = Path(run_dir)
+                  progress: bool = True, force: bool = False) -> dict[str, Any]:
+    """Pick, measure and write the policies into ``out_dir`` (``package_policy_dir(run_dir)`` for
+    the package); picks that miss their levels (``check_levels``) are refused unless ``force``."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
     cfg = SACConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
     family = scores.env_family(cfg.env_id)
-    out_dir = Path(out_dir) if out_dir is not None else shipped_policy_dir(cfg.env_id)
     snapshots = sorted((run_dir / "snapshots").glob("actor_*.safetensors"))
     if not snapshots:
         raise FileNotFoundError(f"{run_dir}: no actor snapshots")
@@ -98,6 +125,7 @@ def ship_policies(run_dir: str | Path, out_dir: str | Path | None = None, episod
         print(f"{cfg.env_id}: expert candidates")
     expert_scores = {p: measured(p) for p in late}
     expert = max(late, key=lambda p: expert_scores[p]["return_mean"])
+    expert_target = D4RL_EXPERT_MEAN.get(family) or max(evals.values(), default=0.0)
 
     # medium-replay schedule: uniform random for the warm-up, then each snapshot until the next
     replay_snapshots = [p for p in snapshots if step_of[p] < step_of[medium]]
@@ -107,6 +135,23 @@ def ship_policies(run_dir: str | Path, out_dir: str | Path | None = None, episod
         if end > start:
             schedule.append({"file": f"replay/{p.name}", "from_step": start, "to_step": end})
 
+    manifest = {
+        "env_id": cfg.env_id,
+        "algorithm": "SAC (seqrl.collection.sac)",
+        "sac_config": cfg.to_dict(),
+        "seed": cfg.seed,
+        "trained_steps": max(step_of.values()),
+        "medium": {"file": "medium.safetensors", "step": step_of[medium], "target_return": target,
+                   **medium_scores[medium]},
+        "expert": {"file": "expert.safetensors", "step": step_of[expert], "target_return": expert_target,
+                   **expert_scores[expert]},
+        "replay": schedule,
+        "sampling": {"medium": "stochastic", "expert": "stochastic"},
+        "training_curve": [[s, round(r, 2)] for s, r in sorted(evals.items())],
+        "measured_episodes": episodes,
+    }
+    if not force:
+        check_levels(manifest)
     tmp = out_dir.with_name(f".{out_dir.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "replay").mkdir(parents=True)
@@ -117,22 +162,7 @@ def ship_policies(run_dir: str | Path, out_dir: str | Path | None = None, episod
             compress_actor_file(run_dir / "snapshots" / Path(part["file"]).name, tmp / part["file"])
     if (run_dir / "eval_return.png").exists():
         shutil.copy(run_dir / "eval_return.png", tmp / "training_curve.png")
-    manifest = {
-        "env_id": cfg.env_id,
-        "algorithm": "SAC (seqrl.collection.sac)",
-        "sac_config": cfg.to_dict(),
-        "seed": cfg.seed,
-        "trained_steps": max(step_of.values()),
-        "medium": {"file": "medium.safetensors", "step": step_of[medium], "target_return": target,
-                   **medium_scores[medium]},
-        "expert": {"file": "expert.safetensors", "step": step_of[expert], **expert_scores[expert]},
-        "replay": schedule,
-        "sampling": {"medium": "stochastic", "expert": "stochastic"},
-        "training_curve": [[s, round(r, 2)] for s, r in sorted(evals.items())],
-        "measured_episodes": episodes,
-    }
     atomic_write_json(tmp / "manifest.json", manifest)
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    tmp.rename(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    replace_dir(tmp, out_dir)
     return manifest

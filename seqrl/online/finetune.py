@@ -38,7 +38,8 @@ import numpy as np
 import torch
 
 from seqrl import api
-from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides)
+from seqrl.config import (ConfigError, ExperimentConfig, check_finite_fields, check_seed, deep_merge, from_dict,
+                          load_yaml, parse_overrides)
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.formats import load_dataset
 from seqrl.data.sampling import SamplerConfig, WindowSampler
@@ -49,8 +50,9 @@ from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online.objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
-from seqrl.training.trainer import Trainer
+from seqrl.training.trainer import Trainer, check_device
 from seqrl.utils.io import atomic_save, atomic_write_text
+from seqrl.utils.runs import run_lock
 from seqrl.utils.logger import read_jsonl
 
 
@@ -80,6 +82,8 @@ class OnlineConfig:
     checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
 
     def __post_init__(self):
+        check_finite_fields(self, "online")
+        check_seed("online.exploration_seed", self.exploration_seed)
         for key in ("pretrain_updates", "rounds", "eval_every"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"online.{key} must be >= 0, got {getattr(self, key)}")
@@ -102,6 +106,7 @@ class FinetuneConfig(ExperimentConfig):
     online: OnlineConfig = field(default_factory=OnlineConfig)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.online.init_from is None and self.model.action_head not in STOCHASTIC_HEADS:
             raise ConfigError(f"model.action_head must be 'tanh_gaussian' or 'categorical' (discrete actions) for online "
                               f"finetuning, got '{self.model.action_head}'")
@@ -284,23 +289,16 @@ def finetune(
     gives.
     """
     run_dir = Path(run_dir) if run_dir is not None else api.default_run_dir(config)
-    latest = _check_run_dir(config, run_dir, resume)
+    api.check_run_folder(config, run_dir, resume)
+    check_device(config.train.device)
+    pointer = run_dir / "checkpoints" / "latest.json"
+    latest = ckpt.latest_training_checkpoint(pointer.parent) if resume and pointer.exists() else None
     setup = prepare(config, latest, dataset)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", config.to_yaml())
-    return _OnlineRun(config, run_dir, setup, progress).run(stop_after_rounds)
-
-
-def _check_run_dir(config: FinetuneConfig, run_dir: Path, resume: bool) -> Path | None:
-    config_path = run_dir / "config.yaml"
-    has_checkpoint = (run_dir / "checkpoints" / "latest.json").exists()
-    if resume and config_path.exists():
-        saved = from_dict(FinetuneConfig, load_yaml(config_path), str(config_path))
-        if saved != config:
-            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one")
-    elif has_checkpoint:
-        raise ConfigError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another --run-dir")
-    return ckpt.latest_training_checkpoint(run_dir / "checkpoints") if resume and has_checkpoint else None
+    api.check_batch_memory(config, setup.model.config)
+    with run_lock(run_dir):
+        api.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
+        atomic_write_text(run_dir / "config.yaml", config.to_yaml())
+        return _OnlineRun(config, run_dir, setup, progress).run(stop_after_rounds)
 
 
 class _OnlineRun:

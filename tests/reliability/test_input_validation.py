@@ -203,12 +203,22 @@ def edit_json(path: Path, change) -> None:
     path.write_text(json.dumps(data))
 
 
+def record_checksum(weights: Path) -> None:
+    """Re-record a rewritten weights file's digest, as a tool that writes whole checkpoints would:
+    the checkpoint is then consistent, and what is tested is whether it fits."""
+    from seqrl.training.checkpoint import file_sha256
+
+    meta = weights.with_name(f"{weights.stem}.json")  # model.json, trainer.json
+    edit_json(meta, lambda d: d["sha256"].update({weights.name: file_sha256(weights)}))
+
+
 def drop_tensor(path: Path, name: str) -> None:
     from safetensors.torch import load_file, save_file
 
     tensors = load_file(str(path))
     del tensors[name]
     save_file(tensors, str(path))
+    record_checksum(path)
 
 
 TAMPERED_MODELS = {
@@ -249,6 +259,7 @@ def shrink_moment(folder: Path) -> None:
     name = next(k for k in sorted(tensors) if k.endswith("exp_avg") and tensors[k].ndim == 2)
     tensors[name] = tensors[name][:1].contiguous()
     save_file(tensors, str(folder / "trainer.safetensors"))
+    record_checksum(folder / "trainer.safetensors")
 
 
 TAMPERED_RUNS = {
@@ -279,7 +290,7 @@ def test_resuming_a_tampered_run_is_refused_and_changes_nothing(capsys, run_copy
 
 
 @pytest.mark.parametrize("saved, message", [
-    ({"env_id": "Hopper-v5", "seed": 0, "total_steps": 1000}, "config.json: the run was started with a different config"),
+    ({"env_id": "Hopper-v5", "seed": 0, "total_steps": 15_000}, "config.json: the run was started with a different config"),
     ({"env_id": "Hopper-v5", "sed": 0}, "config.json: not a SAC config (unknown SAC config key(s): sed)"),
 ])
 def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch, saved, message):
@@ -291,5 +302,5 @@ def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch
     fields = SACConfig().to_dict() if "sed" not in saved else {}
     (run_dir / "config.json").write_text(json.dumps({**fields, **saved}))
     before = digest(run_dir)
-    assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", run_dir, "--steps", 2000], message)
+    assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", run_dir, "--steps", 20_000], message)
     assert digest(run_dir) == before
