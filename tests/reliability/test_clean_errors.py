@@ -11,8 +11,14 @@ import numpy as np
 import pytest
 
 from tests.conftest import write_d4rl_file
-from tests.reliability.test_input_validation import (RUN_ARGS, assert_user_error, digest, finished_run,  # noqa: F401
-                                                     latest_checkpoint, run_copy, seqrl, small_arrays)
+from tests.reliability.test_input_validation import (
+    RUN_ARGS,
+    assert_user_error,
+    digest,
+    latest_checkpoint,
+    seqrl,
+    small_arrays,
+)
 
 
 @pytest.mark.parametrize("override, message", [
@@ -120,7 +126,7 @@ def test_malformed_bookkeeping_files_are_named(capsys, run_copy, tamper, message
     (["--episodes", 0], "--episodes must be >= 1, got 0"),
     (["--seed", -3], "--seed must be in [0, 4294967295], got -3"),
 ])
-def test_eval_options_that_cannot_work_are_named(capsys, finished_run, tmp_path, args, message):  # noqa: F811
+def test_eval_options_that_cannot_work_are_named(capsys, finished_run, tmp_path, args, message):
     _, run_dir = finished_run
     output = tmp_path / "out.json"
     assert_user_error(capsys, ["eval", run_dir, "--max-episode-len", 5, "--output", output, *args], message)

@@ -10,9 +10,15 @@ import numpy as np
 import pytest
 
 from tests.conftest import write_d4rl_file
-from tests.reliability.test_input_validation import (RUN_ARGS, assert_user_error, digest, finished_run,  # noqa: F401
-                                                     latest_checkpoint, record_checksum, run_copy, seqrl, small_arrays,
-                                                     with_change)
+from tests.reliability.test_input_validation import (
+    RUN_ARGS,
+    assert_user_error,
+    digest,
+    latest_checkpoint,
+    record_checksum,
+    small_arrays,
+    with_change,
+)
 
 
 @pytest.mark.parametrize("override", [
@@ -105,7 +111,7 @@ def write_nan_weight(path):
     from safetensors.torch import load_file, save_file
 
     tensors = load_file(str(path))
-    name = sorted(tensors)[0]
+    name = min(tensors)
     tensors[name] = tensors[name].clone()
     tensors[name].view(-1)[0] = float("nan")
     save_file(tensors, str(path))

@@ -20,8 +20,12 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import TINY_MODEL
-from tests.reliability.test_input_validation import (RUN_ARGS, assert_user_error, digest, finished_run,  # noqa: F401
-                                                     run_copy, seqrl)
+from tests.reliability.test_input_validation import (
+    RUN_ARGS,
+    assert_user_error,
+    digest,
+    seqrl,
+)
 
 HOLDER = """
 import sys, time
