@@ -245,7 +245,7 @@ def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint
     without its checkpoints, or (with ``resume``) a run of another config. Reads only."""
     from seqrl.config import from_dict, load_yaml
 
-    check_run_dir(run_dir, DT_RUN_NAMES, resume, ("config.yaml", "run.json"), finished="model",
+    check_run_dir(run_dir, DT_RUN_NAMES, resume, ("config.yaml", "run.json", "log.txt"), finished="model",
                   checkpoint=run_dir / "checkpoints" / "latest.json")
     config_path = run_dir / "config.yaml"
     if resume and config_path.exists():

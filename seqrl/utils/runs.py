@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 LOCK_NAME = ".seqrl.lock"
 
@@ -106,17 +106,17 @@ def check_run_dir(run_dir: Path, known: frozenset[str], resume: bool, markers: t
     """Refuse a run folder this command must not write in; reads only.
 
     ``markers``: one of them is the first file a run of this kind writes (its config, or a
-    sweep's ``run.json``); ``finished`` names
+    sweep's ``run.json`` or ``log.txt``); ``finished`` names
     what only a finished run holds, and ``checkpoint`` the pointer that lets it resume.
     """
     if run_dir.exists() and not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: is a file, not a run folder")
     probe_lock(run_dir)
     names = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
-    names = [n for n in names if n != LOCK_NAME]
-    if not names:
-        return
     foreign = [n for n in names if not _is_ours(n, known)]
+    visible = [n for n in names if not n.startswith(".")]  # (a run killed before its first file leaves only leftovers)
+    if not foreign and not visible:
+        return
     if foreign or not set(markers) & set(names):
         what = f"holds '{foreign[0]}'" if foreign else f"has no {markers[0]}"
         raise RunFolderError(f"{run_dir}: not empty and not a seqrl run folder ({what}); choose another run folder")
