@@ -33,7 +33,7 @@ import numpy as np
 
 from seqrl.envs import MAX_SEED
 from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text
-from seqrl.utils.runs import SAC_RUN_NAMES, check_run_dir, run_lock
+from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_lock
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -470,8 +470,13 @@ class SACRun:
         pointer = self.run_dir / "checkpoint" / "latest.json"
         if not pointer.exists():
             return None
-        info = json.loads(pointer.read_text())
-        return self.run_dir / "checkpoint" / info["dir"]
+        try:
+            name = json.loads(pointer.read_text())["dir"]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ({exc.__class__.__name__}: {exc})") from None
+        if not isinstance(name, str) or not name.startswith("step_") or Path(name).name != name:
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ('dir' must name a step_* folder, got {name!r})")
+        return self.run_dir / "checkpoint" / name
 
     def _log(self, row: dict[str, Any]) -> None:
         with open(self.run_dir / "metrics.jsonl", "a") as f:

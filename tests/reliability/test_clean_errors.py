@@ -4,6 +4,7 @@ tracebacks: late config errors, unreadable or odd files, a full disk, eval optio
 from __future__ import annotations
 
 import errno
+import json
 import os
 
 import h5py
@@ -160,3 +161,17 @@ def test_the_batch_estimate_refuses_only_what_cannot_fit():
     assert batch_memory_bytes(atari, atari_model) < 2**32
     huge = dataclasses.replace(gym, train=TrainConfig(batch_size=100_000_000))
     assert batch_memory_bytes(huge, huge.model) > 2**40
+
+
+def test_a_malformed_sac_checkpoint_pointer_is_named(capsys, tmp_path, monkeypatch):
+    from seqrl.collection.sac import SACConfig
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    run_dir = tmp_path / "sac"
+    (run_dir / "checkpoint").mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(SACConfig(total_steps=20_000).to_dict()))
+    (run_dir / "checkpoint" / "latest.json").write_text('{"step": 3}')
+    before = digest(run_dir)
+    assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", run_dir, "--steps", 20_000, "--no-progress"],
+                      "checkpoint/latest.json: corrupt checkpoint pointer (KeyError")
+    assert digest(run_dir) == before

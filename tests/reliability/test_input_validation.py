@@ -39,8 +39,9 @@ def assert_user_error(capsys, args, *fragments) -> None:
 
 
 def digest(folder: Path) -> dict[str, str]:
+    """Every file's hash, except the run folder's lock file (it names the pid of its last owner)."""
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+            for p in sorted(folder.rglob("*")) if p.is_file() and p.name != ".seqrl.lock"}
 
 
 @pytest.fixture(scope="module")
