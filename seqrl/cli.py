@@ -286,7 +286,7 @@ def cmd_sac_pack(args) -> int:
 def cmd_sac_ship(args) -> int:
     from seqrl.collection.ship import ShipError, package_policy_dir, ship_policies
 
-    if (args.out is None) == (not args.into_package):
+    if args.out is None and not args.into_package:  # (argparse refuses both)
         raise ShipError("pass --out DIR, or --into-package to replace the policies shipped in seqrl/policies/<env>/")
     out = package_policy_dir(args.run_dir) if args.into_package else args.out
     manifest = ship_policies(args.run_dir, out, episodes=args.episodes, progress=not args.no_progress,

@@ -52,8 +52,8 @@ from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.trainer import Trainer, check_device
 from seqrl.utils.io import atomic_save, atomic_write_text
-from seqrl.utils.runs import run_lock
 from seqrl.utils.logger import read_jsonl
+from seqrl.utils.runs import run_lock
 
 
 # ----------------------------------------------------------------------------------------------
