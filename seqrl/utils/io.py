@@ -57,10 +57,11 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         raise named_os_error(exc, path) from exc
     except Exception as exc:
         # safetensors reports a failed write (a full disk) as its own error, with the OS error's code
-        code = re.search(r"Os \{ code: (\d+)", str(exc))
+        code = re.search(r"\(os error (\d+)\)|Os \{ code: (\d+)", str(exc))
         if code is None:
             raise
-        raise named_os_error(OSError(int(code[1]), os.strerror(int(code[1]))), path) from exc
+        number = int(code[1] or code[2])
+        raise named_os_error(OSError(number, os.strerror(number)), path) from exc
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -63,21 +63,45 @@ def test_an_hdf5_group_where_a_dataset_belongs_is_named(capsys, tmp_path, hopper
     assert_user_error(capsys, ["data", "stats", path], f"{path}: 'rewards' is an HDF5 group, expected a dataset")
 
 
-def test_a_full_disk_names_the_file_and_keeps_the_last_checkpoint(capsys, tmp_path, hopper_hdf5, monkeypatch):
-    from seqrl.training.checkpoint import load_model
-
+def full_disk_at_step_4(monkeypatch) -> str:
+    """Every fsync of a step-4 file fails as on a full disk (an OSError naming no file); the
+    evaluation at step 4 is the first such write."""
     real_fsync = os.fsync
 
-    def full_from_step_4(fd):  # the evaluation at step 4 is the first write to fail
+    def fsync(fd):
         if "step_00000004" in os.readlink(f"/proc/self/fd/{fd}"):
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # as a write on a full disk: no file name
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    return "eval/step_00000004.json"
+
+
+def full_disk_in_safetensors(monkeypatch) -> str:
+    """safetensors writes the checkpoint at step 4 onto a full disk (its own error type)."""
+    import safetensors.torch
+    from safetensors import SafetensorError
+
+    real_save = safetensors.torch.save_file
+
+    def save_file(tensors, filename, *args, **kwargs):
+        if ".step_00000004.tmp" in str(filename):
+            raise SafetensorError("Error while serializing: I/O error: No space left on device (os error 28)")
+        return real_save(tensors, filename, *args, **kwargs)
+
+    monkeypatch.setattr(safetensors.torch, "save_file", save_file)
+    return "checkpoints/.step_00000004.tmp/model.safetensors"
+
+
+@pytest.mark.parametrize("fill", [full_disk_at_step_4, full_disk_in_safetensors])
+def test_a_full_disk_names_the_file_and_keeps_the_last_checkpoint(capsys, tmp_path, hopper_hdf5, monkeypatch, fill):
+    from seqrl.training.checkpoint import load_model
 
     run_dir = tmp_path / "run"
     args = ["train", f"data.dataset={hopper_hdf5}", *RUN_ARGS, "--run-dir", run_dir, "--no-progress"]
-    monkeypatch.setattr(os, "fsync", full_from_step_4)
-    assert_user_error(capsys, args, f"{run_dir}/eval/step_00000004.json: No space left on device")
-    monkeypatch.setattr(os, "fsync", real_fsync)
+    with monkeypatch.context() as patch:
+        unwritten = fill(patch)
+        assert_user_error(capsys, args, f"{run_dir}/{unwritten}: No space left on device")
     assert latest_checkpoint(run_dir).name == "step_00000002"
     load_model(latest_checkpoint(run_dir))
     code, err = seqrl(capsys, *args, "--resume")
