@@ -245,12 +245,12 @@ def run_concurrent(out: Path, dataset: Path, reference: Path, trials: int) -> di
 def run_full_disk(dataset: Path, reference: Path, mount: Path, trials: int, rng: random.Random) -> dict:
     from seqrl.training.checkpoint import load_model
 
-    named = exact = 0
+    ran_out = named = exact = 0
     for trial in range(trials):
         for entry in mount.iterdir():
             shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
         stat = os.statvfs(mount)
-        room = rng.randint(150_000, 900_000)  # what is left for the run: it runs out somewhere
+        room = rng.randint(150_000, 600_000)  # what is left for the run (a whole run needs about 700 kB)
         (mount / "filler").write_bytes(b"\0" * max(0, stat.f_bavail * stat.f_frsize - room))
         run_dir = mount / "run"
         proc = seqrl(*train_args(dataset, run_dir))
@@ -258,6 +258,7 @@ def run_full_disk(dataset: Path, reference: Path, mount: Path, trials: int, rng:
         pointer = run_dir / "checkpoints" / "latest.json"
         if pointer.exists():
             load_model(run_dir / "checkpoints" / json.loads(pointer.read_text())["folder"])  # the last one is whole
+        ran_out += proc.returncode != 0
         if proc.returncode == 2 and "\n" not in line and "No space left on device" in line and f"{mount}/" in line:
             named += 1
         (mount / "filler").unlink()
@@ -269,7 +270,7 @@ def run_full_disk(dataset: Path, reference: Path, mount: Path, trials: int, rng:
         except AssertionError as exc:
             print(f"  full disk {trial}: NOT the same run: {str(exc).splitlines()[0]}", flush=True)
         print(f"  full disk {trial} ({room} bytes left): {line}", flush=True)
-    return {"runs": trials, "failed_naming_the_file": named, "exact_resumes": exact}
+    return {"runs": trials, "ran_out_of_space": ran_out, "failed_naming_the_file": named, "exact_resumes": exact}
 
 
 def main() -> None:

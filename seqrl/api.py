@@ -251,7 +251,8 @@ def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint
     if resume and config_path.exists():
         saved = from_dict(type(config), load_yaml(config_path), str(config_path))
         if saved != config:
-            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one{hint}")
+            raise ConfigError(f"{config_path}: the run was started with a different config; "
+                              f"resume with the same one{hint}")
 
 
 def batch_memory_bytes(config: ExperimentConfig, model: DTConfig) -> int:

@@ -284,7 +284,8 @@ def read_yaml_mapping(path: str | Path, kind: str = "config file") -> dict[str, 
 def load_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     path = Path(path)
     if path.resolve() in _chain:
-        raise ConfigError(f"{path}: 'base:' chain comes back to this file ({' -> '.join(p.name for p in _chain)} -> {path.name})")
+        chain = " -> ".join(p.name for p in (*_chain, path))
+        raise ConfigError(f"{path}: 'base:' chain comes back to this file ({chain})")
     data = read_yaml_mapping(path)
     # `base: other.yaml` composes configs (paths relative to this file)
     if "base" in data:

@@ -475,7 +475,8 @@ class SACRun:
         except (json.JSONDecodeError, KeyError, TypeError) as exc:
             raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ({exc.__class__.__name__}: {exc})") from None
         if not isinstance(name, str) or not name.startswith("step_") or Path(name).name != name:
-            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ('dir' must name a step_* folder, got {name!r})")
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ('dir' must name a step_* folder, "
+                                 f"got {name!r})")
         return self.run_dir / "checkpoint" / name
 
     def _log(self, row: dict[str, Any]) -> None:

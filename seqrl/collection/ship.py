@@ -77,7 +77,8 @@ def check_levels(manifest: dict[str, Any]) -> None:
                         f"{medium['target_return']:.0f} ± {MEDIUM_TOLERANCE:.0%}: train longer, or pass --force")
     if expert["return_mean"] < EXPERT_FLOOR * expert["target_return"]:
         raise ShipError(f"expert pick (step {expert['step']}) returns {expert['return_mean']:.0f}, below "
-                        f"{EXPERT_FLOOR:.0%} of its target {expert['target_return']:.0f}: train longer, or pass --force")
+                        f"{EXPERT_FLOOR:.0%} of its target {expert['target_return']:.0f}: "
+                        f"train longer, or pass --force")
 
 
 def ship_policies(run_dir: str | Path, out_dir: str | Path, episodes: int = 20,

@@ -143,8 +143,9 @@ def validate_arrays(dataset: TrajectoryDataset, source: str) -> None:
     returns = np.abs(dataset.episode_returns())
     if returns.max() > FLOAT32_SAFE:
         episode = int(np.argmax(returns > FLOAT32_SAFE))
-        raise DatasetError(f"{source}: 'rewards' of episode {episode} (from row {int(dataset.episode_starts[episode])}) "
-                           f"sum to {returns[episode]:g}: returns-to-go beyond {FLOAT32_SAFE:.1e} overflow float32 in training")
+        start = int(dataset.episode_starts[episode])
+        raise DatasetError(f"{source}: 'rewards' of episode {episode} (from row {start}) sum to {returns[episode]:g}: "
+                           f"returns-to-go beyond {FLOAT32_SAFE:.1e} overflow float32 in training")
     if dataset.discrete_actions and dataset.actions.min() < 0:
         bad = int(np.flatnonzero(dataset.actions < 0)[0])
         raise DatasetError(f"{source}: 'actions' holds a negative discrete action (first at row {bad})")

@@ -68,7 +68,8 @@ def load_d4rl_hdf5(path: str | os.PathLike) -> TrajectoryDataset:
             raise DatasetError(f"{path}: missing key '{missing[0]}' (a D4RL file needs {', '.join(D4RL_REQUIRED_KEYS)})")
         for key in (*D4RL_REQUIRED_KEYS, "timeouts", "next_observations", FINAL_FRAMES_KEY):
             if key in f and not isinstance(f[key], h5py.Dataset):
-                raise DatasetError(f"{path}: '{key}' is an HDF5 {type(f[key]).__name__.lower()}, expected a dataset (an array)")
+                kind = type(f[key]).__name__.lower()
+                raise DatasetError(f"{path}: '{key}' is an HDF5 {kind}, expected a dataset (an array)")
         try:
             arrays = {key: f[key][()] for key in D4RL_REQUIRED_KEYS}
             timeouts = f["timeouts"][()] if "timeouts" in f else np.zeros_like(arrays["terminals"])

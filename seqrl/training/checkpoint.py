@@ -180,7 +180,8 @@ def latest_training_checkpoint(root: str | os.PathLike) -> Path | None:
     except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"{pointer}: corrupt checkpoint pointer ({exc.__class__.__name__}: {exc})") from None
     if not isinstance(name, str) or not name.startswith("step_") or Path(name).name != name:
-        raise CheckpointError(f"{pointer}: corrupt checkpoint pointer ('folder' must name a step_* folder, got {name!r})")
+        raise CheckpointError(f"{pointer}: corrupt checkpoint pointer ('folder' must name a step_* folder, "
+                              f"got {name!r})")
     folder = root / name
     for name in ("model.safetensors", "model.json", "trainer.safetensors", "trainer.json"):
         if not (folder / name).exists():

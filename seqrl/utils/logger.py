@@ -90,7 +90,8 @@ def _row_step(line: str, path: Path, number: int) -> int:
     if not isinstance(step, int):
         from seqrl.utils.runs import RunFolderError
 
-        raise RunFolderError(f"{path}: line {number} is not a metrics row with a 'step' (the file was edited or damaged)")
+        raise RunFolderError(f"{path}: line {number} is not a metrics row with a 'step' "
+                             f"(the file was edited or damaged)")
     return step
 
 

@@ -121,7 +121,8 @@ def check_run_dir(run_dir: Path, known: frozenset[str], resume: bool, markers: t
         what = f"holds '{foreign[0]}'" if foreign else f"has no {markers[0]}"
         raise RunFolderError(f"{run_dir}: not empty and not a seqrl run folder ({what}); choose another run folder")
     if not resume:
-        raise RunFolderError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another run folder")
+        raise RunFolderError(f"{run_dir}: holds a run already; pass --resume to continue it, "
+                             f"or choose another run folder")
     if finished and finished in names and checkpoint is not None and not checkpoint.exists():
         raise RunFolderError(f"{run_dir}: holds a finished run ({finished}) whose checkpoints are gone; "
                           f"it cannot be resumed (choose another run folder)")

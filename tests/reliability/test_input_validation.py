@@ -291,7 +291,8 @@ def test_resuming_a_tampered_run_is_refused_and_changes_nothing(capsys, run_copy
 
 
 @pytest.mark.parametrize("saved, message", [
-    ({"env_id": "Hopper-v5", "seed": 0, "total_steps": 15_000}, "config.json: the run was started with a different config"),
+    ({"env_id": "Hopper-v5", "seed": 0, "total_steps": 15_000},
+     "config.json: the run was started with a different config"),
     ({"env_id": "Hopper-v5", "sed": 0}, "config.json: not a SAC config (unknown SAC config key(s): sed)"),
 ])
 def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch, saved, message):

@@ -137,5 +137,6 @@ def test_a_finished_run_whose_checkpoints_were_pruned_is_not_overwritten(capsys,
     before = digest(run_dir)
     args = ["train", f"data.dataset={dataset}", *RUN_ARGS, "--run-dir", run_dir, "--no-progress"]
     assert_user_error(capsys, args, f"{run_dir}: holds a run already")
-    assert_user_error(capsys, [*args, "--resume"], f"{run_dir}: holds a finished run (model) whose checkpoints are gone")
+    assert_user_error(capsys, [*args, "--resume"],
+                      f"{run_dir}: holds a finished run (model) whose checkpoints are gone")
     assert digest(run_dir) == before
