@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.envs import MAX_SEED
-from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text
+from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text, file_sha256
 from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_lock
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -447,6 +447,7 @@ class SACRun:
         target.mkdir(parents=True, exist_ok=True)
         atomic_save_tensors(target / "learner.safetensors", _flatten(state))
         buffer.save(target / "replay.npz")
+        digests = {name: file_sha256(target / name) for name in CHECKPOINT_FILES}
         atomic_write_json(
             target / "state.json",
             {
@@ -458,6 +459,7 @@ class SACRun:
                 "buffer_size": buffer.size,
                 # the action already drawn for the next step (float32 values round-trip through JSON)
                 "next_action": None if next_action is None else np.asarray(next_action).tolist(),
+                "sha256": digests,
             },
         )
         # the pointer is written last: a checkpoint exists only once it is complete
@@ -563,6 +565,8 @@ class SACRun:
         if ckpt is not None:
             from safetensors.numpy import load_file
 
+            saved = json.loads((ckpt / "state.json").read_text())
+            verify_checkpoint_files(ckpt, saved.get("sha256", {}))
             state = _unflatten(state, load_file(str(ckpt / "learner.safetensors")))
             refill_until = 0
             if (ckpt / "replay.npz").exists():
@@ -572,7 +576,6 @@ class SACRun:
                 # buffer with the current policy before updating again; not bitwise-exact
                 refill_until = saved_step(ckpt) + min(cfg.learning_starts, cfg.buffer_size)
                 print(f"{ckpt}: no replay buffer; refilling {refill_until - saved_step(ckpt)} steps before updates resume")
-            saved = json.loads((ckpt / "state.json").read_text())
             step = saved["step"]
             rng.bit_generator.state = saved["numpy_rng"]
             env.reset(seed=cfg.seed)
@@ -658,6 +661,16 @@ class SACRun:
         if step >= cfg.total_steps:
             save_actor(self.run_dir / "actor_final.safetensors", state["actor"], {**meta, "step": step})
         env.close()
+
+
+CHECKPOINT_FILES = ("learner.safetensors", "replay.npz")  # their digests are in state.json
+
+
+def verify_checkpoint_files(folder: Path, digests: dict[str, str]) -> None:
+    """Compare the files of a checkpoint with the digests written with it (a pack has no replay.npz)."""
+    for name, expected in digests.items():
+        if (folder / name).exists() and file_sha256(folder / name) != expected:
+            raise RunFolderError(f"{folder / name}: checksum mismatch with state.json (the file is corrupt)")
 
 
 def saved_step(checkpoint_dir: Path) -> int:

@@ -15,7 +15,6 @@ therefore leaves ``latest.json`` naming a complete checkpoint (or no ``latest.js
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import shutil
@@ -27,7 +26,7 @@ import torch
 
 from seqrl._version import __version__
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
-from seqrl.utils.io import atomic_save, atomic_write_json, read_json, replace_dir
+from seqrl.utils.io import atomic_save, atomic_write_json, file_sha256, read_json, replace_dir
 
 FORMAT_VERSION = 1
 
@@ -37,14 +36,6 @@ SHA256_KEY = "sha256"  # {weights file name: hex digest}, in the JSON file besid
 
 class CheckpointError(ValueError):
     pass
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def verify_checksums(folder: Path, meta: dict[str, Any], meta_path: Path) -> None:

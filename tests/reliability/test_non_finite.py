@@ -135,3 +135,20 @@ def test_corrupt_trainer_state_is_refused_on_resume(capsys, run_copy):
     assert_user_error(capsys, ["train", f"data.dataset={dataset}", *RUN_ARGS, "--run-dir", run_dir, "--resume",
                                "--no-progress"], "trainer.safetensors: checksum mismatch with trainer.json")
     assert digest(run_dir) == before
+
+
+def test_a_corrupt_sac_checkpoint_is_refused(capsys, tmp_path, monkeypatch):
+    from seqrl.collection.sac import SACConfig
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    run_dir = tmp_path / "sac"
+    folder = run_dir / "checkpoint" / "step_00001000"
+    folder.mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(SACConfig(total_steps=20_000).to_dict()))
+    (run_dir / "checkpoint" / "latest.json").write_text('{"step": 1000, "dir": "step_00001000"}')
+    (folder / "learner.safetensors").write_bytes(b"bytes that changed after the digest was taken")
+    (folder / "state.json").write_text(json.dumps({"step": 1000, "sha256": {"learner.safetensors": "0" * 64}}))
+    before = digest(run_dir)
+    assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", run_dir, "--steps", 20_000, "--no-progress"],
+                      "learner.safetensors: checksum mismatch with state.json")
+    assert digest(run_dir) == before
