@@ -37,7 +37,7 @@ class RunFolderBusy(RunFolderError):
 
 
 def _is_ours(name: str, known: frozenset[str]) -> bool:
-    """A name seqrl writes, or one of its hidden leftovers (``.NAME.*.tmp``, ``.model.tmp``, ``.step_N.tmp``)."""
+    """A name seqrl writes, or one of its hidden leftovers (``.NAME.*.tmp``, ``.step_N.tmp``, ``.model.old``)."""
     if name in known:
         return True
     if name.startswith("."):
@@ -106,16 +106,16 @@ def check_run_dir(run_dir: Path, known: frozenset[str], resume: bool, markers: t
     """Refuse a run folder this command must not write in; reads only.
 
     ``markers``: one of them is the first file a run of this kind writes (its config, or a
-    sweep's ``run.json`` or ``log.txt``); ``finished`` names
-    what only a finished run holds, and ``checkpoint`` the pointer that lets it resume.
+    sweep's ``run.json`` or ``log.txt``); ``finished`` names what only a finished run holds, and
+    ``checkpoint`` the pointer that lets it resume.
     """
     if run_dir.exists() and not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: is a file, not a run folder")
     probe_lock(run_dir)
     names = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
     foreign = [n for n in names if not _is_ours(n, known)]
-    visible = [n for n in names if not n.startswith(".")]  # (a run killed before its first file leaves only leftovers)
-    if not foreign and not visible:
+    visible = [n for n in names if not n.startswith(".")]
+    if not foreign and not visible:  # empty, or a run killed before its first file (hidden leftovers only)
         return
     if foreign or not set(markers) & set(names):
         what = f"holds '{foreign[0]}'" if foreign else f"has no {markers[0]}"
@@ -125,4 +125,4 @@ def check_run_dir(run_dir: Path, known: frozenset[str], resume: bool, markers: t
                              f"or choose another run folder")
     if finished and finished in names and checkpoint is not None and not checkpoint.exists():
         raise RunFolderError(f"{run_dir}: holds a finished run ({finished}) whose checkpoints are gone; "
-                          f"it cannot be resumed (choose another run folder)")
+                             f"it cannot be resumed (choose another run folder)")
