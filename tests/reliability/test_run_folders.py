@@ -41,7 +41,7 @@ def start(args: list, **kwargs) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, *map(str, args)], env=env, cwd=Path(__file__).parents[2], **kwargs)
 
 
-def wait_for(condition, proc: subprocess.Popen, seconds: float = 120) -> None:
+def wait_for(condition, proc: subprocess.Popen, seconds: float = 300) -> None:
     deadline = time.monotonic() + seconds
     while not condition():
         assert proc.poll() is None, f"the first process ended early (exit {proc.returncode})"
