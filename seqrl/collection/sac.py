@@ -32,7 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text, save_safetensors
+from seqrl.envs import MAX_SEED
+from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text, file_sha256, save_safetensors
+from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_lock
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -56,6 +58,13 @@ class SACConfig:
     checkpoint_every: int = 50_000
     log_every: int = 1_000
     max_episode_steps: int = 1000
+
+    def __post_init__(self):
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
+        if self.total_steps <= self.learning_starts:
+            raise ValueError(f"total_steps (--steps {self.total_steps}) must be more than learning_starts "
+                             f"({self.learning_starts}): those first steps act at random, so nothing would be trained")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -434,6 +443,7 @@ class SACRun:
         target.mkdir(parents=True, exist_ok=True)
         atomic_save_tensors(target / "learner.safetensors", _flatten(state))
         buffer.save(target / "replay.npz")
+        digests = {name: file_sha256(target / name) for name in CHECKPOINT_FILES}
         atomic_write_json(
             target / "state.json",
             {
@@ -445,6 +455,7 @@ class SACRun:
                 "buffer_size": buffer.size,
                 # the action already drawn for the next step (float32 values round-trip through JSON)
                 "next_action": None if next_action is None else np.asarray(next_action).tolist(),
+                "sha256": digests,
             },
         )
         # the pointer is written last: a checkpoint exists only once it is complete
@@ -457,8 +468,14 @@ class SACRun:
         pointer = self.run_dir / "checkpoint" / "latest.json"
         if not pointer.exists():
             return None
-        info = json.loads(pointer.read_text())
-        return self.run_dir / "checkpoint" / info["dir"]
+        try:
+            name = json.loads(pointer.read_text())["dir"]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ({exc.__class__.__name__}: {exc})") from None
+        if not isinstance(name, str) or not name.startswith("step_") or Path(name).name != name:
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ('dir' must name a step_* folder, "
+                                 f"got {name!r})")
+        return self.run_dir / "checkpoint" / name
 
     def _log(self, row: dict[str, Any]) -> None:
         with open(self.run_dir / "metrics.jsonl", "a") as f:
@@ -485,6 +502,12 @@ class SACRun:
     # -- main loop ----------------------------------------------------------------------------
     def train(self, progress: bool = True, stop_after: int | None = None) -> None:
         """Train until ``cfg.total_steps`` (or ``stop_after`` more steps), resuming if possible."""
+        check_run_dir(self.run_dir, SAC_RUN_NAMES, True, ("config.json",))
+        with run_lock(self.run_dir):
+            check_run_dir(self.run_dir, SAC_RUN_NAMES, True, ("config.json",))  # again, now that it is ours
+            self._train(progress, stop_after)
+
+    def _train(self, progress: bool, stop_after: int | None) -> None:
         import gymnasium as gym
 
         from seqrl.utils.extras import require
@@ -500,7 +523,6 @@ class SACRun:
 
             raise ConfigError(f"{self.run_dir}: a pack (seqrl sac pack) holds no learner checkpoint: ship it with "
                               f"seqrl sac ship, or continue the run in its own folder")
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         cfg_path = self.run_dir / "config.json"
         if cfg_path.exists():
             saved = SACConfig.from_dict(json.loads(cfg_path.read_text()))
@@ -526,6 +548,8 @@ class SACRun:
         if ckpt is not None:
             from safetensors.numpy import load_file
 
+            saved = json.loads((ckpt / "state.json").read_text())
+            verify_checkpoint_files(ckpt, saved.get("sha256", {}))
             state = _unflatten(state, load_file(str(ckpt / "learner.safetensors")))
             refill_until = 0
             if (ckpt / "replay.npz").exists():
@@ -535,7 +559,6 @@ class SACRun:
                 # with the current policy before updating again; not bitwise-exact
                 refill_until = saved_step(ckpt) + min(cfg.learning_starts, cfg.buffer_size)
                 print(f"{ckpt}: no replay buffer; refilling {refill_until - saved_step(ckpt)} steps before updates resume")
-            saved = json.loads((ckpt / "state.json").read_text())
             step = saved["step"]
             rng.bit_generator.state = saved["numpy_rng"]
             env.reset(seed=cfg.seed)
@@ -621,6 +644,16 @@ class SACRun:
         if step >= cfg.total_steps:
             save_actor(self.run_dir / "actor_final.safetensors", state["actor"], {**meta, "step": step})
         env.close()
+
+
+CHECKPOINT_FILES = ("learner.safetensors", "replay.npz")  # their digests are in state.json
+
+
+def verify_checkpoint_files(folder: Path, digests: dict[str, str]) -> None:
+    """Compare the files of a checkpoint with the digests written with it (a pack has no replay.npz)."""
+    for name, expected in digests.items():
+        if (folder / name).exists() and file_sha256(folder / name) != expected:
+            raise RunFolderError(f"{folder / name}: checksum mismatch with state.json (the file is corrupt)")
 
 
 def saved_step(checkpoint_dir: Path) -> int:

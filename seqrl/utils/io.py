@@ -10,8 +10,10 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
+import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -27,6 +29,21 @@ def read_json(path: str | os.PathLike, error: type[Exception] = ValueError) -> A
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise error(f"{path}: not valid JSON ({exc})") from None
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def named_os_error(exc: OSError, path: str | os.PathLike) -> OSError:
+    """``exc`` naming ``path`` where it names no file (a write failing on a full disk does not)."""
+    if exc.filename is not None:
+        return exc
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
 
 
 @contextlib.contextmanager
@@ -46,6 +63,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        raise named_os_error(exc, path) from exc
+    except Exception as exc:
+        # safetensors reports a failed write (a full disk) as its own error, with the OS error's code
+        code = re.search(r"\(os error (\d+)\)|Os \{ code: (\d+)", str(exc))
+        if code is None:
+            raise
+        number = int(code[1] or code[2])
+        raise named_os_error(OSError(number, os.strerror(number)), path) from exc
     finally:
         if tmp.exists():
             tmp.unlink()
