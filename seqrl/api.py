@@ -339,7 +339,9 @@ def resume_step(run_dir: Path) -> int | None:
     from seqrl.utils.io import read_json
 
     folder = latest_training_checkpoint(run_dir / "checkpoints")
-    return None if folder is None else int(read_json(folder / "trainer.json", CheckpointError)["step"])
+    state = None if folder is None else read_json(folder / "trainer.json", CheckpointError)
+    step = state.get("step") if isinstance(state, dict) else None
+    return step if isinstance(step, int) else None  # a malformed file is named by the resume itself
 
 
 def load_eval_result(path: str | Path) -> EvalResult:
@@ -412,12 +414,14 @@ def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict
     return from_dict(EvalConfig, data, f"{where} (eval settings)", "eval.")
 
 
-def check_eval_options(episodes: int, max_episode_len: int, seed: int, vector_env: str) -> None:
-    """The checks of the eval section of a config, named as ``seqrl eval``'s options."""
+def check_eval_options(episodes: int | None, max_episode_len: int | None, seed: int | None,
+                       vector_env: str | None) -> None:
+    """The checks of the eval section of a config, named as ``seqrl eval``'s options (None: not given)."""
     from seqrl.config import EvalConfig
 
+    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env}
     try:
-        EvalConfig(episodes=episodes, max_episode_len=max_episode_len, seed=seed, vector_env=vector_env)
+        EvalConfig(**{k: v for k, v in given.items() if v is not None})
     except ConfigError as exc:
         key, rest = str(exc).split(" ", 1)
         raise ConfigError(f"--{key.removeprefix('eval.').replace('_', '-')} {rest}") from None

@@ -61,7 +61,7 @@ def test_every_module_imports_without_the_extras(tmp_path):
 COMMANDS = {
     "atari-data": (["data", "make", "breakout-random-v5", "--transitions", "10", "--no-progress"], "atari", "Atari"),
     "atari-env": (["eval", "{run}", "--env", "ALE/Breakout-v5", "--episodes", "1"], "atari", "Atari"),
-    "sac": (["sac", "train", "Hopper-v5", "--run-dir", "{tmp}/sac", "--steps", "10", "--no-progress"], "sac",
+    "sac": (["sac", "train", "Hopper-v5", "--run-dir", "{tmp}/sac", "--steps", "20000", "--no-progress"], "sac",
             "SAC training"),
 }
 

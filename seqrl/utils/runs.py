@@ -23,6 +23,7 @@ DT_RUN_NAMES = frozenset({
 # what `seqrl sac train` writes
 SAC_RUN_NAMES = frozenset({
     LOCK_NAME, "config.json", "metrics.jsonl", "checkpoint", "snapshots", "eval_return.png", "actor_final.safetensors",
+    "pack.json",  # a pack made by seqrl sac pack
 })
 
 _held: dict[str, list] = {}  # resolved folder -> [fd, depth]: this process's locks (re-entrant)

@@ -77,23 +77,8 @@ def full_disk_at_step_4(monkeypatch) -> str:
     return "eval/step_00000004.json"
 
 
-def full_disk_in_safetensors(monkeypatch) -> str:
-    """safetensors writes the checkpoint at step 4 onto a full disk (its own error type)."""
-    import safetensors.torch
-    from safetensors import SafetensorError
-
-    real_save = safetensors.torch.save_file
-
-    def save_file(tensors, filename, *args, **kwargs):
-        if ".step_00000004.tmp" in str(filename):
-            raise SafetensorError("Error while serializing: I/O error: No space left on device (os error 28)")
-        return real_save(tensors, filename, *args, **kwargs)
-
-    monkeypatch.setattr(safetensors.torch, "save_file", save_file)
-    return "checkpoints/.step_00000004.tmp/model.safetensors"
-
-
-@pytest.mark.parametrize("fill", [full_disk_at_step_4, full_disk_in_safetensors])
+# (seqrl serialises safetensors files to bytes and writes them itself: safetensors never meets the disk)
+@pytest.mark.parametrize("fill", [full_disk_at_step_4])
 def test_a_full_disk_names_the_file_and_keeps_the_last_checkpoint(capsys, tmp_path, hopper_hdf5, monkeypatch, fill):
     from seqrl.training.checkpoint import load_model
 
