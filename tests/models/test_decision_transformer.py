@@ -131,11 +131,11 @@ def test_default_initialisation_keeps_the_timestep_table_small():
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3))
     for layer in (model.embed_timestep, model.embed_state, model.embed_return, model.embed_action, model.action_head.linear):
-        assert abs(float(layer.weight.std()) - 0.02) < 0.005
-        assert getattr(layer, "bias", None) is None or float(layer.bias.abs().max()) == 0.0
+        assert abs(float(layer.weight.detach().std()) - 0.02) < 0.005
+        assert getattr(layer, "bias", None) is None or float(layer.bias.detach().abs().max()) == 0.0
     original = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, weight_init="original"))
-    assert abs(float(original.embed_timestep.weight.std()) - 1.0) < 0.05
+    assert abs(float(original.embed_timestep.weight.detach().std()) - 1.0) < 0.05
     # the transformer itself is GPT-2-initialised either way
-    assert abs(float(original.gpt.blocks[0].mlp.fc.weight.std()) - 0.02) < 0.005
+    assert abs(float(original.gpt.blocks[0].mlp.fc.weight.detach().std()) - 0.02) < 0.005
     with pytest.raises(ValueError, match="weight_init"):
         DTConfig(weight_init="xavier")
