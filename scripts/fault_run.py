@@ -190,15 +190,21 @@ def run_kills(out: Path, dataset: Path, reference: Path, trials: int, rng: rando
                 proc.send_signal(signal.SIGKILL)
                 kills += 1
             proc.wait()
-        final = seqrl(*train_args(dataset, run_dir, "--resume"))
-        try:
-            assert final.returncode == 0, final.stderr
-            assert_same_run(reference, run_dir)
-            exact += 1
-        except AssertionError as exc:
-            print(f"  run {trial}: NOT the same run: {str(exc).splitlines()[0]}", flush=True)
+        exact += resumes_exactly(dataset, run_dir, reference, f"run {trial}")
         print(f"  run {trial}: {kills} kills so far, {exact} exact", flush=True)
     return {"runs": trials, "kills": kills, "exact_resumes": exact}
+
+
+def resumes_exactly(dataset, run_dir, reference, label: str) -> bool:
+    """``--resume`` the run to its end; whether it is then the same run as ``reference``."""
+    final = seqrl(*train_args(dataset, run_dir, "--resume"))
+    try:
+        assert final.returncode == 0, final.stderr
+        assert_same_run(reference, run_dir)
+        return True
+    except AssertionError as exc:
+        print(f"  {label}: NOT the same run: {str(exc).splitlines()[0]}", flush=True)
+        return False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -262,13 +268,7 @@ def run_full_disk(dataset: Path, reference: Path, mount: Path, trials: int, rng:
         if proc.returncode == 2 and "\n" not in line and "No space left on device" in line and f"{mount}/" in line:
             named += 1
         (mount / "filler").unlink()
-        final = seqrl(*train_args(dataset, run_dir, "--resume"))
-        try:
-            assert final.returncode == 0, final.stderr
-            assert_same_run(reference, run_dir)
-            exact += 1
-        except AssertionError as exc:
-            print(f"  full disk {trial}: NOT the same run: {str(exc).splitlines()[0]}", flush=True)
+        exact += resumes_exactly(dataset, run_dir, reference, f"full disk {trial}")
         print(f"  full disk {trial} ({room} bytes left): {line}", flush=True)
     return {"runs": trials, "ran_out_of_space": ran_out, "failed_naming_the_file": named, "exact_resumes": exact}
 
