@@ -226,7 +226,9 @@ def train_arm(arm: Arm, seed: int, windows: Windows, checkpoints: tuple[int, ...
 
 
 def masked_mse(predicted, actions, mask):
-    return (((predicted - actions) ** 2).mean(-1) * mask).sum() / mask.sum()
+    from seqrl.training.losses import masked_mean
+
+    return masked_mean((predicted - actions) ** 2, mask)  # the DT objective's own masked mean
 
 
 @torch.no_grad()
