@@ -5,7 +5,16 @@ The setting is the one where seqrl's DT was found to learn far less than CORL's 
 (corl-team/CORL, algorithms/offline/dt.py) from the same data: hopper-medium-v5 made from the
 shipped policy, the DT paper's gym model and optimiser, 6000 updates of which 1000 warm up, fp32,
 one torch thread per run, then 50 episodes at each of the DT paper's targets (3600, 1800) with the
-same episode seeds for every run. The goal is the reference's level measured there.
+same episode seeds for every run.
+
+The "reference DT" arm is ``benchmarks.learning_ablation.ReferenceDT``, written here to the
+description of CORL's DT (batches drawn as CORL draws them, GELU, N(0, 0.02) initialisation with
+the attention's input projection Xavier-uniform as in ``nn.MultiheadAttention``), trained with the
+same optimiser and budget and evaluated on the same episode seeds by ``evaluate_reference``: the
+level seqrl's default is held to is measured in the same run, on the same machine. CORL's own
+figures quoted in the DT learning-gap issue (72.3 and 64.3, mean of two seeds) did not reproduce
+when CORL's code was run here (docs/results.md, "Why seqrl's DT learned less than a reference DT"),
+so they stay as orientation only.
 """
 
 from __future__ import annotations
@@ -17,21 +26,25 @@ import numpy as np
 from benchmarks.common import Goal, Result, Row
 
 LEARNING_SIZES = {
-    "smoke": dict(transitions=2_000, steps=3, warmup=1, episodes=2, max_len=20, tiny=True, arms={"default": (0,)}),
+    "smoke": dict(transitions=2_000, steps=3, warmup=1, episodes=2, max_len=20, tiny=True,
+                  arms={"default": (0,), "reference DT": (0,)}),
     "quick": dict(transitions=50_000, steps=500, warmup=100, episodes=5, max_len=1000, tiny=False,
-                  arms={"default": (0, 1)}),
+                  arms={"default": (0, 1), "reference DT": (0,)}),
     "full": dict(transitions=1_000_000, steps=6_000, warmup=1_000, episodes=50, max_len=1000, tiny=False,
-                 arms={"default": (0, 1, 2), "original initialisation": (0,)}),
+                 arms={"default": (0, 1, 2), "reference DT": (0, 1, 2), "original initialisation": (0,)}),
 }
 ARM_OVERRIDES = {"default": [], "original initialisation": ["model.weight_init=original"]}
+REFERENCE_ARM = "reference DT"
 TARGETS = (3600.0, 1800.0)
-# CORL's DT on this data and budget, mean normalized score of seeds 0 and 1 at each target
-# (measured beside seqrl on this machine when the learning gap was found)
-REFERENCE_LEVEL = {3600.0: 72.3, 1800.0: 64.3}
+# CORL's DT on this data and budget, mean normalized score of seeds 0 and 1 at each target, as the
+# DT learning-gap issue reports them (not reproduced by CORL's code run here: orientation only)
+CORL_ISSUE_LEVEL = {3600.0: 72.3, 1800.0: 64.3}
 
 
 def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) -> dict:
     """One run (in its own process): train, evaluate; normalized scores by target and the last loss."""
+    if arm == REFERENCE_ARM:
+        return _train_reference(seed, size, dataset_path)
     import json
     from pathlib import Path
 
@@ -53,6 +66,63 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
     scores = {float(sm["target_return"]): (sm["normalized_mean"], sm["normalized_std"]) for sm in trained.final.summaries}
     return {"scores": scores, "loss": float(np.mean(losses[-5:])) if losses else float("nan"),
             "seconds": time.perf_counter() - start}
+
+
+def _train_reference(seed: int, size: str, dataset_path: str) -> dict:
+    import torch
+
+    from seqrl.data.formats import load_dataset
+
+    from benchmarks.learning_ablation import Arm, Windows, train_arm
+
+    s = LEARNING_SIZES[size]
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    windows = Windows(load_dataset(dataset_path))
+    _, model, loss = train_arm(Arm("reference", "reference", "gelu", qkv_init="xavier"), seed, windows, (), [],
+                               steps=s["steps"], warmup=s["warmup"])
+    scores = {target: evaluate_reference(model, windows, target, s["episodes"], s["max_len"]) for target in TARGETS}
+    return {"scores": scores, "loss": loss, "seconds": time.perf_counter() - start}
+
+
+def evaluate_reference(model, windows, target: float, episodes: int, max_len: int, seed: int = 1_000_000):
+    """Normalized score (mean, std) of ``episodes`` episodes, all stepped as one batch: episode i
+    resets with ``seed + i`` (as seqrl's evaluator), the action is read after the last state of the
+    window of the last K steps (no padding before step K, as in CORL's evaluation loop)."""
+    import gymnasium as gym
+    import torch
+
+    from seqrl.envs.scores import normalized_score
+
+    from benchmarks.learning_ablation import K, RETURN_SCALE
+
+    env_id = windows.dataset.env_id or "Hopper-v5"
+    envs = [gym.make(env_id) for _ in range(episodes)]
+    S, A = windows.states.shape[1], windows.dataset.actions.shape[1]
+    states, actions = np.zeros((episodes, max_len + 1, S), np.float32), np.zeros((episodes, max_len, A), np.float32)
+    rtg = np.zeros((episodes, max_len + 1, 1), np.float32)
+    states[:, 0] = (np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]) - windows.mean) / windows.std
+    rtg[:, 0] = target / RETURN_SCALE
+    returns, running = np.zeros(episodes), np.ones(episodes, bool)
+    model.eval()
+    for t in range(max_len):
+        window = slice(max(0, t + 1 - K), t + 1)
+        timesteps = torch.arange(window.start, window.stop)[None].expand(episodes, -1)
+        with torch.no_grad():
+            action = model(torch.from_numpy(states[:, window]), torch.from_numpy(actions[:, window]),
+                           torch.from_numpy(rtg[:, window]), timesteps,
+                           torch.ones(timesteps.shape, dtype=torch.bool))[:, -1].numpy()
+        for i in np.flatnonzero(running):
+            observation, reward, terminated, truncated, _ = envs[i].step(action[i])
+            returns[i] += reward
+            actions[i, t] = action[i]
+            states[i, t + 1] = (observation - windows.mean) / windows.std
+            rtg[i, t + 1] = rtg[i, t] - reward / RETURN_SCALE
+            running[i] = not (terminated or truncated)
+        if not running.any():
+            break
+    scores = np.array([normalized_score(env_id, r) for r in returns], dtype=float)
+    return float(scores.mean()), float(scores.std())
 
 
 def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result:
@@ -88,11 +158,15 @@ def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result
                                ", ".join(f"seed {seed}: {v:.4f}" for seed, v in zip(seeds, losses))))
     for (arm, seed), run in runs.items():
         result.notes.append(f"{arm}, seed {seed}: {run['seconds']:.0f} s ({workers} runs side by side, one thread each)")
-    default_seeds = s["arms"]["default"]
+    def mean_score(arm, target):
+        return float(np.mean([runs[(arm, seed)]["scores"][target][0] for seed in s["arms"][arm]]))
+
     for target in TARGETS:
-        mean = float(np.mean([runs[("default", seed)]["scores"][target][0] for seed in default_seeds]))
-        result.goals.append(Goal(f"DT normalized score after 6000 updates, target {target:g}",
-                                 f"≥ {REFERENCE_LEVEL[target]} (CORL's DT, same data and budget)",
-                                 f"{mean:.1f} (mean of {len(default_seeds)} seeds)",
-                                 mean >= REFERENCE_LEVEL[target] if size == "full" else None))
+        mean = mean_score("default", target)
+        reference = mean_score(REFERENCE_ARM, target) if REFERENCE_ARM in s["arms"] else None
+        bar = f"≥ the reference DT's {reference:.1f} (this run)" if reference is not None else "≥ the reference DT"
+        result.goals.append(Goal(f"DT normalized score after {s['steps']} updates, target {target:g}",
+                                 f"{bar}; CORL's figure in the issue: {CORL_ISSUE_LEVEL[target]}",
+                                 f"{mean:.1f} (mean of {len(s['arms']['default'])} seeds)",
+                                 bool(mean >= reference) if size == "full" and reference is not None else None))
     return result

@@ -44,6 +44,7 @@ class Arm:
     activation: str = "relu"
     weight_init: str = "original"  # seqrl models: "original", "normal", or "timestep" (only the table N(0, 0.02))
     fast_paths: bool = True  # seqrl models: last-block reads, CPU dropout and attention kernels
+    qkv_init: str = "normal"  # reference model: "normal" or "xavier" (as nn.MultiheadAttention)
     key: bool = False  # run with every seed of the size's key_seeds
 
 
@@ -82,9 +83,14 @@ class ReferenceBlock(nn.Module):
 
 
 class ReferenceDT(nn.Module):
-    """Returns-to-go, states and actions as (R, s, a) tokens, one head, the action read at s."""
+    """Returns-to-go, states and actions as (R, s, a) tokens, one head, the action read at s.
 
-    def __init__(self, state_dim: int, act_dim: int, activation: str, width: int = 128, layers: int = 3):
+    ``qkv_init="xavier"`` draws the attention's input projection as torch's ``nn.MultiheadAttention``
+    does (Xavier-uniform weights, zero biases), which CORL's blocks use and its N(0, 0.02) pass does
+    not reach (the projection is a bare parameter there, not an ``nn.Linear``)."""
+
+    def __init__(self, state_dim: int, act_dim: int, activation: str, width: int = 128, layers: int = 3,
+                 qkv_init: str = "normal"):
         super().__init__()
         self.timestep = nn.Embedding(1000 + K, width)  # right padding runs timesteps past the episode
         self.state, self.action, self.ret = nn.Linear(state_dim, width), nn.Linear(act_dim, width), nn.Linear(1, width)
@@ -92,6 +98,9 @@ class ReferenceDT(nn.Module):
         self.blocks = nn.ModuleList([ReferenceBlock(width, activation) for _ in range(layers)])
         self.ln_out, self.head = nn.LayerNorm(width), nn.Linear(width, act_dim)
         self.apply(init_normal)
+        if qkv_init == "xavier":
+            for block in self.blocks:
+                nn.init.xavier_uniform_(block.qkv.weight)
 
     def forward(self, states, actions, returns_to_go, timesteps, mask):
         B, T = timesteps.shape
@@ -190,11 +199,14 @@ def without_fast_paths():
         yield
 
 
-def train_arm(arm: Arm, seed: int, windows: Windows, checkpoints: tuple[int, ...], validation) -> dict[int, float]:
+def train_arm(arm: Arm, seed: int, windows: Windows, checkpoints: tuple[int, ...], validation,
+              steps: int | None = None, warmup: int = 1000) -> tuple[dict[int, float], nn.Module, float]:
+    """Held-out losses at ``checkpoints``, the model after ``steps`` updates (default: the last
+    checkpoint) and its mean training loss over the last 500 updates."""
     torch.manual_seed(seed)
     state_dim, act_dim = windows.states.shape[1], windows.dataset.actions.shape[1]
     if arm.model == "reference":
-        model = ReferenceDT(state_dim, act_dim, arm.activation)
+        model = ReferenceDT(state_dim, act_dim, arm.activation, qkv_init=arm.qkv_init)
         params = model.parameters()
 
         def predict(*batch):
@@ -208,21 +220,22 @@ def train_arm(arm: Arm, seed: int, windows: Windows, checkpoints: tuple[int, ...
     rng = np.random.default_rng(seed)
     draw = (lambda: windows.draw(rng, right_padded=True)) if arm.batches == "reference" else seqrl_batches(windows, seed)
     optimizer = torch.optim.AdamW(params, lr=1e-4, weight_decay=1e-4, betas=(0.9, 0.999))
-    warmup = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / 1000, 1.0))
-    losses = {}
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
+    losses, train_losses = {}, []
     with without_fast_paths() if not arm.fast_paths else contextlib.nullcontext():
-        for step in range(1, max(checkpoints) + 1):
+        for step in range(1, (steps or max(checkpoints)) + 1):
             model.train()
             states, actions, rtg, timesteps, mask = draw()
             loss = masked_mse(predict(states, actions, rtg, timesteps, mask), actions, mask)
+            train_losses.append(loss.item())
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 0.25)
             optimizer.step()
-            warmup.step()
+            schedule.step()
             if step in checkpoints:
                 losses[step] = validation_loss(model, predict, validation)
-    return losses
+    return losses, model, float(np.mean(train_losses[-500:]))
 
 
 def masked_mse(predicted, actions, mask):
@@ -257,7 +270,7 @@ def learning_ablation(size: str, threads: int) -> Result:
     for name, arm in ARMS.items():
         for seed in s["key_seeds"] if arm.key else s["seeds"]:
             start = time.perf_counter()
-            losses = train_arm(arm, seed, windows, s["checkpoints"], validation)
+            losses, _, _ = train_arm(arm, seed, windows, s["checkpoints"], validation)
             finals.setdefault(name, []).append(losses[max(s["checkpoints"])])
             note = ", ".join(f"after {step}: {v:.4f}" for step, v in losses.items())
             result.rows.append(Row(f"{name}, seed {seed}", losses[max(s["checkpoints"])], "MSE", None,

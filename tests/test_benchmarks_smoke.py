@@ -197,9 +197,9 @@ def test_learning_benchmark_runs_and_reports(tmp_path):
     text = smoke(tmp_path, ["learning"])
     result = json.loads((tmp_path / "results" / "learning.json").read_text())
     labels = [row["label"] for row in result["rows"]]
-    assert labels == ["default, target 3600: normalized score, mean of 1 seed(s)",
-                      "default, target 1800: normalized score, mean of 1 seed(s)",
-                      "default: action loss, last 500 updates"]
+    assert labels == [f"{arm}{suffix}" for arm in ("default", "reference DT")
+                      for suffix in (", target 3600: normalized score, mean of 1 seed(s)",
+                                     ", target 1800: normalized score, mean of 1 seed(s)", ": action loss, last 500 updates")]
     assert all(np.isfinite(row["value"]) for row in result["rows"])
     assert [goal["met"] for goal in result["goals"]] == [None, None]  # a smoke size judges nothing
     assert "### learning:" in text and "**Preliminary**" in text
