@@ -56,9 +56,9 @@ class DTConfig:
     # does by passing position_ids of zeros to GPT-2 (kept so its checkpoints import exactly)
     position_embedding: str = "none"
     layer_norm_eps: float = 1e-5  # of the GPT blocks' LayerNorms (GPT-2's layer_norm_epsilon)
-    # "normal" learns markedly faster than the DT gym code's "original" (docs/results.md, "Why
-    # seqrl's DT learned slowly"): an N(0, 1) timestep table swamps the state and return-to-go
-    # signal in the shared embedding LayerNorm
+    # "normal" fits the data markedly faster than the DT gym code's "original" (docs/results.md,
+    # "Why seqrl's DT learned less than a reference DT"): an N(0, 1) timestep table swamps the state
+    # and return-to-go signal in the shared embedding LayerNorm
     weight_init: str = "normal"
 
     def __post_init__(self):
