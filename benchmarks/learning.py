@@ -39,6 +39,9 @@ TARGETS = (3600.0, 1800.0)
 # CORL's DT on this data and budget, mean normalized score of seeds 0 and 1 at each target, as the
 # DT learning-gap issue reports them (not reproduced by CORL's code run here: orientation only)
 CORL_ISSUE_LEVEL = {3600.0: 72.3, 1800.0: 64.3}
+# single runs at this budget spread by about ±17 normalized points across seeds (every program:
+# docs/results/learning-gap/), so three seeds resolve about 10 points of mean difference
+TOLERANCE = 10.0
 
 
 def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) -> dict:
@@ -164,9 +167,10 @@ def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result
     for target in TARGETS:
         mean = mean_score("default", target)
         reference = mean_score(REFERENCE_ARM, target) if REFERENCE_ARM in s["arms"] else None
-        bar = f"≥ the reference DT's {reference:.1f} (this run)" if reference is not None else "≥ the reference DT"
+        bar = (f"≥ the reference DT's {reference:.1f} (this run) − {TOLERANCE:g}" if reference is not None
+               else "≥ the reference DT's level")
         result.goals.append(Goal(f"DT normalized score after {s['steps']} updates, target {target:g}",
                                  f"{bar}; CORL's figure in the issue: {CORL_ISSUE_LEVEL[target]}",
                                  f"{mean:.1f} (mean of {len(s['arms']['default'])} seeds)",
-                                 bool(mean >= reference) if size == "full" and reference is not None else None))
+                                 bool(mean >= reference - TOLERANCE) if size == "full" and reference is not None else None))
     return result
