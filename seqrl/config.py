@@ -42,6 +42,9 @@ class DataConfig:
             raise ConfigError(f"data.max_episode_len must be >= 1, got {self.max_episode_len}")
 
 
+OPTIMIZERS = ("adamw", "lamb")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     steps: int = 100_000
@@ -51,6 +54,7 @@ class TrainConfig:
     betas: tuple[float, float] = (0.9, 0.999)
     warmup_steps: int = 10_000  # linear warm-up, then the schedule below
     lr_schedule: str = "constant"  # "constant" (DT gym) or "cosine" (DT Atari)
+    optimizer: str = "adamw"  # "adamw" (DT code) or "lamb" (ODT code; seqrl.training.lamb)
     grad_clip: float = 0.25
     state_loss_weight: float = 0.0
     return_loss_weight: float = 0.0
@@ -90,6 +94,8 @@ class TrainConfig:
                 raise ConfigError(f"train.device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got '{self.device}'") from None
         if self.lr_schedule not in ("constant", "cosine"):
             raise ConfigError(f"train.lr_schedule must be 'constant' or 'cosine', got '{self.lr_schedule}'")
+        if self.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"train.optimizer must be one of {', '.join(OPTIMIZERS)}, got '{self.optimizer}'")
         if self.precision not in ("fp32", "bf16"):
             raise ConfigError(f"train.precision must be 'fp32' or 'bf16', got '{self.precision}'")
 

@@ -7,6 +7,7 @@ import math
 import torch
 
 from seqrl.config import TrainConfig
+from seqrl.training.lamb import Lamb
 
 
 def learning_rate_at(step: int, cfg: TrainConfig) -> float:
@@ -16,6 +17,7 @@ def learning_rate_at(step: int, cfg: TrainConfig) -> float:
     constant, or cosine decay to 10% of the base rate at ``cfg.steps`` (the minGPT/DT-Atari shape).
 
     >>> from seqrl.config import TrainConfig
+from seqrl.training.lamb import Lamb
     >>> learning_rate_at(0, TrainConfig(learning_rate=1.0, warmup_steps=4))
     0.25
     >>> learning_rate_at(10, TrainConfig(learning_rate=1.0, warmup_steps=4))
@@ -29,6 +31,10 @@ def learning_rate_at(step: int, cfg: TrainConfig) -> float:
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """AdamW with weight decay on matrices only, or LAMB with it on every parameter, as the ODT
+    code builds LAMB over ``model.parameters()`` (main.py there)."""
+    if cfg.optimizer == "lamb":
+        return Lamb(model.parameters(), lr=cfg.learning_rate, betas=cfg.betas, eps=1e-8, weight_decay=cfg.weight_decay)
     groups = model.parameter_groups(cfg.weight_decay)
     # the fused kernel: one pass over each parameter (on the CPU about 3x faster than the
     # default foreach implementation, a few per cent of a DT training step); same update
