@@ -24,7 +24,7 @@ from seqrl.envs import scores
 from seqrl.envs.make import EnvError, check_env_id
 from seqrl.evaluation.agent import DTAgent
 from seqrl.evaluation.rollout import EvalResult, evaluate
-from seqrl.models.decision_transformer import DecisionTransformer
+from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.training.checkpoint import load_model, save_model
 from seqrl.training.trainer import Trainer, resolve_device
 from seqrl.utils.io import atomic_write_text
@@ -156,6 +156,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
         act_dim=act_dim,
         max_episode_len=max(config.model.max_episode_len, config.data.max_episode_len),
     )
+    check_eval_context(config, model_config)
     sampler_config = SamplerConfig(
         context_length=model_config.context_length,
         batch_size=config.train.batch_size,
@@ -188,6 +189,13 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
     return Setup(config, dataset, env_id, sampler, model, model_info)
 
 
+def check_eval_context(config: ExperimentConfig, model_config: DTConfig) -> None:
+    length = config.eval.context_length
+    if length is not None and length > model_config.context_length:
+        raise ConfigError(f"eval.context_length ({length}) must be at most the model's context length "
+                          f"K = {model_config.context_length}")
+
+
 def objective_for(model: DecisionTransformer):
     """The training objective a model's action head calls for (None: the trainer's DTObjective)."""
     if model.config.action_head == "tanh_gaussian":
@@ -214,10 +222,11 @@ class TrainResult:
     final: EvalResult | None
 
 
-def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = True, precision: str = "fp32") -> DTAgent:
+def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = True, precision: str = "fp32",
+               context_length: int | None = None) -> DTAgent:
     device = device or next(model.parameters()).device
     return DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
-                   deterministic=deterministic, precision=precision)
+                   deterministic=deterministic, precision=precision, context_length=context_length)
 
 
 def train(
@@ -247,7 +256,8 @@ def train(
     targets = target_returns_for(config, setup.env_id, setup.dataset)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision)
+        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision,
+                           config.eval.context_length)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
                           config.eval.seed, config.eval.vector_env, env_kwargs=setup.model_info.get("env_kwargs"))
         result.extra["step"] = tr.step
@@ -290,11 +300,13 @@ def evaluate_checkpoint(
     precision: str = "fp32",
     progress: bool = False,
     deterministic: bool | None = None,
+    context_length: int | None = None,
 ) -> EvalResult:
     """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
 
     ``deterministic=None`` acts as the run's ``eval.deterministic`` said (mean or argmax action
-    unless the config asked for sampling, as the DT Atari configs do).
+    unless the config asked for sampling, as the DT Atari configs do); ``context_length=None``
+    as its ``eval.context_length`` said (the model's K when it says nothing).
     """
     path = Path(path)
     if (path / "model" / "model.json").exists():
@@ -312,7 +324,9 @@ def evaluate_checkpoint(
     targets = target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
     if deterministic is None:
         deterministic = bool(info.get("experiment", {}).get("eval", {}).get("deterministic", True))
-    agent = make_agent(model, info, deterministic=deterministic, precision=precision)
+    if context_length is None:
+        context_length = info.get("experiment", {}).get("eval", {}).get("context_length")
+    agent = make_agent(model, info, deterministic=deterministic, precision=precision, context_length=context_length)
     return evaluate(agent, env_id, targets, episodes, max_episode_len, seed, vector_env, progress=progress,
                     env_kwargs=info.get("env_kwargs"))
 

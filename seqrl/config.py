@@ -109,12 +109,15 @@ class EvalConfig:
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
     vector_env: str = "sync"  # "sync", "async" (a process per copy) or "pipelined" (seqrl.evaluation.rollout)
     deterministic: bool = True  # use the mean action of a stochastic policy
+    context_length: int | None = None  # timesteps an action is conditioned on; None: the model's K (ODT code: 5)
 
     def __post_init__(self):
         if self.episodes < 1:
             raise ConfigError(f"eval.episodes must be >= 1, got {self.episodes}")
         if self.max_episode_len < 1:
             raise ConfigError(f"eval.max_episode_len must be >= 1, got {self.max_episode_len}")
+        if self.context_length is not None and self.context_length < 1:
+            raise ConfigError(f"eval.context_length must be >= 1 (or null for the model's K), got {self.context_length}")
         if self.vector_env not in VECTOR_ENV_MODES:
             raise ConfigError(f"eval.vector_env must be one of {', '.join(VECTOR_ENV_MODES)}, got '{self.vector_env}'")
 

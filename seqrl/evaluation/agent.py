@@ -11,6 +11,10 @@ episode length) is each timestep's three tokens as the model embeds them (``embe
 token depends on its own return-to-go, state or action and its timestep only, so each step embeds
 just its new return-to-go and state (for frame stacks, one CNN pass over the new observations)
 and, once chosen, its action; the transformer then runs over the whole window.
+
+``context_length`` L < K conditions each action on the last L timesteps only, as the ODT code
+evaluates (its ``eval_context_length`` 5 with K = 20: decision_transformer.py there, which
+left-pads those L steps to K under the attention mask, the same real-token outputs).
 """
 
 from __future__ import annotations
@@ -32,10 +36,14 @@ class DTAgent:
         deterministic: bool = True,
         generator: torch.Generator | None = None,
         precision: str = "fp32",
+        context_length: int | None = None,
     ):
         self.model = model
         self.config = model.config
         self.K = model.config.context_length
+        if context_length is not None and not 1 <= context_length <= self.K:
+            raise ValueError(f"context_length must be in 1..{self.K} (the model's K), got {context_length}")
+        self.window = context_length or self.K  # timesteps each action is conditioned on
         self.state_mean = None if state_mean is None else np.asarray(state_mean, dtype=np.float32)
         self.state_std = None if state_std is None else np.asarray(state_std, dtype=np.float32)
         self.return_scale = float(return_scale)
@@ -49,7 +57,7 @@ class DTAgent:
     def spawn(self) -> "DTAgent":
         """Another agent with the same model and settings, for another group of episodes."""
         return DTAgent(self.model, self.state_mean, self.state_std, self.return_scale, self.device,
-                       self.deterministic, self.generator, self.precision)
+                       self.deterministic, self.generator, self.precision, self.window)
 
     def reset(self, target_returns: np.ndarray) -> None:
         """Start N = len(target_returns) episodes, each conditioned on its own target return."""
@@ -67,7 +75,7 @@ class DTAgent:
     def act(self, obs: np.ndarray, live: np.ndarray) -> np.ndarray:
         """Actions for the live episodes ``live`` (indices into 0..N-1) given their observations."""
         slot = self.t % self.K
-        length = min(self.t + 1, self.K)
+        length = min(self.t + 1, self.window)
         order = torch.as_tensor((np.arange(self.t - length + 1, self.t + 1)) % self.K, device=self.device)  # oldest .. newest
         now = torch.full((len(live), 1), min(self.t, self.config.max_episode_len - 1), dtype=torch.long, device=self.device)
         rows = torch.as_tensor(np.asarray(live), device=self.device)

@@ -200,6 +200,7 @@ def prepare(config: FinetuneConfig, latest_checkpoint: Path | None = None,
             f"{source}: the model takes observations {model.config.observation_shape} and {model.config.act_dim} action "
             f"dimensions; {config.data.dataset} and {env_id} have {dataset.observation_shape} and {act_dim}"
         )
+    api.check_eval_context(config, model.config)
     if latest_checkpoint is None:
         model = as_stochastic(model, config.train.seed)
         info.update(env_id=env_id, dataset=config.data.dataset, init_from=str(source), experiment=config.to_dict())
@@ -346,7 +347,7 @@ class _OnlineRun:
         info = self.setup.model_info
         return DTAgent(self.trainer.model, info.get("state_mean"), info.get("state_std"), info["return_scale"],
                        self.device, deterministic=deterministic, generator=generator,
-                       precision=self.config.train.precision)
+                       precision=self.config.train.precision, context_length=self.config.eval.context_length)
 
     def _env_kwargs(self) -> dict[str, Any]:
         return dict(self.setup.model_info.get("env_kwargs") or {})  # Atari: the dataset's frame stacking
