@@ -49,7 +49,7 @@ from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online.objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
-from seqrl.training.trainer import Trainer
+from seqrl.training.trainer import Trainer, batch_to_tensors
 from seqrl.utils.io import atomic_save, atomic_write_text
 from seqrl.utils.logger import read_jsonl
 
@@ -77,6 +77,7 @@ class OnlineConfig:
     temperature_lr: float = 1e-4  # the temperature's own Adam (ODT code: 1e-4)
     entropy_samples: int = 1  # Monte-Carlo samples of the squashed Gaussian's entropy (a categorical's is exact)
     exploration_seed: int = 2_000_000  # online episode j resets with exploration_seed + j
+    eval_both_actions: bool = True  # also evaluate with the other action choice (mean <-> sampled)
     checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
 
     def __post_init__(self):
@@ -91,6 +92,8 @@ class OnlineConfig:
 
 
 STOCHASTIC_HEADS = ("tanh_gaussian", "categorical")
+ACTION_MODES = {True: "mean", False: "sampled"}  # eval.deterministic -> the name in logs and folders
+STATS_WINDOWS = 256  # buffer windows the per-round policy statistics average over
 
 
 @dataclass(frozen=True)
@@ -373,21 +376,39 @@ class _OnlineRun:
         }
 
     def _evaluate(self) -> EvalResult:
-        cfg, state, step = self.config.eval, self.state, self.trainer.step
-        generator = torch.Generator(device=self.device).manual_seed(cfg.seed)  # used if eval.deterministic is false
-        result = evaluate(self._agent(cfg.deterministic, generator), self.setup.env_id, self.setup.targets, cfg.episodes,
-                          cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs())
-        result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps)
-        result.save(self.run_dir / "eval" / f"round_{state.round:05d}.json")
-        for summary in result.summaries:
-            row = {k: v for k, v in summary.items() if v is not None}
-            self.trainer.logger.log(step, "eval", {**row, "round": state.round, "online_env_steps": state.env_steps})
+        """Evaluate as ``eval`` says (kind "eval", ``eval/``) and, with ``online.eval_both_actions``,
+        with the other action choice too (kind "eval_sampled" or "eval_mean", its own folder)."""
+        deterministic = self.config.eval.deterministic
+        result = self._evaluate_with(deterministic, "eval")
+        if self.online.eval_both_actions:
+            self._evaluate_with(not deterministic, f"eval_{ACTION_MODES[not deterministic]}")
         self.trainer.logger.flush()
         plot_return_vs_samples(self.run_dir / "metrics.jsonl", self.run_dir / "return_vs_samples.png", self.setup.env_id)
+        plot_rounds(self.run_dir / "metrics.jsonl", self.run_dir / "online_rounds.png", self.setup.env_id)
+        return result
+
+    def _evaluate_with(self, deterministic: bool, kind: str) -> EvalResult:
+        cfg, state, step = self.config.eval, self.state, self.trainer.step
+        generator = torch.Generator(device=self.device).manual_seed(cfg.seed)  # used by sampled actions
+        result = evaluate(self._agent(deterministic, generator), self.setup.env_id, self.setup.targets, cfg.episodes,
+                          cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs())
+        actions = ACTION_MODES[deterministic]
+        result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps, actions=actions)
+        result.save(self.run_dir / kind / f"round_{state.round:05d}.json")
+        for summary in result.summaries:
+            row = {k: v for k, v in summary.items() if v is not None}
+            self.trainer.logger.log(step, kind, {**row, "round": state.round, "online_env_steps": state.env_steps,
+                                                 "actions": actions})
         return result
 
     def _log_round(self) -> None:
-        state = self.state
+        """The round's row (kind "online"): its exploration rollouts, the temperature, the policy
+        on a fixed-seed batch from the buffer (``policy_*``) and the buffer's returns."""
+        state, objective = self.state, self.trainer.objective
+        online_held = min(len(state.buffer), state.round * self.online.episodes_per_round)
+        buffer = {f"buffer_return_{k}": v for k, v in state.buffer.return_summary().items()}
+        if online_held:
+            buffer["buffer_online_return_mean"] = state.buffer.return_summary(online_held)["newest_mean"]
         self.trainer.logger.log(self.trainer.step, "online", {
             "round": state.round,
             "online_env_steps": state.env_steps,
@@ -395,7 +416,18 @@ class _OnlineRun:
             "exploration_return": self.exploration_return,
             "buffer_trajectories": len(state.buffer),
             "buffer_transitions": state.buffer.num_transitions,
+            "buffer_online_trajectories": online_held,
+            **buffer,
+            "temperature": float(objective.temperature.detach()),
+            "target_entropy": objective.target_entropy,
+            **{f"policy_{k}": v for k, v in self._policy_stats().items()},
         })
+
+    def _policy_stats(self) -> dict[str, float]:
+        rng = np.random.default_rng([self.config.train.seed, self.state.round])
+        batch = batch_to_tensors(self.state.buffer.sample(STATS_WINDOWS, rng=rng), self.device)
+        generator = torch.Generator(device=self.device).manual_seed(self.state.round)
+        return self.trainer.objective.policy_stats(self.trainer.model, batch, generator)
 
     # -- the loop ------------------------------------------------------------------------------------
     def run(self, stop_after_rounds: int | None) -> FinetuneResult:
@@ -461,25 +493,22 @@ class _OnlineRun:
 
 
 def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
-    """Evaluation return (mean ± std per target) and exploration return against online
-    environment steps, from a run's ``metrics.jsonl``; None when nothing was evaluated yet."""
+    """Evaluation return (mean ± std per target; dashed: the other action choice) and exploration
+    return against online environment steps, from a run's ``metrics.jsonl``; None when nothing
+    was evaluated yet."""
     rows = read_jsonl(metrics_path)
     evals = [r for r in rows if r["kind"] == "eval" and "online_env_steps" in r]
     if not evals:
         return None
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 4.5))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    for target in dict.fromkeys(r["target_return"] for r in evals):
-        points = [r for r in evals if r["target_return"] == target]
-        x = np.array([r["online_env_steps"] for r in points])
-        mean = np.array([r["return_mean"] for r in points])
-        std = np.array([r["return_std"] for r in points])
-        ax.plot(x, mean, marker="o", label=f"evaluation, target {target:g}")
-        ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+    fig, ax = _figure(1, 1, (7, 4.5))
+    for kind, style in (("eval", "-"), ("eval_sampled", "--"), ("eval_mean", "--")):
+        points = [r for r in rows if r["kind"] == kind and "online_env_steps" in r]
+        for target in dict.fromkeys(r["target_return"] for r in points):
+            ps = [r for r in points if r["target_return"] == target]
+            x = np.array([r["online_env_steps"] for r in ps])
+            mean, std = np.array([r["return_mean"] for r in ps]), np.array([r["return_std"] for r in ps])
+            ax.plot(x, mean, style, marker="o", label=f"evaluation ({ps[0].get('actions', 'mean')}), target {target:g}")
+            ax.fill_between(x, mean - std, mean + std, alpha=0.15)
     online = [r for r in rows if r["kind"] == "online"]
     if online:
         ax.plot([r["online_env_steps"] for r in online], [r["return_mean"] for r in online], ".", alpha=0.4, color="gray",
@@ -488,7 +517,56 @@ def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title
     ax.set_ylabel("return")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8)
+    return _save(fig, out_path)
+
+
+def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
+    """Per online round: returns (exploration, evaluation with both action choices, the buffer's
+    quartiles), the temperature, and the policy's entropy against its target; None before round 1."""
+    rows = read_jsonl(metrics_path)
+    online = [r for r in rows if r["kind"] == "online" and "temperature" in r]
+    if not online:
+        return None
+    fig, axes = _figure(3, 1, (7, 9))
+    x = [r["round"] for r in online]
+    ax = axes[0]
+    ax.plot(x, [r["return_mean"] for r in online], ".", color="gray", alpha=0.5, label="exploration")
+    ax.fill_between(x, [r["buffer_return_p25"] for r in online], [r["buffer_return_p75"] for r in online], alpha=0.2,
+                    color="tab:green", label="buffer returns, quartiles")
+    ax.plot(x, [r["buffer_return_median"] for r in online], color="tab:green", lw=1)
+    for kind in ("eval", "eval_sampled", "eval_mean"):
+        points = [r for r in rows if r["kind"] == kind and "round" in r]
+        for target in dict.fromkeys(r["target_return"] for r in points):
+            ps = [r for r in points if r["target_return"] == target]
+            ax.errorbar([r["round"] for r in ps], [r["return_mean"] for r in ps], [r["return_std"] for r in ps],
+                        marker="o", capsize=3, label=f"evaluation ({ps[0].get('actions', 'mean')}), target {target:g}")
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    axes[1].semilogy(x, [r["temperature"] for r in online])
+    axes[1].set_ylabel("temperature")
+    axes[2].plot(x, [r["policy_entropy"] for r in online], label="policy entropy (buffer batch)")
+    axes[2].axhline(online[-1]["target_entropy"], color="k", ls=":", label="target entropy")
+    axes[2].set_ylabel("entropy")
+    axes[2].set_xlabel("online round")
+    axes[2].legend(fontsize=7)
+    for a in axes:
+        a.grid(alpha=0.3)
+    return _save(fig, out_path)
+
+
+def _figure(rows: int, cols: int, size: tuple[float, float]):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, sharex=rows > 1)
+    return fig, axes
+
+
+def _save(fig, out_path: str | Path) -> Path:
     fig.tight_layout()
     out_path = Path(out_path)
     atomic_save(out_path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))

@@ -36,6 +36,9 @@ from seqrl.training import checkpoint as ckpt
 from seqrl.training.losses import Objective, masked_mean
 
 
+STATS_SAMPLES = 16  # Monte-Carlo samples per position for policy_stats
+
+
 class ODTObjective(Objective):
     """NLL minus lambda times entropy, with lambda tuned towards a target entropy.
 
@@ -75,6 +78,30 @@ class ODTObjective(Objective):
         mean, log_std = (p.float() for p in head_params)  # (B, K, A) each; log-probs in fp32 under bf16
         log_prob = tanh_gaussian_log_prob((mean, log_std), actions.float())
         return log_prob, tanh_gaussian_entropy((mean, log_std), self.entropy_samples)
+
+    def distribution_stats(self, head_params, actions: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        """Per-position (B, K) diagnostics of the policy: NLL of ``actions``, entropy, the mean
+        pre-squash std, and how far the evaluated action tanh(mu) is from the mean of the sampled
+        ones, E[tanh(mu + sigma eps)] (they differ where the Gaussian is wide or saturates)."""
+        mean, log_std = (p.float() for p in head_params)
+        noise = torch.randn((STATS_SAMPLES, *mean.shape), generator=generator, device=mean.device)
+        sampled_mean = torch.tanh(mean + log_std.exp() * noise).mean(0)
+        return {
+            "nll": -tanh_gaussian_log_prob((mean, log_std), actions.float()),
+            "entropy": tanh_gaussian_entropy((mean, log_std), STATS_SAMPLES, generator),
+            "std": log_std.exp().mean(-1),
+            "mean_action_gap": (torch.tanh(mean) - sampled_mean).abs().mean(-1),
+        }
+
+    @torch.no_grad()
+    def policy_stats(self, model, batch, generator: torch.Generator) -> dict[str, float]:
+        """``distribution_stats`` averaged over the real steps of ``batch``, dropout off; draws
+        only from ``generator``, so training's random streams are untouched."""
+        model.eval()
+        out = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"],
+                    batch["mask"], heads=self.heads)
+        stats = self.distribution_stats(out["action"], batch["actions"], generator)
+        return {k: float(masked_mean(v, batch["mask"])) for k, v in stats.items()}
 
     def __call__(self, model, batch):
         out = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"],
@@ -128,6 +155,10 @@ class CategoricalODTObjective(ODTObjective):
     def log_prob_and_entropy(self, head_params, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = head_params.float()  # (B, K, n_actions)
         return categorical_log_prob(logits, actions), categorical_entropy(logits)
+
+    def distribution_stats(self, head_params, actions: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        log_prob, entropy = self.log_prob_and_entropy(head_params, actions)
+        return {"nll": -log_prob, "entropy": entropy}
 
 
 def make_odt_objective(action_head: str, act_dim: int, **options) -> ODTObjective:

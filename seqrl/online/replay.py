@@ -116,6 +116,16 @@ class TrajectoryReplay:
         """Undiscounted return of each held trajectory, oldest first."""
         return np.array([float(np.sum(t["rewards"], dtype=np.float64)) for t in self.trajectories])
 
+    def return_summary(self, newest: int = 0) -> dict[str, float]:
+        """Min, quartiles, max and mean of the held returns, and the mean of the ``newest`` ones."""
+        returns = self.returns()
+        q = np.quantile(returns, [0.0, 0.25, 0.5, 0.75, 1.0]) if returns.size else np.full(5, np.nan)
+        summary = dict(zip(("min", "p25", "median", "p75", "max"), map(float, q)))
+        summary["mean"] = float(returns.mean()) if returns.size else float("nan")
+        if newest:
+            summary["newest_mean"] = float(returns[-newest:].mean())
+        return summary
+
     def _flatten(self) -> dict[str, np.ndarray]:
         if self._flat is None:
             if not self.trajectories:
@@ -147,11 +157,12 @@ class TrajectoryReplay:
                 trajectory[key] = part
 
     # -- sampling ----------------------------------------------------------------------------------
-    def sample(self, batch_size: int | None = None) -> dict[str, np.ndarray]:
+    def sample(self, batch_size: int | None = None, rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
+        """A batch drawn with the buffer's own RNG, or with ``rng`` (which leaves the buffer's as it was)."""
         flat = self._flatten()
         batch_size = batch_size or self.config.batch_size
         total = int(flat["lengths"].sum())
-        window_starts = self.rng.integers(0, total, size=batch_size)
+        window_starts = (self.rng if rng is None else rng).integers(0, total, size=batch_size)
         indices, mask = window_indices(flat["starts"], flat["lengths"], window_starts, self.config.context_length)
 
         def take(key: str) -> np.ndarray:

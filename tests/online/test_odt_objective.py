@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from seqrl.models.heads import tanh_gaussian_entropy, tanh_gaussian_log_prob
+from seqrl.evaluation.agent import DTAgent
+from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+from seqrl.models.heads import TanhGaussianHead, tanh_gaussian_entropy, tanh_gaussian_log_prob
 from seqrl.online.objective import ODTObjective
 
 
@@ -158,3 +160,21 @@ def test_state_dict_round_trip_continues_identically():
     steps(b, 2)
     assert a.log_temperature.item() == b.log_temperature.item()
     assert not np.isclose(a.log_temperature.item(), math.log(0.1))
+
+
+def test_the_evaluated_action_is_tanh_of_the_gaussian_mean_as_in_the_odt_code():
+    # the ODT code evaluates SquashedNormal.mean, which is tanh(loc) (not E[tanh(u)]), clamped to the bounds
+    head = TanhGaussianHead(4, 2)
+    mean, log_std = torch.tensor([[0.3, -2.0]]), torch.tensor([[1.0, 1.0]])  # wide: E[tanh(u)] is far from it
+    assert head.act((mean, log_std), deterministic=True)[0].tolist() == pytest.approx([math.tanh(0.3), math.tanh(-2.0)])
+    torch.manual_seed(0)
+    model = DecisionTransformer(DTConfig(observation_shape=(3,), act_dim=2, embed_dim=16, n_layer=1, n_head=1,
+                                         context_length=4, action_head="tanh_gaussian")).eval()
+    agent = DTAgent(model, None, None, 1.0, deterministic=True)
+    agent.reset(np.array([1.0]))
+    obs = np.array([[0.5, -0.2, 0.1]], np.float32)
+    action = agent.act(obs, np.array([0]))
+    with torch.no_grad():
+        mu, _ = model.predict_last_action(torch.from_numpy(obs)[:, None], torch.zeros(1, 1, 2), torch.ones(1, 1, 1),
+                                          torch.zeros(1, 1, dtype=torch.long))
+    np.testing.assert_allclose(action, np.tanh(mu.numpy()), atol=1e-6)
