@@ -78,6 +78,8 @@ class OnlineConfig:
     entropy_samples: int = 1  # Monte-Carlo samples of the squashed Gaussian's entropy (a categorical's is exact)
     exploration_seed: int = 2_000_000  # online episode j resets with exploration_seed + j
     eval_both_actions: bool = True  # also evaluate with the other action choice (mean <-> sampled)
+    start_from: str | None = None  # the end-of-pretraining checkpoint of another run to continue (see finetune)
+    add_rollouts: bool = True  # false: rollouts are logged but not added to the buffer (a control arm)
     checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
 
     def __post_init__(self):
@@ -286,6 +288,13 @@ def finetune(
     ``stop_after_rounds`` checkpoints and returns once that many rounds are complete; ``resume``
     continues from the latest checkpoint in ``run_dir`` to the same result an uninterrupted run
     gives.
+
+    ``online.start_from``: a fresh run starts from another run's checkpoint at the end of its
+    pretraining (``checkpoints/step_<pretrain_updates>`` of a run made with ``online.rounds=0``, or
+    that run's folder): its weights, optimiser state, temperature, buffer and random streams,
+    so that arms which differ in one online setting share one pretraining bit for bit. The
+    temperature's learning rate is this config's; the optimiser must be the same kind. Round 0
+    is evaluated again, with this config's evaluation settings.
     """
     run_dir = Path(run_dir) if run_dir is not None else api.default_run_dir(config)
     latest = _check_run_dir(config, run_dir, resume)
@@ -366,7 +375,8 @@ class _OnlineRun:
         targets = np.full(n, self.exploration_return)
         rollouts = run_episodes(self._agent(False, state.generator), self._env_fn(), targets, seeds,
                                 self.config.eval.max_episode_len, record=True, envs=envs)
-        state.buffer.add([relabel(t, self.config.data.discount) for t in rollouts.trajectories])
+        if oc.add_rollouts:
+            state.buffer.add([relabel(t, self.config.data.discount) for t in rollouts.trajectories])
         state.env_steps += int(rollouts.env_steps)
         state.rollout = {
             "return_mean": float(rollouts.returns.mean()),
@@ -405,7 +415,8 @@ class _OnlineRun:
         """The round's row (kind "online"): its exploration rollouts, the temperature, the policy
         on a fixed-seed batch from the buffer (``policy_*``) and the buffer's returns."""
         state, objective = self.state, self.trainer.objective
-        online_held = min(len(state.buffer), state.round * self.online.episodes_per_round)
+        added = state.round * self.online.episodes_per_round if self.online.add_rollouts else 0
+        online_held = min(len(state.buffer), added)
         buffer = {f"buffer_return_{k}": v for k, v in state.buffer.return_summary().items()}
         if online_held:
             buffer["buffer_online_return_mean"] = state.buffer.return_summary(online_held)["newest_mean"]
@@ -432,7 +443,12 @@ class _OnlineRun:
     # -- the loop ------------------------------------------------------------------------------------
     def run(self, stop_after_rounds: int | None) -> FinetuneResult:
         oc, state, trainer = self.online, self.state, self.trainer
-        trainer.resume(state)  # a fresh run: seeds torch and starts the logs
+        resumed = trainer.resume(state)  # a fresh run: seeds torch and starts the logs
+        if not resumed and oc.start_from:
+            self._start_from(Path(oc.start_from))
+            self._evaluate()
+            ckpt.save_model(self.run_dir / "pretrained", trainer.model, self.setup.model_info)
+            trainer.save_checkpoint(state)
         if state.phase == "pretrain":
             trainer.progress = self.progress
             trainer.fit(state, steps=oc.pretrain_updates, checkpoint_end=False)
@@ -466,6 +482,28 @@ class _OnlineRun:
         trainer.logger.close()
         ckpt.save_model(self.run_dir / "model", trainer.model, self.setup.model_info)
         return self._result()
+
+    def _start_from(self, folder: Path) -> None:
+        oc = self.online
+        if not (folder / "trainer.json").exists():
+            folder = folder / "checkpoints" / f"step_{oc.pretrain_updates:08d}"
+        where = f"online.start_from: {folder}"
+        if not (folder / "trainer.json").exists():
+            raise ConfigError(f"{where}: no training checkpoint there (pretrain a run with online.rounds=0 first)")
+        model, _ = ckpt.load_model(folder)
+        tensors, saved = ckpt.load_training_state(folder)
+        source = saved.get("source_state", {})
+        if saved.get("step") != oc.pretrain_updates or source.get("phase") != "online" or source.get("round") != 0:
+            raise ConfigError(f"{where}: not the end of a pretraining of online.pretrain_updates = {oc.pretrain_updates} "
+                              f"updates (step {saved.get('step')}, round {source.get('round')})")
+        try:
+            self.trainer.restore(model, tensors, saved, self.state)
+        except (KeyError, ValueError, TypeError, RuntimeError, IndexError) as exc:
+            detail = str(exc).splitlines()[0] if str(exc) else ""
+            raise ConfigError(f"{where}: does not fit this run, e.g. another model or train.optimizer "
+                              f"({exc.__class__.__name__}: {detail})") from None
+        for group in self.trainer.objective.temperature_optimizer.param_groups:
+            group["lr"] = oc.temperature_lr
 
     def _round_bar(self, last_round: int):
         if not self.progress:

@@ -207,6 +207,13 @@ class Trainer:
         self.logger.truncate_after(self.step)
         return True
 
+    def restore(self, model: torch.nn.Module, tensors: dict[str, torch.Tensor], state: dict[str, Any],
+                source: BatchSource) -> None:
+        """Take over a checkpoint's weights, optimiser, RNG, batch-source and objective state and
+        step (what ``resume`` does with the latest one), e.g. another run's."""
+        self._begun = True
+        self._restore(model, tensors, state, source)
+
     def _restore(self, model: torch.nn.Module, tensors: dict[str, torch.Tensor], state: dict[str, Any],
                  source: BatchSource) -> None:
         self.model.load_state_dict(model.state_dict())
