@@ -7,9 +7,8 @@
 #   seqrl finetune configs/odt/hopper-medium.yaml            (pretrain 5000 updates, then 1500 rounds)
 #   seqrl finetune configs/odt/hopper-medium.yaml --from runs/<offline run>/model online.pretrain_updates=0
 #
-# Departures from the ODT code: AdamW instead of LAMB (torch has no LAMB; the paper's lr and weight
-# decay are kept); evaluation conditions on the model's full K = 20 window (the ODT code evaluates
-# with the last 5 steps); the entropy term averages over real steps only (padding excluded).
+# As the ODT code: LAMB (seqrl.training.lamb), evaluation and exploration on the last 5 steps of
+# the K = 20 window. Departure: the entropy term averages over real steps only (padding excluded).
 # train.steps is not used: a run is online.pretrain_updates + online.rounds * online.updates_per_round
 # updates.
 name: odt
@@ -26,7 +25,8 @@ model:
   activation: relu
 train:
   batch_size: 256
-  learning_rate: 1.0e-4       # LAMB in the ODT code
+  optimizer: lamb             # the ODT code's
+  learning_rate: 1.0e-4
   weight_decay: 5.0e-4
   warmup_steps: 10000         # linear, over pretraining and finetuning together
   grad_clip: 0.25
@@ -34,6 +34,7 @@ train:
   checkpoint_every: 5000
 eval:
   episodes: 10                # the ODT code's num_eval_episodes
+  context_length: 5           # the ODT code's eval_context_length
 online:
   pretrain_updates: 5000
   rounds: 1500

@@ -5,7 +5,10 @@
 # updates: 25000 updates) and 100 rounds of online finetuning. Return conditioning per task: the
 # hopper/walker2d/halfcheetah files beside this one. 100 evaluation episodes, as the report's
 # variance study uses. Values the report does not give (warm-up, weight decay, clip, temperature)
-# are the ODT code's (odt-paper.yaml). AdamW instead of LAMB.
+# are the ODT code's (odt-paper.yaml). The report ran the ODT code itself, so the optimiser is its
+# LAMB and evaluation (and exploration) condition on the last 5 steps, as there. Issue 21: the
+# run in docs/results.md used AdamW (about 10x larger steps at this lr) and the full K; its
+# setting is train.optimizer=adamw eval.context_length=null (scripts/odt_finetune_ablation.sh).
 name: odt-report002
 data:
   dataset: hopper-medium-v5
@@ -20,6 +23,7 @@ model:
   activation: relu
 train:
   batch_size: 8
+  optimizer: lamb
   learning_rate: 1.0e-4
   weight_decay: 5.0e-4
   warmup_steps: 10000
@@ -28,6 +32,7 @@ train:
   checkpoint_every: 5000
 eval:
   episodes: 100
+  context_length: 5           # the ODT code's eval_context_length
 online:
   pretrain_updates: 25000
   rounds: 100

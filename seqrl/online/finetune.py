@@ -21,9 +21,16 @@ stochastic policy; it explores by sampling from its softmax and is trained with
 round's rollouts are held as the environment's 4-frame stacks, 28 kB a step, only until they are
 added), and the environment is made with the dataset's stacking (``env_kwargs`` in the model info).
 
-Departures from the ODT code, on purpose: AdamW instead of LAMB (not in torch); the evaluation
-context is the model's K (the ODT code evaluates with the last 5 steps); entropy averaged over
-real steps only (see ``seqrl.online.objective``).
+Choices the ODT code makes differently are options (issue 21): ``train.optimizer`` (the ODT code
+trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
+``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
+K = 20 steps; default the whole K); the report002 and odt-paper configs take the ODT code's.
+Departure kept: entropy averaged over real steps only (see ``seqrl.online.objective``).
+
+Per round the run logs (kind ``online``) the exploration return, the temperature, the policy's
+NLL, entropy, std and mean-action gap on a fixed-seed buffer batch, and the buffer's return
+quartiles; each evaluation runs with the mean and with sampled actions (kinds ``eval`` and
+``eval_sampled``, folders ``eval/`` and ``eval_sampled/``); ``online_rounds.png`` plots them.
 """
 
 from __future__ import annotations

@@ -189,3 +189,5 @@ def test_the_report_config_is_the_seed_002_setting():
     m = config.model
     assert (m.n_layer, m.n_head, m.embed_dim, m.context_length) == (3, 1, 128, 20)
     assert config.online.exploration_return == 7200 and config.eval.target_returns == (3600.0,)
+    # the report ran the ODT code: its LAMB, and its evaluation context of the last 5 steps
+    assert config.train.optimizer == "lamb" and config.eval.context_length == 5 and config.train.batch_size == 8
