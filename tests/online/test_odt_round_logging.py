@@ -25,7 +25,8 @@ TINY = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=30", "eval.epi
 
 
 def test_round_rows_and_both_evaluations(tmp_path, hopper_hdf5):
-    config = load_finetune_config(None, [f"data.dataset={hopper_hdf5}", *TINY, "train.log_every=1"])
+    config = load_finetune_config(None, [f"data.dataset={hopper_hdf5}", *TINY, "train.log_every=1",
+                                         "train.warmup_steps=4"])
     run = tmp_path / "run"
     finetune(config, run, progress=False)
     rows = read_jsonl(run / "metrics.jsonl")
@@ -40,6 +41,8 @@ def test_round_rows_and_both_evaluations(tmp_path, hopper_hdf5):
         assert math.isfinite(row["policy_entropy"]) and row["policy_std"] > 0 and row["policy_mean_action_gap"] >= 0
     # the temperature at the round's end is the one the next update trains with
     train = {r["step"]: r for r in rows if r["kind"] == "train"}
+    # one warm-up over pretraining (2 updates) and finetuning together, as the ODT code's scheduler
+    assert [train[s]["learning_rate"] for s in range(1, 9)] == pytest.approx([1e-4 * min(s / 4, 1) for s in range(1, 9)])
     assert [r["temperature"] for r in online[:-1]] == [train[r["step"] + 1]["temperature"] for r in online[:-1]]
     assert len({r["temperature"] for r in online}) == 3
     for kind, actions in (("eval", "mean"), ("eval_sampled", "sampled")):
