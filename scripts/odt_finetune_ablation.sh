@@ -1,0 +1,66 @@
+#!/bin/bash
+# Issue 21: which difference from the ODT code makes online finetuning lower the mean-action
+# return (docs/results.md, "ODT on hopper-medium-v5"). One pretraining per optimiser and seed
+# (the seed-002 report's 25000 updates), then arms that each change one setting against the
+# "before" run (AdamW, evaluation on the whole K), all continuing that pretraining bit for bit
+# (online.start_from) and all evaluated with mean and sampled actions on the same 100 seeds.
+#
+#   scripts/odt_finetune_ablation.sh [TASK] [SEEDS] [ARMS]
+#     TASK   hopper (default), walker2d or halfcheetah: configs/odt/TASK-medium-report002.yaml
+#     SEEDS  default "0 1 2"
+#     ARMS   default all of: adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature
+#            adamw_batch256 lamb_fullctx lamb
+#   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), SMOKE=1 (a few updates and rounds, 2
+#   episodes: checks the wiring in minutes), DRY=1 (print the commands only). Finished runs are
+#   skipped, interrupted ones resumed. Summary: python scripts/odt_ablation_summary.py ROOT/TASK
+set -euo pipefail
+TASK=${1:-hopper}
+SEEDS=${2:-"0 1 2"}
+ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb"}
+REPO=$(cd "$(dirname "$0")/.." && pwd)
+CONFIG=configs/odt/${TASK}-medium-report002.yaml
+ROOT=${ROOT:-runs/odt_ablation}/$TASK
+export OMP_NUM_THREADS=1
+COMMON=(train.num_threads=1)
+PRETRAIN=25000
+if [ "${SMOKE:-0}" = 1 ]; then
+  PRETRAIN=20
+  COMMON+=(online.pretrain_updates=$PRETRAIN online.rounds=2 online.updates_per_round=10 online.eval_every=1
+           eval.episodes=2 train.warmup_steps=10 train.checkpoint_every=1000)
+fi
+
+# each arm: the optimiser whose pretraining it continues, then the one setting it changes
+arm() {
+  case $1 in
+    adamw)                   echo "adamw eval.context_length=null" ;;  # docs/results.md's "before"
+    adamw_ctx5)              echo "adamw eval.context_length=5" ;;     # the ODT code's evaluation context
+    adamw_lr1e-5)            echo "adamw eval.context_length=null train.learning_rate=1.0e-5" ;;  # AdamW steps near LAMB's size
+    adamw_no_rollouts)       echo "adamw eval.context_length=null online.add_rollouts=false" ;;  # control: no online data
+    adamw_fixed_temperature) echo "adamw eval.context_length=null online.temperature_lr=1.0e-12" ;;  # temperature frozen
+    adamw_batch256)          echo "adamw eval.context_length=null train.batch_size=256" ;;  # the ODT code's batch
+    lamb_fullctx)            echo "lamb eval.context_length=null" ;;   # the ODT code's optimiser
+    lamb)                    echo "lamb eval.context_length=5" ;;      # the ODT code's choices (report002 as shipped)
+    *) echo "unknown arm '$1'" >&2; exit 2 ;;
+  esac
+}
+
+finetune() {  # RUN_DIR OVERRIDES...
+  local run=$1; shift
+  [ -f "$run/model/model.json" ] && { echo "done: $run"; return; }
+  local resume=(); [ -f "$run/checkpoints/latest.json" ] && resume=(--resume)
+  local cmd=(python -m seqrl.cli finetune "$CONFIG" "${COMMON[@]}" "$@" --run-dir "$run" --no-progress "${resume[@]}")
+  echo "${cmd[*]}"
+  [ "${DRY:-0}" = 1 ] || (cd "$REPO" && /usr/bin/time -f "%e s wall: $run" "${cmd[@]}")
+}
+
+for seed in $SEEDS; do
+  for opt in $(for a in $ARMS; do arm "$a" | cut -d' ' -f1; done | sort -u); do
+    finetune "$ROOT/pretrain_${opt}_seed$seed" train.seed=$seed train.optimizer=$opt online.rounds=0
+  done
+  for a in $ARMS; do
+    read -r opt changes <<< "$(arm "$a")"
+    # shellcheck disable=SC2086
+    finetune "$ROOT/${a}_seed$seed" train.seed=$seed train.optimizer=$opt $changes \
+      online.start_from="$ROOT/pretrain_${opt}_seed$seed"
+  done
+done
