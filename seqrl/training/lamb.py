@@ -10,8 +10,9 @@ averaged gradients, no trust-ratio clipping. Per parameter ``p`` with gradient `
     p = p - lr * r * u
 
 The trust ratio r makes every tensor move by lr times its own norm per step, whatever its
-gradient's scale; Adam moves every element by about lr. For a GPT block's weights (std 0.02) at
-lr 1e-4 that is a step roughly 1/(0.02 sqrt(n)) smaller in norm: 50x for a 128 x 128 matrix.
+gradient's scale; Adam moves every element by up to about lr (less when gradients are noisy). For
+weights of std 0.02 that makes Adam's step up to 50x LAMB's at the same lr; on the report002
+model at batch 8 the measured ratio is 10x (docs/results.md, issue 21).
 The ODT code's LAMB also rescales the global gradient norm to at most 1.0; it runs after the
 0.25 norm clip of its trainer, so it never acts, and this implementation leaves it out (the
 trainer's ``train.grad_clip`` is the only clip).
