@@ -124,3 +124,20 @@ def test_buffer_after_a_scripted_round():
     windows = buf.sample(200, rng=np.random.default_rng(0))
     first = (windows["states"][:, -3:, 1] == [0, 10, 20]).all(1) & windows["mask"].all(1)
     assert first.any() and windows["returns_to_go"][first][0, :, 0].tolist() == [6.0, 5.0, 3.0]
+
+
+def test_online_states_are_normalised_with_the_offline_statistics(tmp_path, hopper_hdf5):
+    # the ODT code normalises with the whole offline dataset's mean/std, fixed, in every phase
+    from seqrl.data.formats import load_dataset
+    from seqrl.data.transforms import state_statistics
+    from seqrl.online.finetune import _OnlineRun, prepare
+
+    config = load_finetune_config(None, [f"data.dataset={hopper_hdf5}", *TINY, "data.top_fraction=0.5"])
+    setup = prepare(config)
+    run = _OnlineRun(config, tmp_path / "run", setup, progress=False)
+    mean, std = state_statistics(load_dataset(str(hopper_hdf5)).observations)  # all episodes, not the top half
+    agent = run._agent(False, torch.Generator())
+    for m, s in ((run.state.sampler.state_mean, run.state.sampler.state_std),
+                 (run.state.buffer.state_mean, run.state.buffer.state_std), (agent.state_mean, agent.state_std)):
+        np.testing.assert_array_equal(m, mean)
+        np.testing.assert_array_equal(s, std)
