@@ -36,8 +36,9 @@ FINETUNE_ARGS = [
     "eval.target_returns=[3600]",
 ]
 UPDATES = PRETRAIN + ROUNDS * UPDATES_PER_ROUND
-# one train row per update, one online row per round, one eval row per evaluation (round 0 and every EVAL_EVERY)
-ROWS = UPDATES + ROUNDS + (1 + ROUNDS // EVAL_EVERY)
+# one train row per update, one online row per round, two rows per evaluation (round 0 and every EVAL_EVERY):
+# mean actions ("eval") and sampled ones ("eval_sampled")
+ROWS = UPDATES + ROUNDS + 2 * (1 + ROUNDS // EVAL_EVERY)
 
 
 def finetune_command(dataset: Path, run_dir: Path, resume: bool = False) -> list[str]:
