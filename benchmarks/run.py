@@ -4,6 +4,8 @@
     python -m benchmarks.run --quick                  # smaller sizes: minutes, for a first look
     python -m benchmarks.run --only eval-speed        # one benchmark (repeat --only for more)
     python -m benchmarks.run --only bf16-quality      # the slow quality check (not in the default set)
+    python -m benchmarks.run --only learning          # DT score after 6000 updates, 3 seeds (about an hour)
+    python -m benchmarks.run --only learning-ablation # which difference slowed DT learning (about an hour)
     python -m benchmarks.run --report-only            # rewrite BENCHMARKS.md from the stored results
 
 Each benchmark's figures are kept in ``benchmarks/results/<name>.json``; BENCHMARKS.md is made
@@ -16,10 +18,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 from benchmarks.common import SIZES, ForeignLoad, Result, load_average, machine_info
 
@@ -28,7 +31,7 @@ NOTES = Path(__file__).with_name("report_notes.md")
 
 
 def _registry() -> dict[str, Callable[[str, int], Result]]:
-    from benchmarks import evaluation, protocol, resources, sac, sampling, training
+    from benchmarks import evaluation, learning, learning_ablation, protocol, resources, sac, sampling, training
 
     return {
         "train-speed": training.train_speed,
@@ -39,11 +42,14 @@ def _registry() -> dict[str, Callable[[str, int], Result]]:
         "dataset-time": resources.dataset_time,
         "memory": resources.memory,
         "bf16-quality": training.bf16_quality,
+        "learning": learning.learning,
+        "learning-ablation": learning_ablation.learning_ablation,
     }
 
 
-NAMES = ("train-speed", "eval-speed", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality")
-SLOW = ("bf16-quality",)  # run only when asked for by name
+NAMES = ("train-speed", "eval-speed", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality", "learning",
+         "learning-ablation")
+SLOW = ("bf16-quality", "learning", "learning-ablation")  # run only when asked for by name
 DEFAULT = tuple(n for n in NAMES if n not in SLOW)
 
 
@@ -57,7 +63,7 @@ def command_for(result: Result) -> str:
 
 # figures other processes cannot change: peak memory of a child process (a loaded machine slows
 # it, but does not make it use more memory) and evaluation returns (seeded: the same on any load)
-LOAD_INDEPENDENT = {"memory", "bf16-quality"}
+LOAD_INDEPENDENT = {"memory", "bf16-quality", "learning", "learning-ablation"}
 
 
 # other processes may use this much CPU (in cores, averaged over the benchmark) before its figures
@@ -172,6 +178,25 @@ def render(results: list[Result]) -> str:
     return "\n".join(parts).rstrip() + "\n"
 
 
+DOCS_WITH_BLOCKS = (ROOT / "docs" / "results.md",)
+BLOCK = re.compile(r"(<!-- benchmark:(?P<name>[\w-]+) -->\n).*?(<!-- /benchmark -->)", re.S)
+
+
+def refresh_blocks(text: str, results: list[Result]) -> str:
+    """``text`` with each ``<!-- benchmark:NAME -->`` ... ``<!-- /benchmark -->`` block holding that
+    benchmark's section as BENCHMARKS.md shows it (blocks of benchmarks not measured are left alone)."""
+    by_name = {r.name: r for r in results}
+
+    def fill(match: re.Match) -> str:
+        result = by_name.get(match["name"])
+        if result is None:
+            return match[0]
+        body = section(result).replace("### ", "#### ", 1)
+        return f"{match[1]}{body}{match[3]}"
+
+    return BLOCK.sub(fill, text)
+
+
 def load_results(folder: Path) -> list[Result]:
     results = []
     for name in NAMES:
@@ -233,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
 
     results = load_results(args.results_dir)
     atomic_write_text(args.output, render(results))
+    if args.output == ROOT / "BENCHMARKS.md":  # the project's own report: its docs quote it too
+        for doc in DOCS_WITH_BLOCKS:
+            atomic_write_text(doc, refresh_blocks(doc.read_text(), results))
     print(f"\n{summary(results)}\n\nwrote {args.output}")
     return 0
 

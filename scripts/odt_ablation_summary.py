@@ -24,14 +24,20 @@ def arm_rows(run: Path) -> dict[str, float]:
         evals = [r for r in rows if r["kind"] == kind]
         if evals:
             first, last = evals[0], evals[-1]
-            out.update({f"{name}_before": first["return_mean"], f"{name}_before_std": first["return_std"],
-                        f"{name}_after": last["return_mean"], f"{name}_after_std": last["return_std"],
+            target = first_target(first)
+            out.update({f"{name}_before": first[f"{target}/return_mean"], f"{name}_before_std": first[f"{target}/return_std"],
+                        f"{name}_after": last[f"{target}/return_mean"], f"{name}_after_std": last[f"{target}/return_std"],
                         "round": last["round"]})
     online = [r for r in rows if r["kind"] == "online"]
     if online:
         out.update(temperature=online[-1]["temperature"], entropy=online[-1]["policy_entropy"],
                    buffer_median=online[-1]["buffer_return_median"], exploration=np.mean([r["return_mean"] for r in online[-10:]]))
     return out
+
+
+def first_target(row: dict) -> str:
+    """The prefix (``target_3600``) of an evaluation row's first target; the report002 configs have one."""
+    return next(k.rsplit("/", 1)[0] for k in row if k.endswith("/return_mean"))
 
 
 def main(root: str) -> None:

@@ -6,7 +6,7 @@
 # (online.start_from) and all evaluated with mean and sampled actions on the same 100 seeds.
 #
 #   scripts/odt_finetune_ablation.sh [TASK] [SEEDS] [ARMS]
-#     TASK   hopper (default), walker2d or halfcheetah: configs/odt/TASK-medium-report002.yaml
+#     TASK   hopper (default), walker2d or halfcheetah: the shipped config odt/TASK-medium-report002
 #     SEEDS  default "0 1 2"
 #     ARMS   default all of: adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature
 #            adamw_batch256 lamb_fullctx lamb
@@ -18,7 +18,7 @@ TASK=${1:-hopper}
 SEEDS=${2:-"0 1 2"}
 ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb"}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-CONFIG=configs/odt/${TASK}-medium-report002.yaml
+CONFIG=odt/${TASK}-medium-report002
 ROOT=${ROOT:-runs/odt_ablation}/$TASK
 export OMP_NUM_THREADS=1
 COMMON=(train.num_threads=1)

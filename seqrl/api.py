@@ -1,6 +1,6 @@
 """The high-level API; each function is one CLI subcommand.
 
->>> # result = seqrl.train(seqrl.load_config("configs/dt/hopper-medium.yaml"))
+>>> # result = seqrl.train(seqrl.load_config("dt/hopper-medium"))
 >>> # report = seqrl.evaluate_checkpoint(result.run_dir / "model", episodes=100)
 """
 
@@ -11,11 +11,12 @@ import datetime as _dt
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from seqrl.config import ConfigError, ExperimentConfig
+from seqrl.config import ConfigError, EvalConfig, ExperimentConfig
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import load_dataset
 from seqrl.data.sampling import SamplerConfig, WindowSampler
@@ -26,8 +27,9 @@ from seqrl.evaluation.agent import DTAgent
 from seqrl.evaluation.rollout import EvalResult, evaluate
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.training.checkpoint import load_model, save_model
-from seqrl.training.trainer import Trainer, resolve_device
+from seqrl.training.trainer import Trainer, check_device, resolve_device
 from seqrl.utils.io import atomic_write_text
+from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir, run_lock
 
 
 # ----------------------------------------------------------------------------------------------
@@ -156,7 +158,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
         act_dim=act_dim,
         max_episode_len=max(config.model.max_episode_len, config.data.max_episode_len),
     )
-    check_eval_context(config, model_config)
+    check_eval_context(config.eval, model_config)
     sampler_config = SamplerConfig(
         context_length=model_config.context_length,
         batch_size=config.train.batch_size,
@@ -189,8 +191,8 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
     return Setup(config, dataset, env_id, sampler, model, model_info)
 
 
-def check_eval_context(config: ExperimentConfig, model_config: DTConfig) -> None:
-    length = config.eval.context_length
+def check_eval_context(eval_config: EvalConfig, model_config: DTConfig) -> None:
+    length = eval_config.context_length
     if length is not None and length > model_config.context_length:
         raise ConfigError(f"eval.context_length ({length}) must be at most the model's context length "
                           f"K = {model_config.context_length}")
@@ -235,22 +237,72 @@ def train(
     resume: bool = False,
     progress: bool = True,
     dataset: TrajectoryDataset | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> TrainResult:
-    """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says."""
+    """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says.
+
+    ``log`` (``seqrl train``: print) hears the run folder first, and the step a resume starts at.
+    """
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
+    check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} --resume "
+                                                    f"reads this file)")
+    check_device(config.train.device)
+    announce_run(run_dir, resume, log)
+    setup = build(config, dataset)
+    check_batch_memory(config, setup.model.config)
+    with run_lock(run_dir):
+        check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
+        return _train(config, setup, run_dir, resume, progress, log)
+
+
+def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint: str = "") -> None:
+    """Refuse a folder that is not this run's: another process's, the user's own, a finished run
+    without its checkpoints, or (with ``resume``) a run of another config. Reads only."""
+    from seqrl.config import from_dict, load_yaml
+
+    check_run_dir(run_dir, DT_RUN_NAMES, resume, ("config.yaml", "run.json", "log.txt"), finished="model",
+                  checkpoint=run_dir / "checkpoints" / "latest.json")
     config_path = run_dir / "config.yaml"
     if resume and config_path.exists():
-        from seqrl.config import from_dict, load_yaml
-
-        saved = from_dict(ExperimentConfig, load_yaml(config_path), str(config_path))
+        saved = from_dict(type(config), load_yaml(config_path), str(config_path))
         if saved != config:
-            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one, "
-                              f"or with none (seqrl train --run-dir {run_dir} --resume reads this file)")
-    elif (run_dir / "checkpoints" / "latest.json").exists():
-        raise ConfigError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another --run-dir")
-    setup = build(config, dataset)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(config_path, config.to_yaml())
+            raise ConfigError(f"{config_path}: the run was started with a different config; "
+                              f"resume with the same one{hint}")
+
+
+def batch_memory_bytes(config: ExperimentConfig, model: DTConfig) -> int:
+    """A rough lower bound on the memory one training batch needs: the batch itself and the
+    activations the backward pass keeps (per token and layer: ~16 vectors of the embedding size,
+    and 3 attention rows per head)."""
+    B, K, C = config.train.batch_size, model.context_length, model.embed_dim
+    tokens = B * (3 * K + 1)
+    per_token = model.n_layer * (16 * C + 3 * model.n_head * (3 * K + 1)) + 8 * C
+    batch = B * K * (int(np.prod(model.observation_shape)) + model.act_dim + 4)
+    return 4 * (tokens * per_token + batch)
+
+
+def machine_memory_bytes(device: str) -> tuple[int, str]:
+    import torch
+
+    resolved = resolve_device(device)
+    if resolved.type == "cuda":
+        return torch.cuda.get_device_properties(resolved).total_memory, f"GPU {resolved}"
+    import os
+
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine"
+
+
+def check_batch_memory(config: ExperimentConfig, model: DTConfig) -> None:
+    need = batch_memory_bytes(config, model)
+    have, where = machine_memory_bytes(config.train.device)
+    if need > have:
+        raise ConfigError(f"train.batch_size={config.train.batch_size}: one batch needs about {need / 2**30:,.1f} GiB "
+                          f"(batch and activations, estimated), {where} has {have / 2**30:,.1f} GiB")
+
+
+def _train(config: ExperimentConfig, setup: Setup, run_dir: Path, resume: bool, progress: bool,
+           log: Callable[[str], None] | None) -> TrainResult:
+    atomic_write_text(run_dir / "config.yaml", config.to_yaml())
     trainer = Trainer(setup.model, config.train, objective=objective_for(setup.model),
                       run_dir=run_dir, model_info=setup.model_info, progress=progress)
     targets = target_returns_for(config, setup.env_id, setup.dataset)
@@ -259,11 +311,13 @@ def train(
         agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision,
                            config.eval.context_length)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
-                          config.eval.seed, config.eval.vector_env, env_kwargs=setup.model_info.get("env_kwargs"))
+                          config.eval.seed, config.eval.vector_env, progress=progress,
+                          env_kwargs=setup.model_info.get("env_kwargs"))
         result.extra["step"] = tr.step
         result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
-        for s in result.summaries:
-            tr.logger.log(tr.step, "eval", {k: v for k, v in s.items() if v is not None})
+        tr.logger.log(tr.step, "eval", result.metrics())
+        if log is not None:
+            log(f"step {tr.step}: {result.status_line()}")
         return result.to_dict()
 
     evaluations = trainer.fit(setup.sampler, evaluate=run_eval, resume=resume)
@@ -275,6 +329,29 @@ def train(
         final = load_eval_result(final_path)
         atomic_write_text(run_dir / "eval_table.md", final.table() + "\n")
     return TrainResult(run_dir, evaluations, final)
+
+
+def announce_run(run_dir: Path, resume: bool, log: Callable[[str], None] | None) -> None:
+    """Say where a run writes before it starts (so TensorBoard can watch it train) and, resuming,
+    the step it continues from."""
+    if log is None:
+        return
+    log(f"run folder: {run_dir}  (watch it: tensorboard --logdir {run_dir / 'tensorboard'})")
+    if resume:
+        step = resume_step(run_dir)
+        log(f"resuming from step {step} (checkpoint in {run_dir / 'checkpoints'})" if step is not None
+            else f"no checkpoint in {run_dir / 'checkpoints'}: starting from step 0")
+
+
+def resume_step(run_dir: Path) -> int | None:
+    """The step of the run's latest training checkpoint; None when it has none."""
+    from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
+    from seqrl.utils.io import read_json
+
+    folder = latest_training_checkpoint(run_dir / "checkpoints")
+    state = None if folder is None else read_json(folder / "trainer.json", CheckpointError)
+    step = state.get("step") if isinstance(state, dict) else None
+    return step if isinstance(step, int) else None  # a malformed file is named by the resume itself
 
 
 def load_eval_result(path: str | Path) -> EvalResult:
@@ -289,10 +366,10 @@ def evaluate_checkpoint(
     path: str | Path,
     env_id: str | None = None,
     target_returns: tuple[float, ...] | None = None,
-    episodes: int = 10,
-    max_episode_len: int = 1000,
-    seed: int = 1_000_000,
-    vector_env: str = "sync",
+    episodes: int | None = None,
+    max_episode_len: int | None = None,
+    seed: int | None = None,
+    vector_env: str | None = None,
     device: str = "auto",
     state_mean: np.ndarray | None = None,
     state_std: np.ndarray | None = None,
@@ -301,34 +378,89 @@ def evaluate_checkpoint(
     progress: bool = False,
     deterministic: bool | None = None,
     context_length: int | None = None,
+    overrides: list[str] | None = None,
 ) -> EvalResult:
     """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
 
-    ``deterministic=None`` acts as the run's ``eval.deterministic`` said (mean or argmax action
-    unless the config asked for sampling, as the DT Atari configs do); ``context_length=None``
-    as its ``eval.context_length`` said (the model's K when it says nothing).
+    The evaluation settings are the run's own ``eval`` section (``EvalConfig``'s defaults for a
+    model without one, such as an imported one), then ``overrides`` (``"eval.episodes=100"``), then
+    the keyword arguments that are not None (``deterministic=None``: as the run's
+    ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
+    when it says nothing).
     """
+    check_eval_options(episodes, max_episode_len, seed, vector_env)
+    check_device(device, "--device")
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
     model, info = load_model(path, resolve_device(device))
-    env_id = env_id or info.get("env_id")
+    given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
+             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic,
+             "context_length": context_length}
+    settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
+    env_id = settings.env_id or info.get("env_id")
     if not env_id:
         raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
     check_env_id(env_id)
+    check_model_fits_env(model.config, env_id, info.get("env_kwargs") or {}, path)
+    check_eval_context(settings, model.config)
     if state_mean is not None:
         info["state_mean"], info["state_std"] = state_mean, state_std
     if return_scale is not None:
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
-    targets = target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    if deterministic is None:
-        deterministic = bool(info.get("experiment", {}).get("eval", {}).get("deterministic", True))
-    if context_length is None:
-        context_length = info.get("experiment", {}).get("eval", {}).get("context_length")
-    agent = make_agent(model, info, deterministic=deterministic, precision=precision, context_length=context_length)
-    return evaluate(agent, env_id, targets, episodes, max_episode_len, seed, vector_env, progress=progress,
-                    env_kwargs=info.get("env_kwargs"))
+    targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
+    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
+                       context_length=settings.context_length)
+    return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
+                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"))
+
+
+def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:
+    """The run's ``eval`` section, then ``eval.key=value`` overrides, then ``given`` keys."""
+    from seqrl.config import deep_merge, from_dict, parse_overrides
+
+    nested = parse_overrides(list(overrides or []))
+    other = [key for key in nested if key != "eval"]
+    if other:
+        raise ConfigError(f"override '{other[0]}...': seqrl eval takes eval.key=value overrides only")
+    saved = dict(info.get("experiment", {}).get("eval") or {})
+    data = deep_merge(deep_merge(saved, nested.get("eval", {})), given)
+    return from_dict(EvalConfig, data, f"{where} (eval settings)", "eval.")
+
+
+def check_eval_options(episodes: int | None, max_episode_len: int | None, seed: int | None,
+                       vector_env: str | None) -> None:
+    """The checks of the eval section of a config, named as ``seqrl eval``'s options (None: not given)."""
+    from seqrl.config import EvalConfig
+
+    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env}
+    try:
+        EvalConfig(**{k: v for k, v in given.items() if v is not None})
+    except ConfigError as exc:
+        key, rest = str(exc).split(" ", 1)
+        raise ConfigError(f"--{key.removeprefix('eval.').replace('_', '-')} {rest}") from None
+
+
+def check_model_fits_env(model_config: DTConfig, env_id: str, env_kwargs: dict[str, Any], path: Path) -> None:
+    import gymnasium as gym
+
+    from seqrl.envs.make import env_factory
+
+    env = env_factory(env_id, **env_kwargs)()
+    try:
+        obs_shape, space = tuple(env.observation_space.shape), env.action_space
+    finally:
+        env.close()
+    if obs_shape != model_config.observation_shape:
+        raise ConfigError(f"--env {env_id}: observations have shape {obs_shape}, the model in {path} takes "
+                          f"{model_config.observation_shape}")
+    discrete = isinstance(space, gym.spaces.Discrete)
+    size = int(space.n) if discrete else int(space.shape[0])
+    if discrete != model_config.discrete_actions or size != model_config.act_dim:
+        kind = "discrete actions" if discrete else "continuous actions"
+        raise ConfigError(f"--env {env_id}: {size} {kind}, the model in {path} has {model_config.act_dim} "
+                          f"({model_config.action_head} head)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -347,7 +479,7 @@ QUICKSTART_OVERRIDES = [
 
 
 def quickstart(overrides: list[str] | None = None, run_dir: str | Path | None = None, progress: bool = True,
-               transitions: int = 1_000_000) -> TrainResult:
+               transitions: int = 1_000_000, log: Callable[[str], None] | None = None) -> TrainResult:
     """Make hopper-medium-v5 from the shipped policy if it is not there, train a DT briefly on it
     (DT paper model and optimiser, 2000 steps), and evaluate 10 episodes at each paper target."""
     from seqrl.config import load_config
@@ -359,4 +491,4 @@ def quickstart(overrides: list[str] | None = None, run_dir: str | Path | None = 
         print(f"making {QUICKSTART_DATASET} from the shipped behaviour policy (once) ...")
         make_dataset(QUICKSTART_DATASET, transitions=transitions, progress=progress)
     config = load_config(None, QUICKSTART_OVERRIDES + list(overrides or []))
-    return train(config, run_dir=run_dir, progress=progress)
+    return train(config, run_dir=run_dir, progress=progress, log=log)

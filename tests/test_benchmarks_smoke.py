@@ -191,3 +191,58 @@ def test_serial_evaluation_equals_the_batched_evaluator():
     np.testing.assert_allclose([e["return"] for e in serial], batched_returns, atol=1e-5)
     assert [e["length"] for e in serial] == [max_len] * 3
     assert len({round(r, 3) for r in batched_returns}) > 1  # targets and seeds matter: not a constant policy
+
+
+def test_learning_benchmark_runs_and_reports(tmp_path):
+    text = smoke(tmp_path, ["learning"])
+    result = json.loads((tmp_path / "results" / "learning.json").read_text())
+    labels = [row["label"] for row in result["rows"]]
+    assert labels == ["default, target 3600: normalized score, mean of 1 seed(s)",
+                      "default, target 1800: normalized score, mean of 1 seed(s)",
+                      "default: action loss, last 500 updates"]
+    assert all(np.isfinite(row["value"]) for row in result["rows"])
+    assert [goal["met"] for goal in result["goals"]] == [None, None]  # a smoke size judges nothing
+    assert "### learning:" in text and "**Preliminary**" in text
+
+
+def test_learning_ablation_runs_every_arm(tmp_path):
+    from benchmarks.learning_ablation import ARMS
+
+    smoke(tmp_path, ["learning-ablation"])
+    result = json.loads((tmp_path / "results" / "learning-ablation.json").read_text())
+    assert [row["label"] for row in result["rows"]] == [f"{name}, seed 0" for name in ARMS]
+    assert all(np.isfinite(row["value"]) and row["value"] > 0 for row in result["rows"])
+
+
+def test_reference_dt_hides_padding_and_the_future():
+    from benchmarks.learning_ablation import ReferenceDT
+
+    torch.manual_seed(0)
+    model = ReferenceDT(state_dim=4, act_dim=2, activation="gelu", width=16, layers=1).eval()
+    states, actions, rtg = torch.randn(1, 20, 4), torch.randn(1, 20, 2), torch.randn(1, 20, 1)
+    timesteps, mask = torch.arange(20)[None], torch.ones(1, 20, dtype=torch.bool)
+    mask[0, 15:] = False
+    out = model(states, actions, rtg, timesteps, mask)
+    changed = states.clone()
+    changed[0, 10:] += 5.0  # a later state and the padding change no earlier action
+    assert torch.allclose(model(changed, actions, rtg, timesteps, mask)[0, :10], out[0, :10], atol=1e-6)
+    later = actions.clone()
+    later[0, 5] += 5.0  # a_5 is read from s_5's token, which comes before a_5
+    assert torch.allclose(model(states, later, rtg, timesteps, mask)[0, :6], out[0, :6], atol=1e-6)
+
+
+def test_docs_blocks_quote_the_committed_benchmark_results():
+    results = run.load_results(run.ROOT / "benchmarks" / "results")
+    for doc in run.DOCS_WITH_BLOCKS:
+        text = doc.read_text()
+        assert run.refresh_blocks(text, results) == text, f"{doc}: run `python -m benchmarks.run --report-only`"
+
+
+def test_refresh_blocks_replaces_only_measured_blocks():
+    from benchmarks.common import Result, Row
+
+    result = Result("learning", "a title", "full", rows=[Row("a row", 1.5, "score")])
+    text = "intro\n<!-- benchmark:learning -->\nold\n<!-- /benchmark -->\n<!-- benchmark:sac -->\nkept\n<!-- /benchmark -->\n"
+    new = run.refresh_blocks(text, [result])
+    assert "old" not in new and "#### learning: a title" in new and "| a row | 1.5 | score |" in new
+    assert "<!-- benchmark:sac -->\nkept\n<!-- /benchmark -->" in new and new.startswith("intro\n")

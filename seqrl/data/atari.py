@@ -35,7 +35,8 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -94,7 +95,7 @@ class FrameDataset(TrajectoryDataset):
         """Stacks (..., frame_stack, H, W) for flat step indices of any shape (...)."""
         return stack_frames(self.observations, self.episode_starts, indices, self.frame_stack, self.stack_padding)
 
-    def select_episodes(self, indices: np.ndarray, name: str | None = None) -> "FrameDataset":
+    def select_episodes(self, indices: np.ndarray, name: str | None = None) -> FrameDataset:
         rows = np.concatenate(
             [np.arange(self.episode_starts[i], self.episode_starts[i] + self.episode_lengths[i]) for i in indices]
         )
@@ -154,7 +155,7 @@ def write_frame_minari(
     description: str | None = None,
     author: str = "seqrl",
     author_email: str = "seqrl@users.noreply.github.com",
-    code_permalink: str = "https://github.com/seqrl/seqrl",
+    code_permalink: str | None = None,  # None: seqrl.data.formats.package_permalink()
     overwrite: bool = False,
 ) -> Path:
     """Write ``dataset`` into the local Minari store, one lossless frame per observation.
@@ -167,7 +168,7 @@ def write_frame_minari(
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    from seqrl.data.formats import minari_store_root, writing_minari
+    from seqrl.data.formats import minari_store_root, package_permalink, writing_minari
 
     root = minari_store_root()
     root.mkdir(parents=True, exist_ok=True)
@@ -199,7 +200,7 @@ def write_frame_minari(
             algorithm_name=algorithm_name,
             author=author,
             author_email=author_email,
-            code_permalink=code_permalink,
+            code_permalink=code_permalink or package_permalink(),
             observation_space=gym.spaces.Box(0, 255, frame_shape, np.uint8),
             action_space=gym.spaces.Discrete(n_actions),
             ref_min_score=ref_min_score,

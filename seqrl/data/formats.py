@@ -17,9 +17,11 @@ import contextlib
 import os
 import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -50,6 +52,20 @@ def resolve_minari_id(name: str) -> str:
     return name
 
 
+def short_name(dataset_id: str) -> str | None:
+    """The inverse of ``resolve_minari_id`` for datasets seqrl makes: ``seqrl/hopper-v5/medium-v0``
+    (or ``hopper-medium-v5`` itself) -> ``hopper-medium-v5``; None for other ids."""
+    match = re.match(rf"^{SEQRL_NAMESPACE}/(?P<env>[a-z0-9]+)-v(?P<version>\d+)/(?P<level>[a-z-]+)-v0$", dataset_id)
+    if match:
+        return f"{match['env']}-{match['level']}-v{match['version']}"
+    return dataset_id if "/" not in dataset_id and _SHORT_NAME.match(dataset_id) else None
+
+
+def dataset_exists(spec: str | os.PathLike) -> bool:
+    """Whether ``load_dataset(spec)`` finds something: a file or folder, or an id in the Minari store."""
+    return Path(spec).exists() or (minari_store_root() / resolve_minari_id(str(spec)) / "data").is_dir()
+
+
 # ----------------------------------------------------------------------------------------------
 # D4RL HDF5
 
@@ -66,6 +82,10 @@ def load_d4rl_hdf5(path: str | os.PathLike) -> TrajectoryDataset:
         missing = [key for key in D4RL_REQUIRED_KEYS if key not in f]
         if missing:
             raise DatasetError(f"{path}: missing key '{missing[0]}' (a D4RL file needs {', '.join(D4RL_REQUIRED_KEYS)})")
+        for key in (*D4RL_REQUIRED_KEYS, "timeouts", "next_observations", FINAL_FRAMES_KEY):
+            if key in f and not isinstance(f[key], h5py.Dataset):
+                kind = type(f[key]).__name__.lower()
+                raise DatasetError(f"{path}: '{key}' is an HDF5 {kind}, expected a dataset (an array)")
         try:
             arrays = {key: f[key][()] for key in D4RL_REQUIRED_KEYS}
             timeouts = f["timeouts"][()] if "timeouts" in f else np.zeros_like(arrays["terminals"])
@@ -130,8 +150,20 @@ def check_d4rl_layout(arrays: dict[str, np.ndarray], path: Path) -> None:
             raise DatasetError(f"{path}: '{key}' must hold 0/1 flags, row {bad[0]} holds {flags[bad[0]].item()!r}")
 
 
-def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike) -> Path:
+def unterminated_tail(dataset: TrajectoryDataset) -> int:
+    """The length of the dataset's last episode when its last step has neither flag set (the cut at
+    a dataset's size, as D4RL leaves it), else 0. seqrl counts it as an episode; D4RL-style readers,
+    which split at terminals or timeouts, drop it."""
+    if dataset.terminals[-1] or dataset.timeouts[-1]:
+        return 0
+    return int(dataset.episode_lengths[-1])
+
+
+def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike, tail_timeout: bool = False) -> Path:
     """Write ``dataset`` in D4RL's flat layout (atomically: the target appears only when complete).
+
+    ``tail_timeout`` marks the last step of an unterminated tail (``unterminated_tail``) as a
+    timeout, so that readers which split at the flags keep it as an episode.
 
     An Atari ``FrameDataset`` keeps its single frames as ``observations`` (N, H, W), as d4rl-atari
     does without stacking, plus its stacking in the attributes ``seqrl_frame_stack`` and
@@ -147,7 +179,11 @@ def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike) -> Path
             f.create_dataset("actions", data=dataset.actions)
             f.create_dataset("rewards", data=dataset.rewards)
             f.create_dataset("terminals", data=dataset.terminals)
-            f.create_dataset("timeouts", data=dataset.timeouts)
+            timeouts = dataset.timeouts
+            if tail_timeout and unterminated_tail(dataset):
+                timeouts = timeouts.copy()
+                timeouts[-1] = True
+            f.create_dataset("timeouts", data=timeouts)
             if dataset.next_observations is not None:
                 f.create_dataset("next_observations", data=dataset.next_observations, compression="gzip", compression_opts=1)
             if dataset.env_id:
@@ -205,6 +241,22 @@ def writing_minari(dataset_id: str, root: Path) -> Iterator[Path]:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def package_permalink() -> str:
+    """What a dataset's ``code_permalink`` names: the homepage in seqrl's package metadata and the
+    version that wrote it, e.g. ``https://host/seqrl (seqrl 0.1.0)``; the version alone without one."""
+    import importlib.metadata
+
+    from seqrl._version import __version__
+
+    try:
+        meta = importlib.metadata.metadata("seqrl")
+    except importlib.metadata.PackageNotFoundError:
+        return f"seqrl {__version__}"
+    urls = dict(url.split(", ", 1) for url in meta.get_all("Project-URL") or [] if ", " in url)
+    home = urls.get("Homepage") or urls.get("homepage") or meta.get("Home-page")
+    return f"{home} (seqrl {__version__})" if home else f"seqrl {__version__}"
+
+
 def minari_store_root() -> Path:
     return Path(os.environ.get("MINARI_DATASETS_PATH", Path.home() / ".minari" / "datasets"))
 
@@ -226,11 +278,56 @@ def load_minari(id_or_path: str | os.PathLike) -> TrajectoryDataset:
         raise DatasetError(f"{source}: no such dataset file, folder or Minari id in {minari_store_root()}{hint}") from None
     except ValueError as exc:
         raise DatasetError(f"{source}: {exc}") from None
+    except (OSError, KeyError) as exc:
+        raise _unreadable_minari(source, exc) from None
     from seqrl.data.atari import is_frame_minari, load_frame_minari
 
-    if is_frame_minari(dataset):  # Atari frames stored once; stacks are rebuilt at sampling time
-        return load_frame_minari(dataset, source)
+    try:  # a truncated or damaged data file fails only when the episodes are read
+        if is_frame_minari(dataset):  # Atari frames stored once; stacks are rebuilt at sampling time
+            return load_frame_minari(dataset, source)
+        observations, next_observations, actions, rewards, terminals, timeouts = _read_minari_episodes(dataset, source)
+    except (OSError, KeyError) as exc:
+        raise _unreadable_minari(source, exc) from None
+    if not rewards:
+        raise DatasetError(f"{source}: Minari dataset has no steps")
+    metadata = dict(dataset.storage.metadata)
+    env_spec = metadata.get("env_spec")
+    env_id = None
+    if env_spec:
+        import json
 
+        env_id = json.loads(env_spec).get("id") if isinstance(env_spec, str) else None
+    result = TrajectoryDataset(
+        observations=_as_observations(np.concatenate(observations)),
+        actions=_as_actions(np.concatenate(actions)),
+        rewards=np.concatenate(rewards),
+        terminals=np.concatenate(terminals),
+        timeouts=np.concatenate(timeouts),
+        next_observations=_as_observations(np.concatenate(next_observations)),
+        name=metadata.get("dataset_id", source),
+        env_id=env_id,
+        metadata={k: _plain(v) for k, v in metadata.items()},
+    )
+    validate_arrays(result, source)
+    say_size(result)
+    return result
+
+
+def say_size(dataset: TrajectoryDataset) -> None:
+    """On stderr, one line when a dataset seqrl makes was made at another size than its level's."""
+    from seqrl.collection.datasets import size_note
+
+    note = size_note(dataset.name, dataset.num_transitions)
+    if note:
+        print(f"seqrl: {note}", file=sys.stderr)
+
+
+def _unreadable_minari(source: str, exc: Exception) -> DatasetError:
+    detail = str(exc).splitlines()[0] if str(exc) else ""
+    return DatasetError(f"{source}: unreadable Minari dataset ({exc.__class__.__name__}: {detail})")
+
+
+def _read_minari_episodes(dataset, source: str) -> tuple[list[np.ndarray], ...]:
     observations, next_observations, actions, rewards, terminals, timeouts = [], [], [], [], [], []
     total_episodes = dataset.total_episodes
     for number, episode in enumerate(dataset.iterate_episodes()):
@@ -253,28 +350,7 @@ def load_minari(id_or_path: str | os.PathLike) -> TrajectoryDataset:
             trunc[-1] = True
         terminals.append(term)
         timeouts.append(trunc)
-    if not rewards:
-        raise DatasetError(f"{source}: Minari dataset has no steps")
-    metadata = dict(dataset.storage.metadata)
-    env_spec = metadata.get("env_spec")
-    env_id = None
-    if env_spec:
-        import json
-
-        env_id = json.loads(env_spec).get("id") if isinstance(env_spec, str) else None
-    result = TrajectoryDataset(
-        observations=_as_observations(np.concatenate(observations)),
-        actions=_as_actions(np.concatenate(actions)),
-        rewards=np.concatenate(rewards),
-        terminals=np.concatenate(terminals),
-        timeouts=np.concatenate(timeouts),
-        next_observations=_as_observations(np.concatenate(next_observations)),
-        name=metadata.get("dataset_id", source),
-        env_id=env_id,
-        metadata={k: _plain(v) for k, v in metadata.items()},
-    )
-    validate_arrays(result, source)
-    return result
+    return observations, next_observations, actions, rewards, terminals, timeouts
 
 
 def write_minari(
@@ -285,7 +361,7 @@ def write_minari(
     algorithm_name: str,
     author: str = "seqrl",
     author_email: str = "seqrl@users.noreply.github.com",
-    code_permalink: str = "https://github.com/seqrl/seqrl",
+    code_permalink: str | None = None,  # None: code_permalink(), the installed seqrl's homepage and version
     ref_min_score: float | None = None,
     ref_max_score: float | None = None,
     description: str | None = None,
@@ -329,7 +405,7 @@ def write_minari(
             algorithm_name=algorithm_name,
             author=author,
             author_email=author_email,
-            code_permalink=code_permalink,
+            code_permalink=code_permalink or package_permalink(),
             ref_min_score=ref_min_score,
             ref_max_score=ref_max_score,
             description=description or f"{dataset.name}: {dataset.num_episodes} episodes, {dataset.num_transitions} steps, written by seqrl",

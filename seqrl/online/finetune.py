@@ -30,7 +30,8 @@ Departure kept: entropy averaged over real steps only (see ``seqrl.online.object
 Per round the run logs (kind ``online``) the exploration return, the temperature, the policy's
 NLL, entropy, std and mean-action gap on a fixed-seed buffer batch, and the buffer's return
 quartiles; each evaluation runs with the mean and with sampled actions (kinds ``eval`` and
-``eval_sampled``, folders ``eval/`` and ``eval_sampled/``); ``online_rounds.png`` plots them.
+``eval_sampled``, folders ``eval/`` and ``eval_sampled/``; each one row with every target's
+figures under ``target_<R>/``, as offline evaluation rows); ``online_rounds.png`` plots them.
 """
 
 from __future__ import annotations
@@ -39,13 +40,15 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 
 from seqrl import api
-from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides)
+from seqrl.config import (ConfigError, ExperimentConfig, check_finite_fields, check_seed, deep_merge, from_dict,
+                          load_yaml, parse_overrides, resolve_config)
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.formats import load_dataset
 from seqrl.data.sampling import SamplerConfig, WindowSampler
@@ -56,9 +59,10 @@ from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online.objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
-from seqrl.training.trainer import Trainer, batch_to_tensors
+from seqrl.training.trainer import Trainer, batch_to_tensors, check_device
 from seqrl.utils.io import atomic_save, atomic_write_text
 from seqrl.utils.logger import read_jsonl
+from seqrl.utils.runs import run_lock
 
 
 # ----------------------------------------------------------------------------------------------
@@ -90,6 +94,8 @@ class OnlineConfig:
     checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
 
     def __post_init__(self):
+        check_finite_fields(self, "online")
+        check_seed("online.exploration_seed", self.exploration_seed)
         for key in ("pretrain_updates", "rounds", "eval_every"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"online.{key} must be >= 0, got {getattr(self, key)}")
@@ -114,6 +120,7 @@ class FinetuneConfig(ExperimentConfig):
     online: OnlineConfig = field(default_factory=OnlineConfig)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.online.init_from is None and self.model.action_head not in STOCHASTIC_HEADS:
             raise ConfigError(f"model.action_head must be 'tanh_gaussian' or 'categorical' (discrete actions) for online "
                               f"finetuning, got '{self.model.action_head}'")
@@ -123,6 +130,7 @@ def load_finetune_config(path: str | Path | None = None, overrides: list[str] | 
                          init_from: str | Path | None = None) -> FinetuneConfig:
     """Like ``seqrl.config.load_config``, plus ``init_from``: when it is given and the config names
     no dataset, the dataset is the one the checkpoint was trained on."""
+    path = resolve_config(path) if path else None
     data = load_yaml(path) if path else {}
     where = str(path) if path else "config"
     if overrides:
@@ -212,7 +220,7 @@ def prepare(config: FinetuneConfig, latest_checkpoint: Path | None = None,
             f"{source}: the model takes observations {model.config.observation_shape} and {model.config.act_dim} action "
             f"dimensions; {config.data.dataset} and {env_id} have {dataset.observation_shape} and {act_dim}"
         )
-    api.check_eval_context(config, model.config)
+    api.check_eval_context(config.eval, model.config)
     if latest_checkpoint is None:
         model = as_stochastic(model, config.train.seed)
         info.update(env_id=env_id, dataset=config.data.dataset, init_from=str(source), experiment=config.to_dict())
@@ -289,6 +297,7 @@ def finetune(
     progress: bool = True,
     stop_after_rounds: int | None = None,
     dataset: TrajectoryDataset | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> FinetuneResult:
     """Pretrain (optionally) and finetune online as ``config`` says; ``seqrl finetune`` calls this.
 
@@ -304,23 +313,17 @@ def finetune(
     is evaluated again, with this config's evaluation settings.
     """
     run_dir = Path(run_dir) if run_dir is not None else api.default_run_dir(config)
-    latest = _check_run_dir(config, run_dir, resume)
+    api.check_run_folder(config, run_dir, resume)
+    check_device(config.train.device)
+    pointer = run_dir / "checkpoints" / "latest.json"
+    latest = ckpt.latest_training_checkpoint(pointer.parent) if resume and pointer.exists() else None
+    api.announce_run(run_dir, resume, log)
     setup = prepare(config, latest, dataset)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", config.to_yaml())
-    return _OnlineRun(config, run_dir, setup, progress).run(stop_after_rounds)
-
-
-def _check_run_dir(config: FinetuneConfig, run_dir: Path, resume: bool) -> Path | None:
-    config_path = run_dir / "config.yaml"
-    has_checkpoint = (run_dir / "checkpoints" / "latest.json").exists()
-    if resume and config_path.exists():
-        saved = from_dict(FinetuneConfig, load_yaml(config_path), str(config_path))
-        if saved != config:
-            raise ConfigError(f"{config_path}: the run was started with a different config; resume with the same one")
-    elif has_checkpoint:
-        raise ConfigError(f"{run_dir}: holds a run already; pass --resume to continue it, or choose another --run-dir")
-    return ckpt.latest_training_checkpoint(run_dir / "checkpoints") if resume and has_checkpoint else None
+    api.check_batch_memory(config, setup.model.config)
+    with run_lock(run_dir):
+        api.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
+        atomic_write_text(run_dir / "config.yaml", config.to_yaml())
+        return _OnlineRun(config, run_dir, setup, progress).run(stop_after_rounds)
 
 
 class _OnlineRun:
@@ -412,10 +415,8 @@ class _OnlineRun:
         actions = ACTION_MODES[deterministic]
         result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps, actions=actions)
         result.save(self.run_dir / kind / f"round_{state.round:05d}.json")
-        for summary in result.summaries:
-            row = {k: v for k, v in summary.items() if v is not None}
-            self.trainer.logger.log(step, kind, {**row, "round": state.round, "online_env_steps": state.env_steps,
-                                                 "actions": actions})
+        self.trainer.logger.log(step, kind, {**result.metrics(), "round": state.round,
+                                             "online_env_steps": state.env_steps, "actions": actions})
         return result
 
     def _log_round(self) -> None:
@@ -546,14 +547,10 @@ def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title
     if not evals:
         return None
     fig, ax = _figure(1, 1, (7, 4.5))
-    for kind, style in (("eval", "-"), ("eval_sampled", "--"), ("eval_mean", "--")):
-        points = [r for r in rows if r["kind"] == kind and "online_env_steps" in r]
-        for target in dict.fromkeys(r["target_return"] for r in points):
-            ps = [r for r in points if r["target_return"] == target]
-            x = np.array([r["online_env_steps"] for r in ps])
-            mean, std = np.array([r["return_mean"] for r in ps]), np.array([r["return_std"] for r in ps])
-            ax.plot(x, mean, style, marker="o", label=f"evaluation ({ps[0].get('actions', 'mean')}), target {target:g}")
-            ax.fill_between(x, mean - std, mean + std, alpha=0.15)
+    for label, style, points, mean, std in eval_curves(rows, "online_env_steps"):
+        x = np.array([r["online_env_steps"] for r in points])
+        ax.plot(x, mean, style, marker="o", label=label)
+        ax.fill_between(x, mean - std, mean + std, alpha=0.15)
     online = [r for r in rows if r["kind"] == "online"]
     if online:
         ax.plot([r["online_env_steps"] for r in online], [r["return_mean"] for r in online], ".", alpha=0.4, color="gray",
@@ -580,12 +577,8 @@ def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "")
     ax.fill_between(x, [r["buffer_return_p25"] for r in online], [r["buffer_return_p75"] for r in online], alpha=0.2,
                     color="tab:green", label="buffer returns, quartiles")
     ax.plot(x, [r["buffer_return_median"] for r in online], color="tab:green", lw=1)
-    for kind in ("eval", "eval_sampled", "eval_mean"):
-        points = [r for r in rows if r["kind"] == kind and "round" in r]
-        for target in dict.fromkeys(r["target_return"] for r in points):
-            ps = [r for r in points if r["target_return"] == target]
-            ax.errorbar([r["round"] for r in ps], [r["return_mean"] for r in ps], [r["return_std"] for r in ps],
-                        marker="o", capsize=3, label=f"evaluation ({ps[0].get('actions', 'mean')}), target {target:g}")
+    for label, _, points, mean, std in eval_curves(rows, "round"):
+        ax.errorbar([r["round"] for r in points], mean, std, marker="o", capsize=3, label=label)
     ax.set_ylabel("return")
     ax.set_title(title)
     ax.legend(fontsize=7)
@@ -599,6 +592,21 @@ def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "")
     for a in axes:
         a.grid(alpha=0.3)
     return _save(fig, out_path)
+
+
+EVAL_KINDS = {"eval": "-", "eval_sampled": "--", "eval_mean": "--"}  # evaluation row kinds, their line styles
+
+
+def eval_curves(rows: list[dict[str, Any]], x_key: str):
+    """(label, line style, rows, return means, return stds) per evaluation kind and target, from
+    the evaluation rows that have ``x_key`` and their ``target_<R>/return_mean`` and ``/return_std``."""
+    for kind, style in EVAL_KINDS.items():
+        evals = [r for r in rows if r["kind"] == kind and x_key in r]
+        for prefix in dict.fromkeys(k.rsplit("/", 1)[0] for r in evals for k in r if k.endswith("/return_mean")):
+            points = [r for r in evals if f"{prefix}/return_mean" in r]
+            label = f"evaluation ({points[0].get('actions', 'mean')}), target {prefix.removeprefix('target_')}"
+            yield (label, style, points, np.array([r[f"{prefix}/return_mean"] for r in points]),
+                   np.array([r[f"{prefix}/return_std"] for r in points]))
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float]):

@@ -2,12 +2,11 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
 
-from seqrl.config import ConfigError
+from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments import spec as spec_module
 from seqrl.experiments.spec import expand, format_value, load_spec
 
@@ -141,7 +140,9 @@ def test_cli_dry_run_lists_runs_and_writes_nothing(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "seqrl.cli", "sweep", path, "--dry-run", "--sweep-dir", tmp_path / "out"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert "| n_layer=2/seed=1 | pending |" in proc.stdout and "4 runs" in proc.stdout
+    # the test's store is empty: the dry run says the dataset is missing and how to make it
+    assert "| n_layer=2/seed=1 | no dataset | hopper-medium-v5 is missing |" in proc.stdout and "4 runs" in proc.stdout
+    assert "hopper-medium-v5 (4 runs): seqrl data make hopper-medium-v5" in proc.stdout
     assert not (tmp_path / "out").exists()
 
 
@@ -155,7 +156,7 @@ def test_cli_bad_spec_is_one_line_and_exit_code_2(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-STUDIES = Path(__file__).resolve().parents[2] / "configs" / "studies"
+STUDIES = CONFIGS_DIR / "studies"
 
 
 @pytest.mark.parametrize("path", sorted(STUDIES.glob("*.yaml")), ids=lambda p: p.stem)

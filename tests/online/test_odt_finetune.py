@@ -6,13 +6,13 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from seqrl.cli import main
+from seqrl.config import CONFIGS_DIR
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online import finetune, load_finetune_config
 from seqrl.online.finetune import as_stochastic
@@ -21,7 +21,6 @@ from seqrl.training.trainer import Trainer
 from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
 
-REPO = Path(__file__).resolve().parents[2]
 TINY_ONLINE = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=30", "online.rounds=2",
                "online.updates_per_round=3", "online.episodes_per_round=2", "online.pretrain_updates=4",
                "online.eval_every=1"]
@@ -54,9 +53,9 @@ def test_finetune_from_scratch_cli(tmp_path, hopper_hdf5):
     assert online[1]["buffer_trajectories"] - online[0]["buffer_trajectories"] == 2
     assert all(r["exploration_return"] == 7200.0 for r in online)  # twice the largest target, 3600
     evals = [r for r in rows if r["kind"] == "eval"]
-    assert [(r["round"], r["target_return"]) for r in evals] == [(0, 3600.0), (0, 1800.0), (1, 3600.0), (1, 1800.0),
-                                                                 (2, 3600.0), (2, 1800.0)]
-    assert {"return_mean", "return_std", "length_mean", "length_std", "normalized_mean"} <= set(evals[0])
+    assert [r["round"] for r in evals] == [0, 1, 2]  # one row per evaluation, each target under its own prefix
+    per_target = {"return_mean", "return_std", "length_mean", "length_std", "normalized_mean"}
+    assert {f"target_{t}/{k}" for t in (3600, 1800) for k in per_target} <= set(evals[0])
     train = [r for r in rows if r["kind"] == "train"]
     assert train[-1]["step"] == 10 and {"nll", "entropy", "temperature"} <= set(train[-1])
     model, info = load_model(run / "model")
@@ -97,7 +96,7 @@ RESUME = [*TINY_ONLINE, "online.rounds=4", "online.updates_per_round=4", "online
 
 
 def rows_without_timing(run):
-    return [{k: v for k, v in r.items() if k != "steps_per_s"} for r in read_jsonl(run / "metrics.jsonl")]
+    return [{k: v for k, v in r.items() if k not in ("steps_per_s", "seconds")} for r in read_jsonl(run / "metrics.jsonl")]
 
 
 def assert_same_run(a, b):
@@ -176,7 +175,7 @@ def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, capsys
     assert not run.exists()
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs" / "odt").glob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((CONFIGS_DIR / "odt").glob("*.yaml")), ids=lambda p: p.name)
 def test_shipped_configs_load(path):
     config = load_finetune_config(path)
     head = "categorical" if path.name.startswith("atari-") else "tanh_gaussian"  # Atari: discrete actions
@@ -185,7 +184,7 @@ def test_shipped_configs_load(path):
 
 
 def test_the_report_config_is_the_seed_002_setting():
-    config = load_finetune_config(REPO / "configs" / "odt" / "hopper-medium-report002.yaml")
+    config = load_finetune_config("odt/hopper-medium-report002")
     m = config.model
     assert (m.n_layer, m.n_head, m.embed_dim, m.context_length) == (3, 1, 128, 20)
     assert config.online.exploration_return == 7200 and config.eval.target_returns == (3600.0,)

@@ -48,6 +48,7 @@ def test_round_rows_and_both_evaluations(tmp_path, hopper_hdf5):
     for kind, actions in (("eval", "mean"), ("eval_sampled", "sampled")):
         evals = [r for r in rows if r["kind"] == kind]
         assert [(r["round"], r["actions"]) for r in evals] == [(0, actions), (3, actions)]
+        assert {"target_3600/return_mean", "target_3600/return_std", "online_env_steps"} <= set(evals[0])  # as "eval"
         assert (run / kind / "round_00003.json").exists()
     assert (run / "online_rounds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

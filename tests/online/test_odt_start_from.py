@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from seqrl.cli import main
-from seqrl.config import ConfigError
 from seqrl.online import finetune, load_finetune_config
 from seqrl.training.checkpoint import load_model
 from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
+from tests.reliability.resume_checks import TIMING_KEYS
 
 TINY = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=20", "eval.episodes=2", "eval.target_returns=[3600]",
         "online.updates_per_round=3", "online.episodes_per_round=1", "online.pretrain_updates=4", "online.eval_every=2"]
@@ -26,16 +26,19 @@ def weights(folder):
     return load_model(folder)[0].state_dict()
 
 
+def round_rows(run_dir):
+    """The online and evaluation rows, wall-time figures left out."""
+    return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in read_jsonl(run_dir / "metrics.jsonl")
+            if r["kind"] in ("online", "eval", "eval_sampled")]
+
+
 def test_an_arm_from_a_shared_pretraining_matches_the_uninterrupted_run(tmp_path, hopper_hdf5):
     pretrain = run(tmp_path, hopper_hdf5, "pretrain", "online.rounds=0")
     whole = run(tmp_path, hopper_hdf5, "whole", "online.rounds=2")
     arm = run(tmp_path, hopper_hdf5, "arm", "online.rounds=2", f"online.start_from={pretrain}")
     for key, value in weights(whole / "model").items():
         assert torch.equal(value, weights(arm / "model")[key]), key
-    same = [{k: v for k, v in r.items() if k != "steps_per_s"} for r in read_jsonl(whole / "metrics.jsonl")
-            if r["kind"] in ("online", "eval", "eval_sampled")]
-    assert same == [{k: v for k, v in r.items() if k != "steps_per_s"} for r in read_jsonl(arm / "metrics.jsonl")
-                    if r["kind"] in ("online", "eval", "eval_sampled")]
+    assert round_rows(whole) == round_rows(arm)
     short = run(tmp_path, hopper_hdf5, "short", "online.rounds=1", "eval.context_length=2",
                 f"online.start_from={pretrain / 'checkpoints' / 'step_00000004'}")
     for key, value in weights(pretrain / "pretrained").items():
