@@ -17,7 +17,6 @@ def learning_rate_at(step: int, cfg: TrainConfig) -> float:
     constant, or cosine decay to 10% of the base rate at ``cfg.steps`` (the minGPT/DT-Atari shape).
 
     >>> from seqrl.config import TrainConfig
-from seqrl.training.lamb import Lamb
     >>> learning_rate_at(0, TrainConfig(learning_rate=1.0, warmup_steps=4))
     0.25
     >>> learning_rate_at(10, TrainConfig(learning_rate=1.0, warmup_steps=4))
