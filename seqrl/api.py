@@ -158,6 +158,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
         act_dim=act_dim,
         max_episode_len=max(config.model.max_episode_len, config.data.max_episode_len),
     )
+    check_eval_context(config.eval, model_config)
     sampler_config = SamplerConfig(
         context_length=model_config.context_length,
         batch_size=config.train.batch_size,
@@ -190,6 +191,13 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
     return Setup(config, dataset, env_id, sampler, model, model_info)
 
 
+def check_eval_context(eval_config: EvalConfig, model_config: DTConfig) -> None:
+    length = eval_config.context_length
+    if length is not None and length > model_config.context_length:
+        raise ConfigError(f"eval.context_length ({length}) must be at most the model's context length "
+                          f"K = {model_config.context_length}")
+
+
 def objective_for(model: DecisionTransformer):
     """The training objective a model's action head calls for (None: the trainer's DTObjective)."""
     if model.config.action_head == "tanh_gaussian":
@@ -216,10 +224,11 @@ class TrainResult:
     final: EvalResult | None
 
 
-def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = True, precision: str = "fp32") -> DTAgent:
+def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = True, precision: str = "fp32",
+               context_length: int | None = None) -> DTAgent:
     device = device or next(model.parameters()).device
     return DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
-                   deterministic=deterministic, precision=precision)
+                   deterministic=deterministic, precision=precision, context_length=context_length)
 
 
 def train(
@@ -299,7 +308,8 @@ def _train(config: ExperimentConfig, setup: Setup, run_dir: Path, resume: bool, 
     targets = target_returns_for(config, setup.env_id, setup.dataset)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision)
+        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision,
+                           config.eval.context_length)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
                           config.eval.seed, config.eval.vector_env, progress=progress,
                           env_kwargs=setup.model_info.get("env_kwargs"))
@@ -367,6 +377,7 @@ def evaluate_checkpoint(
     precision: str = "fp32",
     progress: bool = False,
     deterministic: bool | None = None,
+    context_length: int | None = None,
     overrides: list[str] | None = None,
 ) -> EvalResult:
     """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
@@ -374,7 +385,8 @@ def evaluate_checkpoint(
     The evaluation settings are the run's own ``eval`` section (``EvalConfig``'s defaults for a
     model without one, such as an imported one), then ``overrides`` (``"eval.episodes=100"``), then
     the keyword arguments that are not None (``deterministic=None``: as the run's
-    ``eval.deterministic``).
+    ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
+    when it says nothing).
     """
     check_eval_options(episodes, max_episode_len, seed, vector_env)
     check_device(device, "--device")
@@ -383,20 +395,23 @@ def evaluate_checkpoint(
         path = path / "model"
     model, info = load_model(path, resolve_device(device))
     given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
-             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic}
+             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic,
+             "context_length": context_length}
     settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
     env_id = settings.env_id or info.get("env_id")
     if not env_id:
         raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
     check_env_id(env_id)
     check_model_fits_env(model.config, env_id, info.get("env_kwargs") or {}, path)
+    check_eval_context(settings, model.config)
     if state_mean is not None:
         info["state_mean"], info["state_std"] = state_mean, state_std
     if return_scale is not None:
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
     targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision)
+    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
+                       context_length=settings.context_length)
     return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
                     settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"))
 

@@ -21,9 +21,17 @@ stochastic policy; it explores by sampling from its softmax and is trained with
 round's rollouts are held as the environment's 4-frame stacks, 28 kB a step, only until they are
 added), and the environment is made with the dataset's stacking (``env_kwargs`` in the model info).
 
-Departures from the ODT code, on purpose: AdamW instead of LAMB (not in torch); the evaluation
-context is the model's K (the ODT code evaluates with the last 5 steps); entropy averaged over
-real steps only (see ``seqrl.online.objective``).
+Choices the ODT code makes differently are options (issue 21): ``train.optimizer`` (the ODT code
+trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
+``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
+K = 20 steps; default the whole K); the report002 and odt-paper configs take the ODT code's.
+Departure kept: entropy averaged over real steps only (see ``seqrl.online.objective``).
+
+Per round the run logs (kind ``online``) the exploration return, the temperature, the policy's
+NLL, entropy, std and mean-action gap on a fixed-seed buffer batch, and the buffer's return
+quartiles; each evaluation runs with the mean and with sampled actions (kinds ``eval`` and
+``eval_sampled``, folders ``eval/`` and ``eval_sampled/``; each one row with every target's
+figures under ``target_<R>/``, as offline evaluation rows); ``online_rounds.png`` plots them.
 """
 
 from __future__ import annotations
@@ -51,7 +59,7 @@ from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online.objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
-from seqrl.training.trainer import Trainer, check_device
+from seqrl.training.trainer import Trainer, batch_to_tensors, check_device
 from seqrl.utils.io import atomic_save, atomic_write_text
 from seqrl.utils.logger import read_jsonl
 from seqrl.utils.runs import run_lock
@@ -80,6 +88,9 @@ class OnlineConfig:
     temperature_lr: float = 1e-4  # the temperature's own Adam (ODT code: 1e-4)
     entropy_samples: int = 1  # Monte-Carlo samples of the squashed Gaussian's entropy (a categorical's is exact)
     exploration_seed: int = 2_000_000  # online episode j resets with exploration_seed + j
+    eval_both_actions: bool = True  # also evaluate with the other action choice (mean <-> sampled)
+    start_from: str | None = None  # the end-of-pretraining checkpoint of another run to continue (see finetune)
+    add_rollouts: bool = True  # false: rollouts are logged but not added to the buffer (a control arm)
     checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
 
     def __post_init__(self):
@@ -96,6 +107,8 @@ class OnlineConfig:
 
 
 STOCHASTIC_HEADS = ("tanh_gaussian", "categorical")
+ACTION_MODES = {True: "mean", False: "sampled"}  # eval.deterministic -> the name in logs and folders
+STATS_WINDOWS = 256  # buffer windows the per-round policy statistics average over
 
 
 @dataclass(frozen=True)
@@ -207,6 +220,7 @@ def prepare(config: FinetuneConfig, latest_checkpoint: Path | None = None,
             f"{source}: the model takes observations {model.config.observation_shape} and {model.config.act_dim} action "
             f"dimensions; {config.data.dataset} and {env_id} have {dataset.observation_shape} and {act_dim}"
         )
+    api.check_eval_context(config.eval, model.config)
     if latest_checkpoint is None:
         model = as_stochastic(model, config.train.seed)
         info.update(env_id=env_id, dataset=config.data.dataset, init_from=str(source), experiment=config.to_dict())
@@ -290,6 +304,13 @@ def finetune(
     ``stop_after_rounds`` checkpoints and returns once that many rounds are complete; ``resume``
     continues from the latest checkpoint in ``run_dir`` to the same result an uninterrupted run
     gives.
+
+    ``online.start_from``: a fresh run starts from another run's checkpoint at the end of its
+    pretraining (``checkpoints/step_<pretrain_updates>`` of a run made with ``online.rounds=0``, or
+    that run's folder): its weights, optimiser state, temperature, buffer and random streams,
+    so that arms which differ in one online setting share one pretraining bit for bit. The
+    temperature's learning rate is this config's; the optimiser must be the same kind. Round 0
+    is evaluated again, with this config's evaluation settings.
     """
     run_dir = Path(run_dir) if run_dir is not None else api.default_run_dir(config)
     api.check_run_folder(config, run_dir, resume)
@@ -348,7 +369,7 @@ class _OnlineRun:
         info = self.setup.model_info
         return DTAgent(self.trainer.model, info.get("state_mean"), info.get("state_std"), info["return_scale"],
                        self.device, deterministic=deterministic, generator=generator,
-                       precision=self.config.train.precision)
+                       precision=self.config.train.precision, context_length=self.config.eval.context_length)
 
     def _env_kwargs(self) -> dict[str, Any]:
         return dict(self.setup.model_info.get("env_kwargs") or {})  # Atari: the dataset's frame stacking
@@ -364,7 +385,8 @@ class _OnlineRun:
         targets = np.full(n, self.exploration_return)
         rollouts = run_episodes(self._agent(False, state.generator), self._env_fn(), targets, seeds,
                                 self.config.eval.max_episode_len, record=True, envs=envs)
-        state.buffer.add([relabel(t, self.config.data.discount) for t in rollouts.trajectories])
+        if oc.add_rollouts:
+            state.buffer.add([relabel(t, self.config.data.discount) for t in rollouts.trajectories])
         state.env_steps += int(rollouts.env_steps)
         state.rollout = {
             "return_mean": float(rollouts.returns.mean()),
@@ -374,20 +396,38 @@ class _OnlineRun:
         }
 
     def _evaluate(self) -> EvalResult:
-        cfg, state, step = self.config.eval, self.state, self.trainer.step
-        generator = torch.Generator(device=self.device).manual_seed(cfg.seed)  # used if eval.deterministic is false
-        result = evaluate(self._agent(cfg.deterministic, generator), self.setup.env_id, self.setup.targets, cfg.episodes,
-                          cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs())
-        result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps)
-        result.save(self.run_dir / "eval" / f"round_{state.round:05d}.json")
-        self.trainer.logger.log(step, "eval", {**result.metrics(), "round": state.round,
-                                               "online_env_steps": state.env_steps})
+        """Evaluate as ``eval`` says (kind "eval", ``eval/``) and, with ``online.eval_both_actions``,
+        with the other action choice too (kind "eval_sampled" or "eval_mean", its own folder)."""
+        deterministic = self.config.eval.deterministic
+        result = self._evaluate_with(deterministic, "eval")
+        if self.online.eval_both_actions:
+            self._evaluate_with(not deterministic, f"eval_{ACTION_MODES[not deterministic]}")
         self.trainer.logger.flush()
         plot_return_vs_samples(self.run_dir / "metrics.jsonl", self.run_dir / "return_vs_samples.png", self.setup.env_id)
+        plot_rounds(self.run_dir / "metrics.jsonl", self.run_dir / "online_rounds.png", self.setup.env_id)
+        return result
+
+    def _evaluate_with(self, deterministic: bool, kind: str) -> EvalResult:
+        cfg, state, step = self.config.eval, self.state, self.trainer.step
+        generator = torch.Generator(device=self.device).manual_seed(cfg.seed)  # used by sampled actions
+        result = evaluate(self._agent(deterministic, generator), self.setup.env_id, self.setup.targets, cfg.episodes,
+                          cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs())
+        actions = ACTION_MODES[deterministic]
+        result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps, actions=actions)
+        result.save(self.run_dir / kind / f"round_{state.round:05d}.json")
+        self.trainer.logger.log(step, kind, {**result.metrics(), "round": state.round,
+                                             "online_env_steps": state.env_steps, "actions": actions})
         return result
 
     def _log_round(self) -> None:
-        state = self.state
+        """The round's row (kind "online"): its exploration rollouts, the temperature, the policy
+        on a fixed-seed batch from the buffer (``policy_*``) and the buffer's returns."""
+        state, objective = self.state, self.trainer.objective
+        added = state.round * self.online.episodes_per_round if self.online.add_rollouts else 0
+        online_held = min(len(state.buffer), added)
+        buffer = {f"buffer_return_{k}": v for k, v in state.buffer.return_summary().items()}
+        if online_held:
+            buffer["buffer_online_return_mean"] = state.buffer.return_summary(online_held)["newest_mean"]
         self.trainer.logger.log(self.trainer.step, "online", {
             "round": state.round,
             "online_env_steps": state.env_steps,
@@ -395,12 +435,28 @@ class _OnlineRun:
             "exploration_return": self.exploration_return,
             "buffer_trajectories": len(state.buffer),
             "buffer_transitions": state.buffer.num_transitions,
+            "buffer_online_trajectories": online_held,
+            **buffer,
+            "temperature": float(objective.temperature.detach()),
+            "target_entropy": objective.target_entropy,
+            **{f"policy_{k}": v for k, v in self._policy_stats().items()},
         })
+
+    def _policy_stats(self) -> dict[str, float]:
+        rng = np.random.default_rng([self.config.train.seed, self.state.round])
+        batch = batch_to_tensors(self.state.buffer.sample(STATS_WINDOWS, rng=rng), self.device)
+        generator = torch.Generator(device=self.device).manual_seed(self.state.round)
+        return self.trainer.objective.policy_stats(self.trainer.model, batch, generator)
 
     # -- the loop ------------------------------------------------------------------------------------
     def run(self, stop_after_rounds: int | None) -> FinetuneResult:
         oc, state, trainer = self.online, self.state, self.trainer
-        trainer.resume(state)  # a fresh run: seeds torch and starts the logs
+        resumed = trainer.resume(state)  # a fresh run: seeds torch and starts the logs
+        if not resumed and oc.start_from:
+            self._start_from(Path(oc.start_from))
+            self._evaluate()
+            ckpt.save_model(self.run_dir / "pretrained", trainer.model, self.setup.model_info)
+            trainer.save_checkpoint(state)
         if state.phase == "pretrain":
             trainer.progress = self.progress
             trainer.fit(state, steps=oc.pretrain_updates, checkpoint_end=False)
@@ -435,6 +491,28 @@ class _OnlineRun:
         ckpt.save_model(self.run_dir / "model", trainer.model, self.setup.model_info)
         return self._result()
 
+    def _start_from(self, folder: Path) -> None:
+        oc = self.online
+        if not (folder / "trainer.json").exists():
+            folder = folder / "checkpoints" / f"step_{oc.pretrain_updates:08d}"
+        where = f"online.start_from: {folder}"
+        if not (folder / "trainer.json").exists():
+            raise ConfigError(f"{where}: no training checkpoint there (pretrain a run with online.rounds=0 first)")
+        model, _ = ckpt.load_model(folder)
+        tensors, saved = ckpt.load_training_state(folder)
+        source = saved.get("source_state", {})
+        if saved.get("step") != oc.pretrain_updates or source.get("phase") != "online" or source.get("round") != 0:
+            raise ConfigError(f"{where}: not the end of a pretraining of online.pretrain_updates = {oc.pretrain_updates} "
+                              f"updates (step {saved.get('step')}, round {source.get('round')})")
+        try:
+            self.trainer.restore(model, tensors, saved, self.state)
+        except (KeyError, ValueError, TypeError, RuntimeError, IndexError) as exc:
+            detail = str(exc).splitlines()[0] if str(exc) else ""
+            raise ConfigError(f"{where}: does not fit this run, e.g. another model or train.optimizer "
+                              f"({exc.__class__.__name__}: {detail})") from None
+        for group in self.trainer.objective.temperature_optimizer.param_groups:
+            group["lr"] = oc.temperature_lr
+
     def _round_bar(self, last_round: int):
         if not self.progress:
             return None
@@ -461,26 +539,18 @@ class _OnlineRun:
 
 
 def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
-    """Evaluation return (mean ± std per target) and exploration return against online
-    environment steps, from a run's ``metrics.jsonl``; None when nothing was evaluated yet."""
+    """Evaluation return (mean ± std per target; dashed: the other action choice) and exploration
+    return against online environment steps, from a run's ``metrics.jsonl``; None when nothing
+    was evaluated yet."""
     rows = read_jsonl(metrics_path)
     evals = [r for r in rows if r["kind"] == "eval" and "online_env_steps" in r]
     if not evals:
         return None
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 4.5))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    prefixes = dict.fromkeys(k.rsplit("/", 1)[0] for r in evals for k in r if k.endswith("/return_mean"))
-    for prefix in prefixes:
-        points = [r for r in evals if f"{prefix}/return_mean" in r]
+    fig, ax = _figure(1, 1, (7, 4.5))
+    for label, style, points, mean, std in eval_curves(rows, "online_env_steps"):
         x = np.array([r["online_env_steps"] for r in points])
-        mean = np.array([r[f"{prefix}/return_mean"] for r in points])
-        std = np.array([r[f"{prefix}/return_std"] for r in points])
-        ax.plot(x, mean, marker="o", label=f"evaluation, target {prefix.removeprefix('target_')}")
-        ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+        ax.plot(x, mean, style, marker="o", label=label)
+        ax.fill_between(x, mean - std, mean + std, alpha=0.15)
     online = [r for r in rows if r["kind"] == "online"]
     if online:
         ax.plot([r["online_env_steps"] for r in online], [r["return_mean"] for r in online], ".", alpha=0.4, color="gray",
@@ -489,7 +559,67 @@ def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title
     ax.set_ylabel("return")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8)
+    return _save(fig, out_path)
+
+
+def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
+    """Per online round: returns (exploration, evaluation with both action choices, the buffer's
+    quartiles), the temperature, and the policy's entropy against its target; None before round 1."""
+    rows = read_jsonl(metrics_path)
+    online = [r for r in rows if r["kind"] == "online" and "temperature" in r]
+    if not online:
+        return None
+    fig, axes = _figure(3, 1, (7, 9))
+    x = [r["round"] for r in online]
+    ax = axes[0]
+    ax.plot(x, [r["return_mean"] for r in online], ".", color="gray", alpha=0.5, label="exploration")
+    ax.fill_between(x, [r["buffer_return_p25"] for r in online], [r["buffer_return_p75"] for r in online], alpha=0.2,
+                    color="tab:green", label="buffer returns, quartiles")
+    ax.plot(x, [r["buffer_return_median"] for r in online], color="tab:green", lw=1)
+    for label, _, points, mean, std in eval_curves(rows, "round"):
+        ax.errorbar([r["round"] for r in points], mean, std, marker="o", capsize=3, label=label)
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    axes[1].semilogy(x, [r["temperature"] for r in online])
+    axes[1].set_ylabel("temperature")
+    axes[2].plot(x, [r["policy_entropy"] for r in online], label="policy entropy (buffer batch)")
+    axes[2].axhline(online[-1]["target_entropy"], color="k", ls=":", label="target entropy")
+    axes[2].set_ylabel("entropy")
+    axes[2].set_xlabel("online round")
+    axes[2].legend(fontsize=7)
+    for a in axes:
+        a.grid(alpha=0.3)
+    return _save(fig, out_path)
+
+
+EVAL_KINDS = {"eval": "-", "eval_sampled": "--", "eval_mean": "--"}  # evaluation row kinds, their line styles
+
+
+def eval_curves(rows: list[dict[str, Any]], x_key: str):
+    """(label, line style, rows, return means, return stds) per evaluation kind and target, from
+    the evaluation rows that have ``x_key`` and their ``target_<R>/return_mean`` and ``/return_std``."""
+    for kind, style in EVAL_KINDS.items():
+        evals = [r for r in rows if r["kind"] == kind and x_key in r]
+        for prefix in dict.fromkeys(k.rsplit("/", 1)[0] for r in evals for k in r if k.endswith("/return_mean")):
+            points = [r for r in evals if f"{prefix}/return_mean" in r]
+            label = f"evaluation ({points[0].get('actions', 'mean')}), target {prefix.removeprefix('target_')}"
+            yield (label, style, points, np.array([r[f"{prefix}/return_mean"] for r in points]),
+                   np.array([r[f"{prefix}/return_std"] for r in points]))
+
+
+def _figure(rows: int, cols: int, size: tuple[float, float]):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, sharex=rows > 1)
+    return fig, axes
+
+
+def _save(fig, out_path: str | Path) -> Path:
     fig.tight_layout()
     out_path = Path(out_path)
     atomic_save(out_path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))

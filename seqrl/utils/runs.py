@@ -19,6 +19,7 @@ LOCK_NAME = ".seqrl.lock"
 DT_RUN_NAMES = frozenset({
     LOCK_NAME, "config.yaml", "metrics.jsonl", "tensorboard", "checkpoints", "eval", "model", "eval_table.md",
     "pretrained", "return_vs_samples.png", "run.json", "log.txt", "done.json", "failed.json",
+    "eval_sampled", "eval_mean", "online_rounds.png",  # ODT: evaluations with the other action choice, the round plot
 })
 # what `seqrl sac train` writes
 SAC_RUN_NAMES = frozenset({
