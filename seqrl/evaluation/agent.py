@@ -1,19 +1,23 @@
 """A Decision Transformer acting in many episodes at once.
 
-``DTAgent`` produces the actions of all live episodes of N with one forward pass. Every episode of
-a batch starts together and advances one step per call, so all live episodes share the same
-window length: the window of the last K timesteps is recomputed exactly at every step, with no
-padding at all (left padding plus an attention mask, as the original code does, gives the same
-real-token outputs).
+``DTAgent`` produces the actions of all live episodes of N rows (slots) with one forward pass per
+window length. Each row keeps its own timestep, so an evaluator may start a new episode in a row
+whose episode ended while the others play on (``start``). Rows whose windows have the same length
+(every row past its first K - 1 steps has the full K) share one forward pass; the window of the
+last K timesteps is recomputed exactly at every step, with no padding at all, so what a row
+computes does not depend on which other rows are in the batch (left padding plus an attention
+mask, as the original code does, gives the same real-token outputs).
 
-What it keeps from step to step (a ring buffer of K timesteps, so memory does not grow with the
-episode length) is each timestep's three tokens as the model embeds them (``embed_tokens``): a
-token depends on its own return-to-go, state or action and its timestep only, so each step embeds
-just its new return-to-go and state (for frame stacks, one CNN pass over the new observations)
-and, once chosen, its action; the transformer then runs over the whole window.
+What it keeps from step to step (a ring buffer of K timesteps per row, so memory does not grow
+with the episode length) is each timestep's three tokens as the model embeds them
+(``embed_tokens``): a token depends on its own return-to-go, state or action and its timestep
+only, so each step embeds just its new return-to-go and state (for frame stacks, one CNN pass over
+the new observations) and, once chosen, its action; the transformer then runs over the window.
 """
 
 from __future__ import annotations
+
+import contextlib
 
 import numpy as np
 import torch
@@ -43,21 +47,34 @@ class DTAgent:
         self.deterministic = deterministic
         self.generator = generator
         self.precision = precision
-        self.n = 0
-        self.t = 0
+        self.slots(0)
 
-    def spawn(self) -> "DTAgent":
+    def spawn(self) -> DTAgent:
         """Another agent with the same model and settings, for another group of episodes."""
         return DTAgent(self.model, self.state_mean, self.state_std, self.return_scale, self.device,
                        self.deterministic, self.generator, self.precision)
 
-    def reset(self, target_returns: np.ndarray) -> None:
-        """Start N = len(target_returns) episodes, each conditioned on its own target return."""
-        target_returns = np.asarray(target_returns, dtype=np.float64)
-        self.n = target_returns.shape[0]
-        self.t = 0
+    def slots(self, n: int) -> None:
+        """Make room for ``n`` rows, none playing yet (``start`` begins an episode in some)."""
+        self.n = n
+        self.t = np.zeros(n, dtype=np.int64)  # each row's steps taken in its episode
+        self.current_return_to_go = np.zeros(n, dtype=np.float64)
         self.tokens: torch.Tensor | None = None  # (n, K, 3, C) in token order, made at the first step
-        self.current_return_to_go = target_returns / self.return_scale
+
+    def reset(self, target_returns: np.ndarray) -> None:
+        """Start N = len(target_returns) episodes together, each conditioned on its own target return."""
+        target_returns = np.asarray(target_returns, dtype=np.float64)
+        self.slots(target_returns.shape[0])
+        self.start(np.arange(self.n), target_returns)
+
+    def start(self, rows: np.ndarray, target_returns: np.ndarray) -> None:
+        """Begin a new episode in each of ``rows``, conditioned on its target return."""
+        self.t[rows] = 0
+        self.current_return_to_go[rows] = np.asarray(target_returns, dtype=np.float64) / self.return_scale
+
+    def youngest(self, rows: np.ndarray) -> int:
+        """The fewest steps any of ``rows`` has taken (K or more: every window is full)."""
+        return int(self.t[rows].min()) if len(rows) else self.K
 
     def _normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.state_mean is None:
@@ -66,11 +83,11 @@ class DTAgent:
 
     def act(self, obs: np.ndarray, live: np.ndarray) -> np.ndarray:
         """Actions for the live episodes ``live`` (indices into 0..N-1) given their observations."""
-        slot = self.t % self.K
-        length = min(self.t + 1, self.K)
-        order = torch.as_tensor((np.arange(self.t - length + 1, self.t + 1)) % self.K, device=self.device)  # oldest .. newest
-        now = torch.full((len(live), 1), min(self.t, self.config.max_episode_len - 1), dtype=torch.long, device=self.device)
-        rows = torch.as_tensor(np.asarray(live), device=self.device)
+        live = np.asarray(live)
+        t = self.t[live]
+        rows = torch.as_tensor(live, device=self.device)
+        now = torch.as_tensor(np.minimum(t, self.config.max_episode_len - 1)[:, None], device=self.device)
+        slot = torch.as_tensor(t % self.K, device=self.device)
         self.model.eval()
         with torch.no_grad(), self._autocast():
             # this step's return-to-go and state tokens; its action token (read by no prediction
@@ -78,11 +95,23 @@ class DTAgent:
             returns = torch.from_numpy(self.current_return_to_go[live].astype(np.float32)).to(self.device)[:, None, None]
             self._store(rows, slot, "R", self.model.embed_tokens("R", returns, now))
             self._store(rows, slot, "S", self.model.embed_tokens("S", self._states(obs), now))
-            window = self.tokens[rows][:, order]  # (L, length, 3, C)
-            params = self.model.predict_last_action(None, None, None, None, tokens=window)
-            action = self.model.act(params, deterministic=self.deterministic, generator=self.generator)
+            lengths = np.minimum(t + 1, self.K)
+            order = np.argsort(-lengths, kind="stable")  # one forward pass per window length
+            parts = [self._predict(live[sel], t[sel], int(lengths[sel[0]]))
+                     for sel in np.split(order, np.flatnonzero(np.diff(lengths[order])) + 1)]
+            action = parts[0]
+            if len(parts) > 1:
+                action = action.new_empty((len(live), *action.shape[1:]))
+                action[torch.as_tensor(order, device=self.device)] = torch.cat(parts)
             self._store(rows, slot, "A", self.model.embed_tokens("A", action[:, None], now))
         return action.float().cpu().numpy() if action.is_floating_point() else action.cpu().numpy()
+
+    def _predict(self, rows: np.ndarray, t: np.ndarray, length: int) -> torch.Tensor:
+        """The actions of ``rows``, whose windows all hold ``length`` timesteps (oldest .. newest)."""
+        ring = (t[:, None] + np.arange(1 - length, 1)) % self.K
+        window = self.tokens[torch.as_tensor(rows[:, None], device=self.device), torch.as_tensor(ring, device=self.device)]
+        params = self.model.predict_last_action(None, None, None, None, tokens=window)  # window: (L, length, 3, C)
+        return self.model.act(params, deterministic=self.deterministic, generator=self.generator)
 
     def _states(self, obs: np.ndarray) -> torch.Tensor:
         """The new observations as the state embedding takes them: (L, 1, *obs_shape)."""
@@ -90,19 +119,17 @@ class DTAgent:
             return torch.from_numpy(np.asarray(obs, dtype=np.uint8)).to(self.device)[:, None]
         return torch.from_numpy(self._normalize(np.asarray(obs, dtype=np.float32))).to(self.device)[:, None]
 
-    def _store(self, rows: torch.Tensor, slot: int, modality: str, token: torch.Tensor) -> None:
+    def _store(self, rows: torch.Tensor, slot: torch.Tensor, modality: str, token: torch.Tensor) -> None:
         if self.tokens is None:
             self.tokens = torch.zeros((self.n, self.K, 3, token.shape[-1]), dtype=token.dtype, device=self.device)
         self.tokens[rows, slot, self.config.token_order.index(modality)] = token[:, 0].to(self.tokens.dtype)
 
     def observe(self, rewards: np.ndarray, live: np.ndarray) -> None:
-        """Rewards of the step just taken by the live episodes; advances time by one step."""
+        """Rewards of the step just taken by the live episodes; advances their time by one step."""
         self.current_return_to_go[live] -= np.asarray(rewards, dtype=np.float64) / self.return_scale
-        self.t += 1
+        self.t[live] += 1
 
     def _autocast(self):
-        import contextlib
-
         if self.precision == "bf16":
             return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
         return contextlib.nullcontext()
