@@ -1,10 +1,11 @@
-"""A whole vector env in one child process, stepped asynchronously.
+"""Environment slots in one child process, stepped asynchronously.
 
 Gymnasium's ``AsyncVectorEnv`` runs one process per environment copy; the pipelined evaluator
 wants the opposite: many copies stepped one after another in a single worker, so that the main
 process computes the model's next actions for one group of episodes while the worker steps the
-other group's environments. ``VectorEnvWorker`` wraps a ``SyncVectorEnv`` (same-step autoreset,
-as ``make_vector_env``) living in a child process; results come back through a pipe.
+other group's environments. ``EnvSlotsWorker`` wraps ``EnvSlots`` (``seqrl.envs.slots``: each slot
+plays one episode at a time, only live slots step) living in a child process; results come back
+through a pipe.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector.utils import CloudpickleWrapper
 
-from seqrl.envs.make import make_vector_env
+from seqrl.envs.slots import EnvSlots
 
 _ERROR = "__worker_error__"
 
@@ -24,13 +25,13 @@ _ERROR = "__worker_error__"
 def _serve(connection, factory: CloudpickleWrapper, num_envs: int) -> None:
     envs = None
     try:
-        envs = make_vector_env(factory.fn, num_envs, mode="sync")
+        envs = EnvSlots(factory.fn, num_envs)
         while True:
             command, payload = connection.recv()
-            if command == "reset":
-                connection.send(envs.reset(seed=payload))
+            if command == "start":
+                connection.send(envs.start(*payload))
             elif command == "step":
-                connection.send(envs.step(payload))
+                connection.send(envs.step(*payload))
             elif command == "spaces":
                 connection.send((envs.single_observation_space, envs.single_action_space))
             elif command == "close":
@@ -45,9 +46,9 @@ def _serve(connection, factory: CloudpickleWrapper, num_envs: int) -> None:
         connection.close()
 
 
-class VectorEnvWorker:
-    """``num_envs`` copies of ``factory()`` in one child process: ``reset``, then ``step_async`` /
-    ``step_wait`` pairs; the same return values as ``SyncVectorEnv``."""
+class EnvSlotsWorker:
+    """``num_envs`` slots of ``factory()`` in one child process: ``start``, then ``step_async`` /
+    ``step_wait`` pairs; the same return values as ``EnvSlots``."""
 
     def __init__(self, factory: Callable[[], gym.Env], num_envs: int):
         self.num_envs = num_envs
@@ -70,20 +71,20 @@ class VectorEnvWorker:
             raise RuntimeError(f"environment worker: {message[1]}")
         return message
 
-    def reset(self, seed: list[int] | None = None):
-        self._connection.send(("reset", seed))
+    def start(self, slots, seeds) -> np.ndarray:
+        self._connection.send(("start", (list(slots), list(seeds))))
         return self._receive()
 
-    def step_async(self, actions: np.ndarray) -> None:
-        self._connection.send(("step", np.asarray(actions)))
+    def step_async(self, slots, actions: np.ndarray) -> None:
+        self._connection.send(("step", (np.asarray(slots), np.asarray(actions))))
         self._waiting = True
 
     def step_wait(self):
         self._waiting = False
         return self._receive()
 
-    def step(self, actions: np.ndarray):
-        self.step_async(actions)
+    def step(self, slots, actions: np.ndarray):
+        self.step_async(slots, actions)
         return self.step_wait()
 
     def close(self) -> None:

@@ -1,7 +1,7 @@
-"""Batched rollouts: all episodes of an evaluation (every target return) in one vector env.
+"""Batched rollouts: all episodes of an evaluation (every target return) in one batch.
 
-One forward pass per environment step serves every live episode; finished episodes drop out of
-the batch. The same function collects ODT's exploration trajectories (``record=True``). With
+One forward pass per environment step serves every live episode; as an episode ends, a waiting
+one takes its slot (``run_episodes``). The same function collects ODT's exploration trajectories (``record=True``). With
 ``vector_env="pipelined"`` the environment stepping of one half of the episodes overlaps the
 model's forward pass for the other half.
 """
@@ -47,152 +47,207 @@ def run_episodes(
     record: bool = False,
     progress: bool = False,
     envs: gym.vector.VectorEnv | None = None,
+    slots: int | None = None,
 ) -> Rollouts:
-    """Play one episode per entry of ``target_returns`` in a vector env; all start together.
+    """Play one episode per entry of ``target_returns``, episode i reset with ``seeds[i]``.
 
-    ``vector_env``: "sync" (every copy in this process), "async" (Gymnasium's AsyncVectorEnv, one
-    process per copy) or "pipelined": the episodes split into two groups, each with its own copy
+    ``slots`` episodes (default: all) play at once, one forward pass per step serving them all; as
+    one ends, the next waiting episode starts in its slot, so the batch stays full. Only live
+    episodes step. Each episode keeps its own timestep and window, so it plays exactly as it would
+    alone. New episodes start in cohorts (when every live episode's window is full), so that a step
+    has at most two window lengths, two forward passes.
+
+    ``vector_env``: "sync" (every slot in this process), "async" (Gymnasium's AsyncVectorEnv, one
+    process per slot) or "pipelined": the slots split into two groups, each with its own copy
     of the agent and its environments in one worker process (``seqrl.envs.worker``); while one
     group's environments step, the model computes the other group's actions, with one torch
-    thread fewer (the workers' core). Each episode sees exactly what it would in "sync" mode (only
-    forward batches are half as large).
+    thread fewer (the workers' core). "auto": see ``resolve_vector_env``. ``envs``: a vector env
+    made by the caller (``make_vector_env``), one slot per copy.
     """
-    n = len(target_returns)
-    target_returns = np.asarray(target_returns, dtype=np.float64)
+    episodes = _Episodes(np.asarray(target_returns, dtype=np.float64), list(seeds), max_episode_len, record)
+    vector_env = resolve_vector_env(vector_env)
     if vector_env not in VECTOR_ENV_MODES:
         raise ValueError(f"vector_env must be one of {VECTOR_ENV_MODES}, got '{vector_env}'")
-    if envs is not None and envs.num_envs != n:
-        raise ValueError(f"vector env has {envs.num_envs} copies, {n} episodes asked for")
+    n = episodes.n
+    width = min(n, slots or n) if envs is None else envs.num_envs
     groups: list[_Group] = []
     bar = None
     threads = torch.get_num_threads()
     try:  # the finally closes what was made, also when making the second worker fails
-        if vector_env == "pipelined" and envs is None and n > 1:
-            from seqrl.envs.worker import VectorEnvWorker
+        if vector_env == "pipelined" and envs is None and width > 1:
+            from seqrl.envs.worker import EnvSlotsWorker
 
             # the two workers take turns stepping: they need one core between them, the model the rest
             torch.set_num_threads(max(1, threads - 1))
-            for g, half in enumerate([np.arange(0, (n + 1) // 2), np.arange((n + 1) // 2, n)]):
-                groups.append(_Group(agent if g == 0 else agent.spawn(), VectorEnvWorker(env_fn, len(half)), half, record))
+            for g, size in enumerate([(width + 1) // 2, width // 2]):
+                groups.append(_Group(agent if g == 0 else agent.spawn(), EnvSlotsWorker(env_fn, size), episodes))
         else:
-            mode = "sync" if vector_env == "pipelined" else vector_env
-            groups.append(_Group(agent, envs if envs is not None else make_vector_env(env_fn, n, mode=mode), np.arange(n), record))
+            groups.append(_Group(agent, _slots(env_fn, width, vector_env, envs), episodes))
         if progress:
             from tqdm import tqdm
 
-            # episodes done of all; the postfix shows the step reached and the episodes still playing
+            # episodes done of all; the postfix shows the longest episode's steps and the episodes playing
             bar = tqdm(total=n, desc="eval", unit="episode", dynamic_ncols=True, mininterval=1.0, leave=False)
         start = time.perf_counter()
         for group in groups:
-            group.reset(target_returns, seeds)
-        for group in groups:
+            group.refill()
             group.launch()
         while any(group.in_flight for group in groups):
             for group in groups:  # each group's model step overlaps the other group's env step
                 if group.in_flight:
                     group.finish()
-                    if group.t < max_episode_len:
-                        group.launch()
+                    group.refill()
+                    group.launch()
             if bar is not None:
-                live = int(sum(group.active.sum() for group in groups))
-                bar.update(n - live - bar.n)
-                bar.set_postfix(step=max(group.t for group in groups), live=live, refresh=False)
+                bar.update(episodes.finished - bar.n)
+                bar.set_postfix(step=int(episodes.lengths.max()), live=int(sum(group.live.size for group in groups)),
+                                refresh=False)
     finally:
         torch.set_num_threads(threads)
         if bar is not None:
             bar.close()
         for group in groups:
-            if group.envs is not envs:
+            if envs is None:
                 group.envs.close()
     seconds = time.perf_counter() - start
-    returns, lengths, terminated = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
-    trajectories = [None] * n if record else None
-    for group in groups:
-        returns[group.episodes], lengths[group.episodes] = group.returns, group.lengths
-        terminated[group.episodes] = group.terminated
-        if record:
-            for j, i in enumerate(group.episodes):
-                trajectories[i] = group.trajectory(j)
-    return Rollouts(returns=returns, lengths=lengths, terminated=terminated, target_returns=target_returns,
-                    seeds=list(seeds), env_steps=sum(group.env_steps for group in groups), seconds=seconds,
-                    trajectories=trajectories)
+    return Rollouts(returns=episodes.returns, lengths=episodes.lengths, terminated=episodes.terminated,
+                    target_returns=episodes.targets, seeds=episodes.seeds, env_steps=int(episodes.lengths.sum()),
+                    seconds=seconds, trajectories=episodes.trajectories() if record else None)
 
 
-class _Group:
-    """Some episodes of a rollout (``episodes``: their indices among all), their agent and their
-    vector env: ``launch`` sends the actions of the live episodes, ``finish`` takes the step's
-    results. A vector env with ``step_async`` steps in the background between the two."""
+def resolve_vector_env(vector_env: str) -> str:
+    """"auto": "pipelined" where two cores are free for it (it pays only with a spare core for the
+    env workers; on one core it is slower), else "sync"; any other mode as it is."""
+    if vector_env != "auto":
+        return vector_env
+    return "pipelined" if free_cores() >= 2 else "sync"
 
-    def __init__(self, agent: DTAgent, envs, episodes: np.ndarray, record: bool):
-        self.agent, self.envs, self.episodes, self.record = agent, envs, episodes, record
-        n = len(episodes)
+
+def free_cores() -> float:
+    """The cores this process may use less the load of other processes (the 1-minute load
+    average, this process counted as one)."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return cores - max(0.0, os.getloadavg()[0] - 1.0)
+
+
+def _slots(env_fn, width: int, vector_env: str, envs):
+    from seqrl.envs.slots import EnvSlots, VectorEnvSlots
+
+    if envs is not None:
+        return VectorEnvSlots(envs)
+    if vector_env == "async":
+        return VectorEnvSlots(make_vector_env(env_fn, width, mode="async"))
+    return EnvSlots(env_fn, width)
+
+
+class _Episodes:
+    """Every episode of a rollout: its target and seed, what it gave, and which starts next."""
+
+    def __init__(self, targets: np.ndarray, seeds: list[int], max_episode_len: int, record: bool):
+        self.targets, self.seeds, self.max_episode_len, self.record = targets, seeds, max_episode_len, record
+        self.n = n = len(targets)
+        if len(seeds) != n:
+            raise ValueError(f"{len(seeds)} seeds for {n} episodes")
         self.returns, self.lengths = np.zeros(n), np.zeros(n, dtype=np.int64)
-        self.terminated, self.active = np.zeros(n, dtype=bool), np.ones(n, dtype=bool)
-        self.t = self.env_steps = 0
-        self.in_flight = False
-        self.steps_in_background = hasattr(envs, "step_async")  # a worker (or AsyncVectorEnv) steps between launch and finish
-        space = envs.single_action_space
-        self.discrete = isinstance(space, gym.spaces.Discrete)
-        self.low, self.high = (None, None) if self.discrete else (space.low, space.high)
-        self.idle_action = np.zeros(space.shape, dtype=space.dtype)
+        self.terminated = np.zeros(n, dtype=bool)
+        self.next = self.finished = 0
         if record:
             self.buffers = {k: [[] for _ in range(n)] for k in ("observations", "actions", "rewards", "next_observations")}
 
-    def reset(self, target_returns: np.ndarray, seeds: list[int]) -> None:
-        self.obs, _ = self.envs.reset(seed=[seeds[i] for i in self.episodes])
-        self.agent.reset(target_returns[self.episodes])
+    def take(self, k: int) -> np.ndarray:
+        """The next ``k`` (or fewer, at the end) episodes to start."""
+        taken = np.arange(self.next, min(self.n, self.next + k))
+        self.next += taken.size
+        return taken
 
-    def launch(self) -> None:
-        self.live = np.flatnonzero(self.active)
-        if self.live.size == 0:
-            return
-        live_actions = self.agent.act(self.obs[self.live], self.live)
-        if not self.discrete:
-            live_actions = np.clip(live_actions, self.low, self.high)
-        actions = np.broadcast_to(self.idle_action, (len(self.episodes), *self.idle_action.shape)).copy()
-        actions[self.live] = live_actions
-        self.live_actions = live_actions
-        if self.steps_in_background:
-            self.envs.step_async(actions)
-        else:
-            self._result = self.envs.step(actions)
-        self.in_flight = True
+    def trajectories(self) -> list[dict[str, np.ndarray]]:
+        return [self.trajectory(i) for i in range(self.n)]
 
-    def finish(self) -> None:
-        next_obs, reward, terminated, truncated, info = self.envs.step_wait() if self.steps_in_background else self._result
-        self.in_flight = False
-        live = self.live
-        self.env_steps += live.size
-        self.agent.observe(reward[live], live)
-        self.returns[live] += reward[live]
-        self.lengths[live] += 1
-        done = (terminated | truncated)[live]
-        if self.record:
-            for j, i in enumerate(live):
-                self.buffers["observations"][i].append(self.obs[i])
-                self.buffers["actions"][i].append(self.live_actions[j])
-                self.buffers["rewards"][i].append(reward[i])
-                # with same-step autoreset, a finished copy already shows its next episode's start
-                self.buffers["next_observations"][i].append(info["final_obs"][i] if done[j] else next_obs[i])
-        self.terminated[live] = terminated[live]
-        self.active[live[done]] = False
-        self.obs = next_obs
-        self.t += 1
-
-    def trajectory(self, j: int) -> dict[str, np.ndarray]:
-        length = int(self.lengths[j])
+    def trajectory(self, i: int) -> dict[str, np.ndarray]:
+        length = int(self.lengths[i])
         terminals, timeouts = np.zeros(length, dtype=bool), np.zeros(length, dtype=bool)
         if length:
-            terminals[-1] = self.terminated[j]
-            timeouts[-1] = not self.terminated[j]
+            terminals[-1] = self.terminated[i]
+            timeouts[-1] = not self.terminated[i]
         return {
-            "observations": np.asarray(self.buffers["observations"][j]),
-            "actions": np.asarray(self.buffers["actions"][j]),
-            "rewards": np.asarray(self.buffers["rewards"][j], dtype=np.float32),
-            "next_observations": np.asarray(self.buffers["next_observations"][j]),
+            "observations": np.asarray(self.buffers["observations"][i]),
+            "actions": np.asarray(self.buffers["actions"][i]),
+            "rewards": np.asarray(self.buffers["rewards"][i], dtype=np.float32),
+            "next_observations": np.asarray(self.buffers["next_observations"][i]),
             "terminals": terminals,
             "timeouts": timeouts,
         }
+
+
+class _Group:
+    """Some slots of a rollout, their agent (one row per slot) and their environments: ``refill``
+    starts waiting episodes in free slots, ``launch`` sends the actions of the live episodes,
+    ``finish`` takes the step's results. Environments with ``step_async`` step in the background
+    between the two."""
+
+    def __init__(self, agent: DTAgent, envs, episodes: _Episodes):
+        self.agent, self.envs, self.episodes = agent, envs, episodes
+        self.episode = np.full(envs.num_envs, -1, dtype=np.int64)  # the episode each slot plays; -1: free
+        agent.slots(envs.num_envs)
+        self.live = np.zeros(0, dtype=np.int64)
+        self.obs = None
+        self.in_flight = False
+        self.steps_in_background = hasattr(envs, "step_async")
+        space = envs.single_action_space
+        self.discrete = isinstance(space, gym.spaces.Discrete)
+        self.low, self.high = (None, None) if self.discrete else (space.low, space.high)
+
+    def refill(self) -> None:
+        free = np.flatnonzero(self.episode < 0)
+        if free.size == 0 or self.episodes.next >= self.episodes.n:
+            return
+        if self.agent.youngest(np.flatnonzero(self.episode >= 0)) < self.agent.K - 1:
+            return  # the last cohort's windows are still filling: wait for them
+        new = self.episodes.take(free.size)
+        rows = free[: new.size]
+        obs = self.envs.start(rows, [self.episodes.seeds[i] for i in new])
+        if self.obs is None:
+            self.obs = np.zeros((self.episode.size, *obs.shape[1:]), dtype=obs.dtype)
+        self.obs[rows] = obs
+        self.agent.start(rows, self.episodes.targets[new])
+        self.episode[rows] = new
+
+    def launch(self) -> None:
+        self.live = np.flatnonzero(self.episode >= 0)
+        if self.live.size == 0:
+            return
+        actions = self.agent.act(self.obs[self.live], self.live)
+        if not self.discrete:
+            actions = np.clip(actions, self.low, self.high)
+        self.actions = actions
+        if self.steps_in_background:
+            self.envs.step_async(self.live, actions)
+        else:
+            self._result = self.envs.step(self.live, actions)
+        self.in_flight = True
+
+    def finish(self) -> None:
+        next_obs, reward, terminated, truncated = self.envs.step_wait() if self.steps_in_background else self._result
+        self.in_flight = False
+        live, e = self.live, self.episodes
+        playing = self.episode[live]
+        self.agent.observe(reward, live)
+        e.returns[playing] += reward
+        e.lengths[playing] += 1
+        e.terminated[playing] = terminated
+        if e.record:
+            observed = self.obs[live]  # a copy: the slots' rows are overwritten below
+            for j, i in enumerate(playing):
+                e.buffers["observations"][i].append(observed[j])
+                e.buffers["actions"][i].append(self.actions[j])
+                e.buffers["rewards"][i].append(reward[j])
+                e.buffers["next_observations"][i].append(next_obs[j])
+        done = terminated | truncated | (e.lengths[playing] >= e.max_episode_len)
+        self.obs[live] = next_obs
+        self.episode[live[done]] = -1
+        e.finished += int(done.sum())
 
 
 # what an evaluation row records for each target return, each as target_<R>/<name>
@@ -300,6 +355,7 @@ def evaluate(
     progress: bool = False,
     env_kwargs: dict[str, Any] | None = None,
     env_fn: Callable[[], gym.Env] | None = None,
+    slots: int | None = None,
 ) -> EvalResult:
     """``episodes`` episodes for each target return, all in one batched rollout.
 
@@ -309,5 +365,5 @@ def evaluate(
     targets = np.repeat(np.asarray(target_returns, dtype=np.float64), episodes)
     seeds = [seed + i for _ in target_returns for i in range(episodes)]
     env_fn = env_fn or env_factory(env_id, max_episode_steps=max_episode_len, **(env_kwargs or {}))
-    rollouts = run_episodes(agent, env_fn, targets, seeds, max_episode_len, vector_env, progress=progress)
+    rollouts = run_episodes(agent, env_fn, targets, seeds, max_episode_len, vector_env, progress=progress, slots=slots)
     return summarize(env_id, rollouts)

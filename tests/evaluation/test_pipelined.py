@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from seqrl.envs.make import env_factory
-from seqrl.envs.worker import VectorEnvWorker
+from seqrl.envs.worker import EnvSlotsWorker
 from seqrl.evaluation.agent import DTAgent
 from seqrl.evaluation.rollout import run_episodes
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
@@ -52,10 +52,10 @@ def test_episodes_that_end_early_leave_their_group():
 
 
 def test_worker_reports_the_env_error_and_closes():
-    worker = VectorEnvWorker(env_factory("Hopper-v5"), 2)
-    worker.reset(seed=[0, 1])
+    worker = EnvSlotsWorker(env_factory("Hopper-v5"), 2)
+    worker.start([0, 1], [0, 1])
     with pytest.raises(RuntimeError, match="environment worker"):
-        worker.step(np.zeros((2, 5), np.float32))  # wrong action shape for Hopper
+        worker.step([0, 1], np.zeros((2, 5), np.float32))  # wrong action shape for Hopper
     worker.close()
 
 
