@@ -185,3 +185,132 @@ def bf16_inference_checked() -> str | None:
         if goal["figure"].startswith("bf16 inference") and goal["met"] is True and stored.get("size") == "full":
             return f"bf16-quality ({stored['machine'].get('date')}) found bf16 inference within noise of fp32"
     return None
+
+
+# ----------------------------------------------------------------------------------------------
+# what users run: a trained model, episodes that end early, the paper's two targets
+
+REAL_SIZES = {
+    "smoke": dict(per_target=3, max_len=20, serial=1, transitions=2_000, steps=3, tiny=True),
+    "quick": dict(per_target=20, max_len=1000, serial=2, transitions=20_000, steps=300, tiny=False),
+    "full": dict(per_target=100, max_len=1000, serial=10, transitions=1_000_000, steps=6_000, tiny=False),
+}
+REAL_MODEL_ENV = "SEQRL_BENCH_EVAL_MODEL"  # a run folder or model folder trained on hopper-medium-v5
+
+
+def real_model(size: str, tmp: str):
+    """The model to evaluate: $SEQRL_BENCH_EVAL_MODEL if set, else one trained here for a short
+    budget on hopper-medium-v5 (made from the shipped policy). (model, info, where it came from)."""
+    import os
+    from pathlib import Path
+
+    from seqrl.training.checkpoint import load_model
+
+    path = os.environ.get(REAL_MODEL_ENV)
+    if path is None:
+        path = str(_train_short(size, tmp))
+        source = f"trained here: {REAL_SIZES[size]['steps']} updates on {REAL_SIZES[size]['transitions']} transitions"
+    else:
+        source = path
+    folder = Path(path) / "model" if (Path(path) / "model" / "model.json").exists() else Path(path)
+    model, info = load_model(folder)
+    info.setdefault("return_scale", 1000.0)
+    return model.eval(), info, source
+
+
+def _train_short(size: str, tmp: str):
+    from benchmarks.training import _quality_dataset
+    from seqrl import api
+    from seqrl.config import load_config
+    from seqrl.data.formats import load_dataset
+
+    s = REAL_SIZES[size]
+    overrides = [f"train.steps={s['steps']}", f"train.warmup_steps={max(1, s['steps'] // 6)}", "train.num_threads=1",
+                 "train.device=cpu", f"train.checkpoint_every={s['steps']}", "eval.episodes=1", "eval.max_episode_len=5",
+                 "data.dataset=unused"]
+    if s["tiny"]:
+        overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]
+    dataset = load_dataset(_quality_dataset(None, s["transitions"], tmp))
+    return api.train(load_config(None, overrides), run_dir=f"{tmp}/run", progress=False, dataset=dataset).run_dir
+
+
+def real_batched(model, info, s, vector_env: str, precision: str = "fp32", every_copy: bool = False):
+    """seqrl's evaluator on the real workload; ``every_copy``: one Gymnasium vector env of every
+    episode, all stepped to the end (the evaluator before issue 22)."""
+    from seqrl.api import make_agent
+    from seqrl.envs.make import env_factory, make_vector_env
+    from seqrl.evaluation.rollout import run_episodes
+
+    agent = make_agent(model, info, "cpu", precision=precision)
+    targets = np.repeat(np.asarray(TARGETS), s["per_target"])
+    seeds = [SEED + i for _ in TARGETS for i in range(s["per_target"])]
+    env_fn = env_factory(ENV_ID, max_episode_steps=s["max_len"])
+    start = time.perf_counter()
+    envs = make_vector_env(env_fn, len(seeds)) if every_copy else None
+    try:
+        out = run_episodes(agent, env_fn, targets, seeds, s["max_len"], vector_env, envs=envs)
+    finally:
+        if envs is not None:
+            envs.close()
+    return out, time.perf_counter() - start
+
+
+def real_serial(model, info, s):
+    """The serial evaluator on the first ``serial`` episodes of each target."""
+    from seqrl.envs.make import env_factory
+
+    targets = [t for t in TARGETS for _ in range(s["serial"])]
+    seeds = [SEED + i for _ in TARGETS for i in range(s["serial"])]
+    env_fn = env_factory(ENV_ID, max_episode_steps=s["max_len"])
+    start = time.perf_counter()
+    out = serial_evaluate(model, env_fn, targets, seeds, info.get("state_mean"), info.get("state_std"), info["return_scale"],
+                          s["max_len"])
+    return out, time.perf_counter() - start
+
+
+def eval_real(size: str, threads: int) -> Result:
+    import tempfile
+
+    import torch
+
+    from seqrl.evaluation.rollout import resolve_vector_env
+
+    torch.set_num_threads(threads)
+    s = REAL_SIZES[size]
+    with tempfile.TemporaryDirectory(prefix="seqrl-eval-real-") as tmp:
+        model, info, source = real_model(size, tmp)
+    result = Result("eval-real", f"Evaluation env-steps/s as users run it: a trained hopper-medium-v5 model, {s['per_target']} "
+                    "episodes at each of 3600 and 1800, episodes that end early", size, settings=dict(s, model=source))
+    serial_out, seconds = real_serial(model, info, s)
+    serial_rate = sum(int(e["length"]) for e in serial_out) / seconds
+    result.rows.append(Row(f"reference: serial, episode by episode ({len(serial_out)} episodes)", serial_rate, "env-steps/s", 1.0))
+    quality = bf16_inference_checked()
+    auto = resolve_vector_env("auto")
+    variants = [
+        ("before: one vector env of every episode, every copy stepped to the end, sync, fp32", dict(vector_env="sync", every_copy=True)),
+        ("seqrl: only live episodes step, sync, fp32", dict(vector_env="sync")),
+        ("seqrl: pipelined, fp32", dict(vector_env="pipelined")),
+        ("seqrl: sync, bf16 autocast", dict(vector_env="sync", precision="bf16")),
+        ("seqrl: pipelined, bf16 autocast", dict(vector_env="pipelined", precision="bf16")),
+    ]
+    counted = {}
+    for label, kwargs in variants:
+        out, seconds = real_batched(model, info, s, **kwargs)
+        rate = out.env_steps / seconds
+        result.rows.append(Row(label, rate, "env-steps/s", ratio(rate, serial_rate),
+                               f"{out.env_steps} env steps, mean length {out.lengths.mean():.0f}"))
+        if kwargs.get("precision", "fp32") == "fp32" or quality:
+            counted[label] = rate
+        if label.startswith("seqrl: only live"):
+            first = np.concatenate([np.arange(s["serial"]) + k * s["per_target"] for k in range(len(TARGETS))])
+            diff = float(np.max(np.abs(out.returns[first] - [e["return"] for e in serial_out])))
+            same = bool(np.array_equal(out.lengths[first], [e["length"] for e in serial_out]))
+            result.notes.append(f"serial and seqrl (sync, fp32) on the same {first.size} episodes: returns differ by at most "
+                                f"{diff:.2e}, lengths {'equal' if same else 'DIFFER'}")
+    best = max(counted, key=counted.get)
+    speedup = counted[best] / serial_rate
+    result.goals.append(Goal(f"evaluation env-steps/s, trained hopper-medium-v5 model, {2 * s['per_target']} episodes that end early",
+                             "≥ 6× serial evaluation", f"{speedup:.1f}× ({best})", speedup >= 6 if size == "full" else None))
+    result.notes.append(f"eval.vector_env=auto picks '{auto}' on this machine now; bf16 rows "
+                        + ("count (bf16-quality passed)" if quality else "do not count (no full-size bf16-quality pass)"))
+    return result

@@ -36,6 +36,7 @@ def _registry() -> dict[str, Callable[[str, int], Result]]:
     return {
         "train-speed": training.train_speed,
         "eval-speed": evaluation.eval_speed,
+        "eval-real": evaluation.eval_real,
         "protocol": protocol.protocol,
         "sampling": sampling.sampling,
         "sac": sac.sac,
@@ -47,7 +48,7 @@ def _registry() -> dict[str, Callable[[str, int], Result]]:
     }
 
 
-NAMES = ("train-speed", "eval-speed", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality", "learning",
+NAMES = ("train-speed", "eval-speed", "eval-real", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality", "learning",
          "learning-ablation")
 SLOW = ("bf16-quality", "learning", "learning-ablation")  # run only when asked for by name
 DEFAULT = tuple(n for n in NAMES if n not in SLOW)

@@ -253,10 +253,11 @@ def train(
     targets = target_returns_for(config, setup.env_id, setup.dataset)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision)
+        precision = "bf16" if config.train.precision == "bf16" else config.eval.precision
+        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, precision)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
                           config.eval.seed, config.eval.vector_env, progress=progress,
-                          env_kwargs=setup.model_info.get("env_kwargs"))
+                          env_kwargs=setup.model_info.get("env_kwargs"), slots=config.eval.slots)
         result.extra["step"] = tr.step
         result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
         tr.logger.log(tr.step, "eval", result.metrics())
@@ -316,7 +317,7 @@ def evaluate_checkpoint(
     state_mean: np.ndarray | None = None,
     state_std: np.ndarray | None = None,
     return_scale: float | None = None,
-    precision: str = "fp32",
+    precision: str | None = None,
     progress: bool = False,
     deterministic: bool | None = None,
     overrides: list[str] | None = None,
@@ -333,7 +334,8 @@ def evaluate_checkpoint(
         path = path / "model"
     model, info = load_model(path, resolve_device(device))
     given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
-             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic}
+             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic,
+             "precision": precision}
     settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
     env_id = settings.env_id or info.get("env_id")
     if not env_id:
@@ -345,9 +347,9 @@ def evaluate_checkpoint(
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
     targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision)
+    agent = make_agent(model, info, deterministic=settings.deterministic, precision=settings.precision)
     return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
-                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"))
+                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"), slots=settings.slots)
 
 
 def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:

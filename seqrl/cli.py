@@ -334,7 +334,8 @@ def cmd_report(args) -> int:
 # ----------------------------------------------------------------------------------------------
 
 
-VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): sync steps every copy in this process; pipelined steps "
+VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is pipelined where two cores are free, else sync; "
+                   "sync steps every episode in this process; pipelined steps "
                    "half the episodes in a worker while the model acts for the other half, which pays only with a "
                    "spare core (on one core it is slower than sync); async: a process per copy")
 
@@ -372,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="eval.seed (default: the run's)")
     p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, help=VECTOR_ENV_HELP)
     p.add_argument("--device", default="auto")
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
+    p.add_argument("--precision", choices=["auto", "fp32", "bf16"],
+                   help="eval.precision (default: the run's): auto is bf16 where validated and fast, else fp32")
     p.add_argument("--state-stats", help="JSON with state_mean/state_std to use instead of the checkpoint's")
     p.add_argument("--actions", choices=["mean", "sample"],
                    help="mean/argmax or sampled actions (default: as the run's eval.deterministic)")

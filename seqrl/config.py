@@ -102,9 +102,14 @@ class EvalConfig:
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
     max_episode_len: int = 1000
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
-    # "sync", "async" (a process per copy) or "pipelined" (seqrl.evaluation.rollout: faster than sync
-    # only with a spare core for its env workers; on one core it is slower)
-    vector_env: str = "sync"
+    # "sync", "async" (a process per copy), "pipelined" (seqrl.evaluation.rollout: faster than sync
+    # only with a spare core for its env workers; on one core it is slower) or "auto": pipelined
+    # where two cores are free, else sync
+    vector_env: str = "auto"
+    slots: int | None = None  # episodes in flight (a new one starts as one ends); None: every episode at once
+    # inference "fp32", "bf16" (autocast) or "auto": bf16 where it was validated (vector observations,
+    # benchmarks' bf16-quality) and the hardware runs it fast, else fp32
+    precision: str = "auto"
     deterministic: bool = True  # use the mean action of a stochastic policy
 
     def __post_init__(self):
@@ -114,6 +119,10 @@ class EvalConfig:
             raise ConfigError(f"eval.max_episode_len must be >= 1, got {self.max_episode_len}")
         if self.vector_env not in VECTOR_ENV_MODES:
             raise ConfigError(f"eval.vector_env must be one of {', '.join(VECTOR_ENV_MODES)}, got '{self.vector_env}'")
+        if self.slots is not None and self.slots < 1:
+            raise ConfigError(f"eval.slots must be >= 1 or null, got {self.slots}")
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise ConfigError(f"eval.precision must be 'auto', 'fp32' or 'bf16', got '{self.precision}'")
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,28 @@ import torch
 from seqrl.models.decision_transformer import DecisionTransformer
 
 
+def resolve_precision(precision: str, device: torch.device, observation_shape: tuple[int, ...]) -> str:
+    """"auto": bf16 where benchmarks' bf16-quality validated it (vector observations) and the
+    hardware computes bf16 fast (a CUDA device that supports it, a CPU with AMX or AVX-512 bf16
+    instructions), else fp32; "fp32" and "bf16" as they are."""
+    if precision != "auto":
+        return precision
+    if len(observation_shape) != 1:
+        return "fp32"
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if device.type == "cpu" and _cpu_has_fast_bf16() else "fp32"
+
+
+def _cpu_has_fast_bf16() -> bool:
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith("flags")), "").split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
 class DTAgent:
     def __init__(
         self,
@@ -46,7 +68,7 @@ class DTAgent:
         self.device = torch.device(device)
         self.deterministic = deterministic
         self.generator = generator
-        self.precision = precision
+        self.precision = resolve_precision(precision, self.device, self.config.observation_shape)
         self.slots(0)
 
     def spawn(self) -> DTAgent:
