@@ -60,7 +60,7 @@ def make_vector_env(
     fns = [factory] * num_envs
     if mode == "async":
         envs = gym.vector.AsyncVectorEnv(fns, autoreset_mode=autoreset, shared_memory=True)
-    elif mode == "sync":
+    elif mode in ("sync", "auto", "pipelined"):  # an eval.vector_env: the pipelined workers are the evaluator's own
         envs = gym.vector.SyncVectorEnv(fns, autoreset_mode=autoreset)
     else:
         raise EnvError(f"vector env mode must be 'sync' or 'async', got '{mode}'")
