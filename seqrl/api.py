@@ -23,7 +23,7 @@ from seqrl.data.sampling import SamplerConfig, WindowSampler
 from seqrl.data import transforms
 from seqrl.envs import scores
 from seqrl.envs.make import EnvError, check_env_id
-from seqrl.evaluation.agent import DTAgent
+from seqrl.evaluation.agent import DTAgent, evaluation_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate
 from seqrl.models.decision_transformer import DecisionTransformer
 from seqrl.training.checkpoint import load_model, save_model
@@ -253,7 +253,7 @@ def train(
     targets = target_returns_for(config, setup.env_id, setup.dataset)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        precision = "bf16" if config.train.precision == "bf16" else config.eval.precision
+        precision = evaluation_precision(config.train.precision, config.eval.precision)
         agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, precision)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
                           config.eval.seed, config.eval.vector_env, progress=progress,

@@ -38,6 +38,11 @@ def resolve_precision(precision: str, device: torch.device, observation_shape: t
     return "bf16" if device.type == "cpu" and _cpu_has_fast_bf16() else "fp32"
 
 
+def evaluation_precision(train_precision: str, eval_precision: str) -> str:
+    """The inference precision of a training run's evaluations: bf16 for a bf16-trained model, else eval.precision."""
+    return "bf16" if train_precision == "bf16" else eval_precision
+
+
 def _cpu_has_fast_bf16() -> bool:
     try:
         with open("/proc/cpuinfo") as f:

@@ -44,7 +44,7 @@ from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.formats import load_dataset
 from seqrl.data.sampling import SamplerConfig, WindowSampler
 from seqrl.envs.make import EnvError, check_env_id, env_factory, make_vector_env
-from seqrl.evaluation.agent import DTAgent
+from seqrl.evaluation.agent import DTAgent, evaluation_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate, run_episodes
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online.objective import make_odt_objective
@@ -345,11 +345,11 @@ class _OnlineRun:
         generator = torch.Generator(device=self.device).manual_seed(self.online.exploration_seed)
         return RoundState(sampler, buffer, generator)
 
-    def _agent(self, deterministic: bool, generator: torch.Generator) -> DTAgent:
+    def _agent(self, deterministic: bool, generator: torch.Generator, precision: str | None = None) -> DTAgent:
         info = self.setup.model_info
         return DTAgent(self.trainer.model, info.get("state_mean"), info.get("state_std"), info["return_scale"],
                        self.device, deterministic=deterministic, generator=generator,
-                       precision=self.config.train.precision)
+                       precision=precision or self.config.train.precision)
 
     def _env_kwargs(self) -> dict[str, Any]:
         return dict(self.setup.model_info.get("env_kwargs") or {})  # Atari: the dataset's frame stacking
@@ -377,8 +377,9 @@ class _OnlineRun:
     def _evaluate(self) -> EvalResult:
         cfg, state, step = self.config.eval, self.state, self.trainer.step
         generator = torch.Generator(device=self.device).manual_seed(cfg.seed)  # used if eval.deterministic is false
-        result = evaluate(self._agent(cfg.deterministic, generator), self.setup.env_id, self.setup.targets, cfg.episodes,
-                          cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs())
+        precision = evaluation_precision(self.config.train.precision, cfg.precision)
+        result = evaluate(self._agent(cfg.deterministic, generator, precision), self.setup.env_id, self.setup.targets, cfg.episodes,
+                          cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs(), slots=cfg.slots)
         result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps)
         result.save(self.run_dir / "eval" / f"round_{state.round:05d}.json")
         self.trainer.logger.log(step, "eval", {**result.metrics(), "round": state.round,
