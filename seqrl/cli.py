@@ -1,16 +1,21 @@
 """The ``seqrl`` command line. Each subcommand calls one function of the Python API.
 
-    seqrl train [CONFIG.yaml] [section.key=value ...] [--run-dir DIR] [--resume]
+    seqrl train [CONFIG] [section.key=value ...] [--run-dir DIR] [--resume]   (CONFIG: dt/hopper-medium or a YAML path)
     seqrl eval CHECKPOINT [eval.key=value ...] [--env ENV] [--targets R ...] [--episodes N]
     seqrl finetune [CONFIG.yaml] [section.key=value ...] [--from CHECKPOINT] [--run-dir DIR] [--resume]
     seqrl data stats DATASET
     seqrl data list
     seqrl data make NAME [--seed S] [--transitions N] [--hdf5 PATH]   (MuJoCo levels; Atari: breakout-dqn-replay-v5 ...)
     seqrl sac train ENV_ID --run-dir DIR [--steps N] [--seed S]
+    seqrl sac ship RUN_DIR (--out DIR | --into-package) [--force]
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
     seqrl report SWEEP_DIR
+    seqrl configs
+    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC ...] [--workers N] [--dry-run]
+    seqrl campaign collect [--root DIR] [--dest results/campaign]
+    seqrl campaign report [--check]
 """
 
 from __future__ import annotations
@@ -28,8 +33,17 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from seqrl.data.dataset import DatasetError
     from seqrl.envs.make import EnvError
     from seqrl.training.checkpoint import CheckpointError
+    from seqrl.training.trainer import TrainingDiverged
+    from seqrl.utils.extras import MissingExtra
+    from seqrl.utils.runs import RunFolderError
 
-    return (ConfigError, DatasetError, EnvError, CheckpointError, FileNotFoundError)
+    return (ConfigError, DatasetError, EnvError, CheckpointError, MissingExtra, RunFolderError, TrainingDiverged, OSError)
+
+
+def _error_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and not isinstance(exc, FileNotFoundError):
+        return f"{exc.filename}: {exc.strerror or exc}"  # e.g. a full disk: the file it could not write
+    return str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
 
 
 # ----------------------------------------------------------------------------------------------
@@ -71,7 +85,9 @@ def _print_train_result(result) -> int:
 def cmd_quickstart(args) -> int:
     from seqrl import api
 
-    result = api.quickstart(args.overrides, run_dir=args.run_dir, progress=not args.no_progress,
+    sizes = [f"{key}={value}" for key, value in (("train.steps", args.steps), ("eval.episodes", args.episodes))
+             if value is not None]
+    result = api.quickstart([*sizes, *args.overrides], run_dir=args.run_dir, progress=not args.no_progress,
                             transitions=args.transitions, log=say)
     return _print_train_result(result)
 
@@ -292,10 +308,26 @@ def cmd_sac_pack(args) -> int:
 
 
 def cmd_sac_ship(args) -> int:
-    from seqrl.collection.ship import ship_policies
+    from seqrl.collection.ship import ShipError, package_policy_dir, ship_policies
 
-    manifest = ship_policies(args.run_dir, args.out, episodes=args.episodes, progress=not args.no_progress)
+    if args.out is None and not args.into_package:  # (argparse refuses both)
+        raise ShipError("pass --out DIR, or --into-package to replace the policies shipped in seqrl/policies/<env>/")
+    out = package_policy_dir(args.run_dir) if args.into_package else args.out
+    manifest = ship_policies(args.run_dir, out, episodes=args.episodes, progress=not args.no_progress,
+                             force=args.force)
+    print(f"wrote {out}")
     print(json.dumps({k: manifest[k] for k in ("env_id", "medium", "expert", "trained_steps")}, indent=2))
+    return 0
+
+
+def cmd_configs(args) -> int:
+    from seqrl.config import CONFIGS_DIR, shipped_configs
+
+    rows = shipped_configs()
+    width = max(len(name) for name, _ in rows)
+    for name, about in rows:
+        print(f"{name:<{width}}  {about}".rstrip())
+    print(f"\n{len(rows)} configs in {CONFIGS_DIR}; pass a name (seqrl train dt/hopper-medium) or a YAML path")
     return 0
 
 
@@ -331,6 +363,77 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_campaign_run(args) -> int:
+    from seqrl.experiments import campaign
+
+    if args.dry_run:
+        from seqrl.experiments import run_sweep
+        from seqrl.experiments.spec import load_spec
+
+        for path in campaign.campaign_specs(args.specs, args.only):
+            spec = load_spec(path, list(args.overrides))
+            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True)
+            print(f"{path.name}: {result.summary()}" + (f"\n{result.missing_report()}" if result.missing_datasets else ""))
+        return 0
+    result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
+                                   make_datasets=not args.no_make_datasets)
+    for line in result.failed:
+        print(f"seqrl: failed: {line}", file=sys.stderr)
+    return 1 if result.failed else 0
+
+
+def cmd_campaign_collect(args) -> int:
+    from seqrl.experiments.campaign import collect
+
+    summary = collect(args.root, args.dest)
+    print(f"{summary.runs} finished runs, {summary.unfinished} unfinished; {len(summary.copied)} files written to {args.dest}")
+    return 0
+
+
+def cmd_campaign_report(args) -> int:
+    from seqrl.experiments import campaign_report as report
+
+    paths = (args.specs, args.results, args.doc, args.images)
+    if args.check:
+        if report.check_report(*paths):
+            print(f"{args.doc}: the campaign block matches {args.results}")
+            return 0
+        print(f"seqrl: {args.doc}: the campaign block differs from what {args.results} gives (run seqrl campaign report)",
+              file=sys.stderr)
+        return 1
+    plots = report.write_report(*paths)
+    print(f"wrote the campaign block of {args.doc} and {len(plots)} plots in {args.images}")
+    return 0
+
+
+def add_campaign_parser(sub) -> None:
+    from seqrl.experiments import campaign
+    from seqrl.experiments import campaign_report as report
+
+    commands = sub.add_parser("campaign", help="the results campaign: seqrl/configs/campaign/ run in order, collected, reported")
+    commands = commands.add_subparsers(dest="campaign_command", required=True)
+    p = commands.add_parser("run", help="run (or resume) every campaign spec in order, with its datasets and extra evaluations")
+    p.add_argument("overrides", nargs="*", help="section.key=value for every run (e.g. a smoke test's train.steps=20)")
+    p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="the folder of campaign specs (default: %(default)s)")
+    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder, outside the repository (default: %(default)s)")
+    p.add_argument("--only", nargs="+", help="only these specs (file stem or spec name, e.g. 00_calibration)")
+    p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
+    p.add_argument("--no-make-datasets", action="store_true", help="do not make the missing datasets first")
+    p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
+    p.set_defaults(func=cmd_campaign_run)
+    p = commands.add_parser("collect", help="copy the finished runs' small result files into the repository")
+    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="default: %(default)s")
+    p.add_argument("--dest", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
+    p.set_defaults(func=cmd_campaign_collect)
+    p = commands.add_parser("report", help="write the campaign block of docs/results.md and its plots from results/campaign/")
+    p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="default: %(default)s")
+    p.add_argument("--results", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
+    p.add_argument("--doc", default=str(report.DOC), help="default: %(default)s")
+    p.add_argument("--images", default=str(report.IMAGES), help="default: %(default)s")
+    p.add_argument("--check", action="store_true", help="only say whether the page matches the files (exit 1 if not)")
+    p.set_defaults(func=cmd_campaign_report)
+
+
 # ----------------------------------------------------------------------------------------------
 
 
@@ -343,11 +446,15 @@ VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is pipelined wher
 def build_parser() -> argparse.ArgumentParser:
     from seqrl.envs import VECTOR_ENV_MODES
 
+    from seqrl._version import __version__
+
     parser = argparse.ArgumentParser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
+    parser.add_argument("--version", action="version", version=f"seqrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("train", help="train a Decision Transformer on an offline dataset")
-    p.add_argument("config", nargs="?", help="YAML config (configs/...); omitted: the built-in defaults")
+    p.add_argument("config", nargs="?", help="a shipped config's name (dt/hopper-medium: see seqrl configs) "
+                   "or a YAML file; omitted: the built-in defaults")
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. train.steps=1000")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
@@ -358,6 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.steps=100000 eval.episodes=100")
     p.add_argument("--run-dir")
     p.add_argument("--transitions", type=int, default=1_000_000, help="size of the dataset made on first use")
+    p.add_argument("--steps", type=int, help="training steps (default 2000; the same as train.steps=N)")
+    p.add_argument("--episodes", type=int, help="evaluation episodes per target return (default 10; eval.episodes=N)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_quickstart)
 
@@ -384,7 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("finetune", help="Online Decision Transformer: pretrain offline, finetune online")
-    p.add_argument("config", nargs="?", help="YAML config (configs/odt/...); omitted: the built-in defaults")
+    p.add_argument("config", nargs="?", help="a shipped config's name (odt/hopper-medium: see seqrl configs) "
+                   "or a YAML file; omitted: the built-in defaults")
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. online.rounds=10")
     p.add_argument("--from", dest="init_from", help="start from this model folder (same as online.init_from=...)")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
@@ -429,13 +539,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="1 pins XLA to one thread (two runs side by side)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sac_train)
-    p = sac.add_parser("pack", help="copy a run's small resumable part (no replay buffer) to commit it")
+    p = sac.add_parser("pack", help="copy a run's record (config, log, float16 snapshots; no learner "
+                       "checkpoint) to commit it")
     p.add_argument("run_dir")
     p.add_argument("out")
     p.set_defaults(func=cmd_sac_pack)
-    p = sac.add_parser("ship", help="pick the medium/expert policies of a run and write them into the package")
+    p = sac.add_parser("ship", help="pick the medium/expert policies of a run and write them (into the package "
+                       "with --into-package)")
     p.add_argument("run_dir")
-    p.add_argument("--out", help="target folder (default: seqrl/policies/<env>/ in the package)")
+    target = p.add_mutually_exclusive_group()
+    target.add_argument("--out", help="target folder")
+    target.add_argument("--into-package", action="store_true",
+                        help="replace seqrl/policies/<env>/ in the installed package (what `seqrl data make` uses)")
+    p.add_argument("--force", action="store_true", help="ship picks that miss their levels (medium within 25%% of "
+                   "its target, expert at least 80%% of its own)")
     p.add_argument("--episodes", type=int, default=20, help="episodes per candidate measurement")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sac_ship)
@@ -458,7 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export_hf)
 
     p = sub.add_parser("sweep", help="run a study: every setting x seed of a sweep spec, each in its own folder")
-    p.add_argument("spec", help="sweep spec YAML (configs/studies/...)")
+    p.add_argument("spec", help="a shipped spec's name (studies/layers: see seqrl configs) or a YAML file")
     p.add_argument("overrides", nargs="*", help="section.key=value for every run, e.g. train.steps=1000")
     p.add_argument("--workers", type=int, help="runs at once (default: half the cores; with Ray: all, placed by Ray)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
@@ -470,6 +587,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep_dir")
     p.add_argument("--output-dir", help="where report.md and the plots go (default: SWEEP_DIR/report)")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser("configs", help="the configs and sweep specs shipped in the package, by name")
+    p.set_defaults(func=cmd_configs)
+    add_campaign_parser(sub)
     return parser
 
 
@@ -489,8 +609,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except _user_errors() as exc:
-        message = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
-        print(f"seqrl: error: {message}", file=sys.stderr)
+        print(f"seqrl: error: {_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("seqrl: interrupted", file=sys.stderr)

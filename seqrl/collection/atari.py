@@ -23,7 +23,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -164,7 +165,14 @@ class FrameRecorder:
 # The log of a learning agent's run (Stable-Baselines3)
 
 
+def _require_sb3() -> None:
+    from seqrl.utils.extras import require
+
+    require("stable_baselines3", "atari", "Atari")
+
+
 def _sb3_env(game: str, num_envs: int, seed: int, env_kwargs: dict[str, Any]):
+    _require_sb3()
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -207,6 +215,7 @@ def train_and_record(
 
     Returns (dataset, policy, training summary).
     """
+    _require_sb3()
     from stable_baselines3 import DQN, PPO
 
     from seqrl.envs.atari import atari_env_id
@@ -248,15 +257,13 @@ def train_and_record(
 
 
 def save_agent(folder: Path, policy, learner: str, game: str, env_kwargs: dict[str, Any], summary: dict[str, Any]) -> Path:
-    from safetensors.torch import save_file
-
-    from seqrl.utils.io import atomic_write_json
+    from seqrl.utils.io import atomic_write_json, save_safetensors
 
     folder.mkdir(parents=True, exist_ok=True)
     # clone: PPO's actor and critic share one features extractor, and safetensors refuses tensors
     # that share memory
     weights = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
-    save_file(weights, str(folder / "policy.safetensors"))
+    save_safetensors(folder / "policy.safetensors", weights)
     atomic_write_json(folder / "agent.json", {"learner": learner, "game": game, "env_kwargs": env_kwargs, "training": summary})
     return folder
 
@@ -275,6 +282,7 @@ def load_agent(folder: str | Path) -> tuple[Callable[[np.ndarray], np.ndarray], 
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{folder}: not a saved Atari agent ({exc.__class__.__name__}: {exc})") from None
     env = make_atari_env(info["game"], **info.get("env_kwargs", {}))
+    _require_sb3()
     if info["learner"] == "dqn":
         from stable_baselines3.dqn.policies import CnnPolicy
     else:

@@ -15,7 +15,8 @@ A run directory holds::
     snapshots/actor_XXXXXXXX.safetensors   actor weights every ``snapshot_every`` steps
     checkpoint/              full training state (params, optimiser, replay buffer, RNGs, env)
 
-and resumes exactly from ``checkpoint/`` after an interruption.
+and resumes exactly from ``checkpoint/`` after an interruption. ``pack_run`` copies the rest (the
+run's record) to be committed.
 """
 
 from __future__ import annotations
@@ -25,13 +26,15 @@ import json
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text
+from seqrl.envs import MAX_SEED
+from seqrl.utils.io import atomic_path, atomic_write_json, atomic_write_text, file_sha256, save_safetensors
+from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_lock
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -56,13 +59,20 @@ class SACConfig:
     log_every: int = 1_000
     max_episode_steps: int = 1000
 
+    def __post_init__(self):
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
+        if self.total_steps <= self.learning_starts:
+            raise ValueError(f"total_steps (--steps {self.total_steps}) must be more than learning_starts "
+                             f"({self.learning_starts}): those first steps act at random, so nothing would be trained")
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["hidden_sizes"] = list(self.hidden_sizes)
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SACConfig":
+    def from_dict(cls, d: dict[str, Any]) -> SACConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -346,17 +356,12 @@ def actor_to_torch_layout(actor_params) -> dict[str, np.ndarray]:
 
 
 def save_actor(path: Path, actor_params, metadata: dict[str, Any]) -> None:
-    from safetensors.numpy import save_file
-
     meta = {k: json.dumps(v) for k, v in metadata.items()}
     atomic_save_tensors(path, actor_to_torch_layout(actor_params), meta)
 
 
 def atomic_save_tensors(path: Path, tensors: dict[str, np.ndarray], metadata: dict[str, str] | None = None):
-    from safetensors.numpy import save_file
-
-    with atomic_path(path) as tmp:
-        save_file(tensors, str(tmp), metadata=metadata)
+    save_safetensors(path, tensors, metadata)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -438,6 +443,7 @@ class SACRun:
         target.mkdir(parents=True, exist_ok=True)
         atomic_save_tensors(target / "learner.safetensors", _flatten(state))
         buffer.save(target / "replay.npz")
+        digests = {name: file_sha256(target / name) for name in CHECKPOINT_FILES}
         atomic_write_json(
             target / "state.json",
             {
@@ -449,6 +455,7 @@ class SACRun:
                 "buffer_size": buffer.size,
                 # the action already drawn for the next step (float32 values round-trip through JSON)
                 "next_action": None if next_action is None else np.asarray(next_action).tolist(),
+                "sha256": digests,
             },
         )
         # the pointer is written last: a checkpoint exists only once it is complete
@@ -461,8 +468,14 @@ class SACRun:
         pointer = self.run_dir / "checkpoint" / "latest.json"
         if not pointer.exists():
             return None
-        info = json.loads(pointer.read_text())
-        return self.run_dir / "checkpoint" / info["dir"]
+        try:
+            name = json.loads(pointer.read_text())["dir"]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ({exc.__class__.__name__}: {exc})") from None
+        if not isinstance(name, str) or not name.startswith("step_") or Path(name).name != name:
+            raise RunFolderError(f"{pointer}: corrupt checkpoint pointer ('dir' must name a step_* folder, "
+                                 f"got {name!r})")
+        return self.run_dir / "checkpoint" / name
 
     def _log(self, row: dict[str, Any]) -> None:
         with open(self.run_dir / "metrics.jsonl", "a") as f:
@@ -489,12 +502,27 @@ class SACRun:
     # -- main loop ----------------------------------------------------------------------------
     def train(self, progress: bool = True, stop_after: int | None = None) -> None:
         """Train until ``cfg.total_steps`` (or ``stop_after`` more steps), resuming if possible."""
+        check_run_dir(self.run_dir, SAC_RUN_NAMES, True, ("config.json",))
+        with run_lock(self.run_dir):
+            check_run_dir(self.run_dir, SAC_RUN_NAMES, True, ("config.json",))  # again, now that it is ours
+            self._train(progress, stop_after)
+
+    def _train(self, progress: bool, stop_after: int | None) -> None:
         import gymnasium as gym
+
+        from seqrl.utils.extras import require
+
+        require("jax", "sac", "SAC training")
+        require("optax", "sac", "SAC training")
         import jax
         import jax.numpy as jnp
 
         cfg = self.cfg
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if (self.run_dir / PACK_MARKER).exists() and self._load_checkpoint() is None:
+            from seqrl.config import ConfigError
+
+            raise ConfigError(f"{self.run_dir}: a pack (seqrl sac pack) holds no learner checkpoint: ship it with "
+                              f"seqrl sac ship, or continue the run in its own folder")
         cfg_path = self.run_dir / "config.json"
         if cfg_path.exists():
             saved = SACConfig.from_dict(json.loads(cfg_path.read_text()))
@@ -520,16 +548,17 @@ class SACRun:
         if ckpt is not None:
             from safetensors.numpy import load_file
 
+            saved = json.loads((ckpt / "state.json").read_text())
+            verify_checkpoint_files(ckpt, saved.get("sha256", {}))
             state = _unflatten(state, load_file(str(ckpt / "learner.safetensors")))
             refill_until = 0
             if (ckpt / "replay.npz").exists():
                 buffer.load(ckpt / "replay.npz")
             else:
-                # a checkpoint committed without its replay buffer (too big to ship): refill the
-                # buffer with the current policy before updating again; not bitwise-exact
+                # a checkpoint copied without its replay buffer (too big to move): refill the buffer
+                # with the current policy before updating again; not bitwise-exact
                 refill_until = saved_step(ckpt) + min(cfg.learning_starts, cfg.buffer_size)
                 print(f"{ckpt}: no replay buffer; refilling {refill_until - saved_step(ckpt)} steps before updates resume")
-            saved = json.loads((ckpt / "state.json").read_text())
             step = saved["step"]
             rng.bit_generator.state = saved["numpy_rng"]
             env.reset(seed=cfg.seed)
@@ -617,6 +646,16 @@ class SACRun:
         env.close()
 
 
+CHECKPOINT_FILES = ("learner.safetensors", "replay.npz")  # their digests are in state.json
+
+
+def verify_checkpoint_files(folder: Path, digests: dict[str, str]) -> None:
+    """Compare the files of a checkpoint with the digests written with it (a pack has no replay.npz)."""
+    for name, expected in digests.items():
+        if (folder / name).exists() and file_sha256(folder / name) != expected:
+            raise RunFolderError(f"{folder / name}: checksum mismatch with state.json (the file is corrupt)")
+
+
 def saved_step(checkpoint_dir: Path) -> int:
     return int(json.loads((checkpoint_dir / "state.json").read_text())["step"])
 
@@ -661,15 +700,24 @@ def read_metrics(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
-    """Copy the small, committable part of a run: config, log, plot, the latest checkpoint
-    without its replay buffer, and the actor snapshots in float16.
+PACK_MARKER = "pack.json"
 
-    ``SACRun(cfg, out_dir).train()`` resumes from a pack (refilling the replay buffer first).
+
+def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
+    """Copy the record of a run to commit it: config, log, plot, the actor snapshots in float16 and
+    the final actor; everything ``seqrl sac ship`` reads, so a pack can be shipped on any machine.
+
+    No learner checkpoint or optimiser state: rewritten at every pack, they made most of the
+    repository's history. An unfinished run continues from its own folder (``checkpoint/``,
+    optionally copied between machines outside git); if that folder is lost, the pack still ships
+    the policies of the steps it reached. A ``checkpoint/`` left in ``out_dir`` by an older pack
+    is removed; ``pack.json`` marks the folder as a pack, which ``SACRun`` refuses to resume.
     """
     from seqrl.collection.policies import compress_actor_file
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if not (run_dir / "config.json").exists():
+        raise FileNotFoundError(f"{run_dir}: no config.json (is it a seqrl sac train run folder?)")
     (out_dir / "snapshots").mkdir(parents=True, exist_ok=True)
     for name in ("config.json", "metrics.jsonl", "eval_return.png"):
         if (run_dir / name).exists():
@@ -680,17 +728,9 @@ def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
             compress_actor_file(snap, target)
     if (run_dir / "actor_final.safetensors").exists():
         shutil.copy(run_dir / "actor_final.safetensors", out_dir / "actor_final.safetensors")
+    shutil.rmtree(out_dir / "checkpoint", ignore_errors=True)
     pointer = run_dir / "checkpoint" / "latest.json"
-    if pointer.exists():
-        info = json.loads(pointer.read_text())
-        source = run_dir / "checkpoint" / info["dir"]
-        target = out_dir / "checkpoint" / info["dir"]
-        if not target.exists():
-            target.mkdir(parents=True)
-            for name in ("learner.safetensors", "state.json"):
-                shutil.copy(source / name, target / name)
-            atomic_write_json(out_dir / "checkpoint" / "latest.json", info)
-            for old in (out_dir / "checkpoint").glob("step_*"):
-                if old.name != target.name:
-                    shutil.rmtree(old, ignore_errors=True)
+    step = json.loads(pointer.read_text())["step"] if pointer.exists() else None
+    atomic_write_json(out_dir / PACK_MARKER, {"run_dir": str(run_dir.resolve()), "checkpoint_step": step,
+                                              "finished": (run_dir / "actor_final.safetensors").exists()})
     return out_dir

@@ -10,7 +10,7 @@ returns each episode's true next observation, the final one where the episode en
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np

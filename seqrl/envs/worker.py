@@ -11,7 +11,7 @@ through a pipe.
 from __future__ import annotations
 
 import multiprocessing as mp
-from typing import Callable
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np

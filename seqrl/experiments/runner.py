@@ -31,7 +31,8 @@ import traceback
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import yaml
 
@@ -39,6 +40,7 @@ from seqrl.config import ConfigError
 from seqrl.experiments.spec import (RunPlan, SweepSpec, config_from_dict, dotted_overrides, entry_point, expand,
                                    load_spec)
 from seqrl.utils.io import atomic_write_json, atomic_write_text
+from seqrl.utils.runs import RunFolderBusy, run_lock
 
 RUNS_DIR = "runs"
 DONE = "done.json"
@@ -318,7 +320,15 @@ def execute_run(payload: dict[str, Any]) -> dict[str, Any]:
     if payload.get("die_with_parent"):
         _die_with_parent()
     run_dir = Path(payload["run_dir"])
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with run_lock(run_dir):  # held through done.json; train() takes it again (re-entrant)
+            return _execute_locked(payload, run_dir)
+    except RunFolderBusy as exc:
+        _write_failure(run_dir, payload["name"], str(exc))
+        return {"name": payload["name"], "status": "failed", "seconds": 0.0, "error": str(exc)}
+
+
+def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     (run_dir / FAILED).unlink(missing_ok=True)
     start = time.perf_counter()
     cwd = payload.get("cwd")
@@ -446,10 +456,9 @@ def run_ray(
     else starts a local one. On a cluster, the sweep folder must be on a filesystem every node
     sees, and seqrl must be installed on every node.
     """
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError("--backend ray needs Ray: pip install 'seqrl[ray]'") from None
+    from seqrl.utils.extras import require
+
+    ray = require("ray", "ray", "--backend ray")
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
