@@ -311,6 +311,6 @@ def eval_real(size: str, threads: int) -> Result:
     speedup = counted[best] / serial_rate
     result.goals.append(Goal(f"evaluation env-steps/s, trained hopper-medium-v5 model, {2 * s['per_target']} episodes that end early",
                              "≥ 6× serial evaluation", f"{speedup:.1f}× ({best})", speedup >= 6 if size == "full" else None))
-    result.notes.append(f"eval.vector_env=auto picks '{auto}' on this machine now; bf16 rows "
+    result.notes.append(f"eval.vector_env=auto picks '{auto}' here ({threads} torch threads); bf16 rows "
                         + ("count (bf16-quality passed)" if quality else "do not count (no full-size bf16-quality pass)"))
     return result

@@ -377,7 +377,7 @@ def evaluate_checkpoint(
     the keyword arguments that are not None (``deterministic=None``: as the run's
     ``eval.deterministic``).
     """
-    check_eval_options(episodes, max_episode_len, seed, vector_env)
+    check_eval_options(episodes, max_episode_len, seed, vector_env, precision)
     check_device(device, "--device")
     path = Path(path)
     if (path / "model" / "model.json").exists():
@@ -398,7 +398,9 @@ def evaluate_checkpoint(
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
     targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    agent = make_agent(model, info, deterministic=settings.deterministic, precision=settings.precision)
+    trained = (info.get("experiment") or {}).get("train", {}).get("precision", "fp32")
+    precision = evaluation_precision(trained, settings.precision)
+    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision)
     return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
                     settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"), slots=settings.slots)
 
@@ -417,11 +419,12 @@ def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict
 
 
 def check_eval_options(episodes: int | None, max_episode_len: int | None, seed: int | None,
-                       vector_env: str | None) -> None:
+                       vector_env: str | None, precision: str | None = None) -> None:
     """The checks of the eval section of a config, named as ``seqrl eval``'s options (None: not given)."""
     from seqrl.config import EvalConfig
 
-    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env}
+    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env,
+             "precision": precision}
     try:
         EvalConfig(**{k: v for k, v in given.items() if v is not None})
     except ConfigError as exc:

@@ -437,7 +437,8 @@ def add_campaign_parser(sub) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
-VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is pipelined where two cores are free, else sync; "
+VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is pipelined when torch runs on two or more threads "
+                   "(one per core unless OMP_NUM_THREADS says otherwise), else sync; "
                    "sync steps every episode in this process; pipelined steps "
                    "half the episodes in a worker while the model acts for the other half, which pays only with a "
                    "spare core (on one core it is slower than sync); async: a process per copy")
@@ -445,6 +446,7 @@ VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is pipelined wher
 
 def build_parser() -> argparse.ArgumentParser:
     from seqrl.envs import VECTOR_ENV_MODES
+    from seqrl.evaluation import EVAL_PRECISIONS
 
     from seqrl._version import __version__
 
@@ -482,8 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="eval.seed (default: the run's)")
     p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, help=VECTOR_ENV_HELP)
     p.add_argument("--device", default="auto")
-    p.add_argument("--precision", choices=["auto", "fp32", "bf16"],
-                   help="eval.precision (default: the run's): auto is bf16 where validated and fast, else fp32")
+    p.add_argument("--precision", choices=EVAL_PRECISIONS,
+                   help="eval.precision (default: the run's): auto is bf16 for a bf16-trained model, and for vector "
+                   "observations on hardware with native bf16 (AMX or AVX-512 bf16 CPUs, CUDA 8.0+), else fp32")
     p.add_argument("--state-stats", help="JSON with state_mean/state_std to use instead of the checkpoint's")
     p.add_argument("--actions", choices=["mean", "sample"],
                    help="mean/argmax or sampled actions (default: as the run's eval.deterministic)")

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
+from seqrl.evaluation import EVAL_PRECISIONS
 from seqrl.models.decision_transformer import DTConfig
 
 
@@ -118,11 +119,12 @@ class EvalConfig:
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
     # "sync", "async" (a process per copy), "pipelined" (seqrl.evaluation.rollout: faster than sync
     # only with a spare core for its env workers; on one core it is slower) or "auto": pipelined
-    # where two cores are free, else sync
+    # when torch runs on two or more threads, else sync (a fixed setting decides, never the load)
     vector_env: str = "auto"
     slots: int | None = None  # episodes in flight (a new one starts as one ends); None: every episode at once
-    # inference "fp32", "bf16" (autocast) or "auto": bf16 where it was validated (vector observations,
-    # benchmarks' bf16-quality) and the hardware runs it fast, else fp32
+    # inference "fp32", "bf16" (autocast) or "auto": bf16 for a bf16-trained model, and where it was
+    # validated (vector observations, benchmarks' bf16-quality) on hardware with native bf16 (CUDA
+    # compute capability 8+, a CPU with AMX or AVX-512 bf16), else fp32
     precision: str = "auto"
     deterministic: bool = True  # use the mean action of a stochastic policy
 
@@ -136,8 +138,8 @@ class EvalConfig:
             raise ConfigError(f"eval.vector_env must be one of {', '.join(VECTOR_ENV_MODES)}, got '{self.vector_env}'")
         if self.slots is not None and self.slots < 1:
             raise ConfigError(f"eval.slots must be >= 1 or null, got {self.slots}")
-        if self.precision not in ("auto", "fp32", "bf16"):
-            raise ConfigError(f"eval.precision must be 'auto', 'fp32' or 'bf16', got '{self.precision}'")
+        if self.precision not in EVAL_PRECISIONS:
+            raise ConfigError(f"eval.precision must be one of {', '.join(EVAL_PRECISIONS)}, got '{self.precision}'")
         check_seed("eval.seed", self.seed)
 
 

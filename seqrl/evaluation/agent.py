@@ -5,8 +5,10 @@ window length. Each row keeps its own timestep, so an evaluator may start a new 
 whose episode ended while the others play on (``start``). Rows whose windows have the same length
 (every row past its first K - 1 steps has the full K) share one forward pass; the window of the
 last K timesteps is recomputed exactly at every step, with no padding at all, so what a row
-computes does not depend on which other rows are in the batch (left padding plus an attention
-mask, as the original code does, gives the same real-token outputs).
+computes does not depend on which other rows are in the batch, except through float rounding
+(a matrix product's result for one row depends on the number of rows: see
+``seqrl.evaluation.rollout.run_episodes``). Left padding plus an attention mask, as the original
+code does, gives the same real-token outputs.
 
 What it keeps from step to step (a ring buffer of K timesteps per row, so memory does not grow
 with the episode length) is each timestep's three tokens as the model embeds them
@@ -27,20 +29,26 @@ from seqrl.models.decision_transformer import DecisionTransformer
 
 def resolve_precision(precision: str, device: torch.device, observation_shape: tuple[int, ...]) -> str:
     """"auto": bf16 where benchmarks' bf16-quality validated it (vector observations) and the
-    hardware computes bf16 fast (a CUDA device that supports it, a CPU with AMX or AVX-512 bf16
-    instructions), else fp32; "fp32" and "bf16" as they are."""
+    hardware computes bf16 natively (a CUDA device of compute capability 8 or more, a CPU with AMX
+    or AVX-512 bf16 instructions), else fp32; "fp32" and "bf16" as they are.
+
+    Only fixed facts decide (the device, the CPU's instruction set, the observations' shape), never
+    a timing or the machine's load: bf16 and fp32 give different returns, so one model on one
+    machine always evaluates in the same precision."""
     if precision != "auto":
         return precision
     if len(observation_shape) != 1:
         return "fp32"
     if device.type == "cuda":
-        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+        return "bf16" if torch.cuda.get_device_capability(device)[0] >= 8 else "fp32"
     return "bf16" if device.type == "cpu" and _cpu_has_fast_bf16() else "fp32"
 
 
 def evaluation_precision(train_precision: str, eval_precision: str) -> str:
-    """The inference precision of a training run's evaluations: bf16 for a bf16-trained model, else eval.precision."""
-    return "bf16" if train_precision == "bf16" else eval_precision
+    """The inference precision asked of an evaluation of a model trained in ``train_precision``:
+    eval.precision=auto means bf16 for a bf16-trained model (``resolve_precision`` decides for an
+    fp32-trained one); an explicit eval.precision as it is."""
+    return "bf16" if eval_precision == "auto" and train_precision == "bf16" else eval_precision
 
 
 def _cpu_has_fast_bf16() -> bool:

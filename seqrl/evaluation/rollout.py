@@ -1,9 +1,9 @@
 """Batched rollouts: all episodes of an evaluation (every target return) in one batch.
 
 One forward pass per environment step serves every live episode; as an episode ends, a waiting
-one takes its slot (``run_episodes``). The same function collects ODT's exploration trajectories (``record=True``). With
-``vector_env="pipelined"`` the environment stepping of one half of the episodes overlaps the
-model's forward pass for the other half.
+one takes its slot (``run_episodes``). The same function collects ODT's exploration trajectories
+(``record=True``). With ``vector_env="pipelined"`` the environment stepping of one half of the
+episodes overlaps the model's forward pass for the other half.
 """
 
 from __future__ import annotations
@@ -53,9 +53,17 @@ def run_episodes(
 
     ``slots`` episodes (default: all) play at once, one forward pass per step serving them all; as
     one ends, the next waiting episode starts in its slot, so the batch stays full. Only live
-    episodes step. Each episode keeps its own timestep and window, so it plays exactly as it would
-    alone. New episodes start in cohorts (when every live episode's window is full), so that a step
-    has at most two window lengths, two forward passes.
+    episodes step. New episodes start in cohorts (when every live episode's window is full), so that
+    a step has at most two window lengths, two forward passes.
+
+    Each episode keeps its own seed, timestep and window, so it plays as it would alone up to float
+    rounding, not bitwise: a batched matrix product's result for one row depends on how many rows
+    the batch holds (CPU kernels block and vectorise by size), so its actions differ from the lone
+    episode's in the last bits (about 2e-7 relative in fp32), and the simulator can amplify that
+    over a long episode (a trained hopper-medium model, 1000-step episodes: one in eight ended at
+    another step than alone, returns up to 2.3% apart; short episodes agree to 1e-6,
+    ``tests/evaluation/test_refill.py``). The same arguments, precision and torch threads on the
+    same machine give bitwise the same results.
 
     ``vector_env``: "sync" (every slot in this process), "async" (Gymnasium's AsyncVectorEnv, one
     process per slot) or "pipelined": the slots split into two groups, each with its own copy
@@ -116,20 +124,16 @@ def run_episodes(
 
 
 def resolve_vector_env(vector_env: str) -> str:
-    """"auto": "pipelined" where two cores are free for it (it pays only with a spare core for the
-    env workers; on one core it is slower), else "sync"; any other mode as it is."""
+    """"auto": "pipelined" when this process runs torch on two or more threads (``train.num_threads``,
+    ``OMP_NUM_THREADS``, else torch's default: one per core), since the workers take one of them and
+    on one core pipelining is slower; else "sync". Any other mode as it is.
+
+    Only that setting decides, never a timing or the machine's load: sync and pipelined batch the
+    episodes differently, which changes the rounding of the model's outputs and so the episodes
+    (see ``run_episodes``); one evaluation on one machine always picks the same mode."""
     if vector_env != "auto":
         return vector_env
-    return "pipelined" if free_cores() >= 2 else "sync"
-
-
-def free_cores() -> float:
-    """The cores this process may use less the load of other processes (the 1-minute load
-    average, this process counted as one)."""
-    import os
-
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return cores - max(0.0, os.getloadavg()[0] - 1.0)
+    return "pipelined" if torch.get_num_threads() >= 2 else "sync"
 
 
 def _slots(env_fn, width: int, vector_env: str, envs):

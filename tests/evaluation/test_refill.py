@@ -1,9 +1,15 @@
 """Keeping the batch full: with fewer slots than episodes, each episode that ends makes room for
-the next, which starts with its own seed and window. Every episode must give what it gives when
-played alone: the same length, termination and actions, the returns equal up to the rounding of
-fp32 matrix products, which on CPU depends on the batch size (MKL's result for one row of
+the next, which starts with its own seed and window.
+
+What holds, exactly: each episode gives what it gives when played alone up to float rounding,
+not bitwise. Its length and termination are the same and its actions, observations and return
+agree to about 1e-6 relative here (40-step episodes), because a batched fp32 matrix product's
+result for one row depends on the number of rows in the batch (MKL's result for one row of
 ``linear`` differs between 1 and 2 rows, and for 128 -> 384 between 2 and 7 rows), not on which
-episodes share the batch or when they started."""
+episodes share the batch or when they started. Over long episodes the simulator amplifies those
+last-bit differences (a trained hopper-medium model over 1000 steps: about one episode in eight
+ends at another step; ``run_episodes``' docstring). What holds bitwise: the same episodes,
+slots, mode, precision and thread count give the same results every time."""
 
 import numpy as np
 import pytest
@@ -84,3 +90,13 @@ def test_a_row_started_later_acts_as_a_row_started_first():
             want = b.act(obs[step - 2][None], np.array([0]))
             b.observe(np.ones(1), np.array([0]))
             np.testing.assert_allclose(got[1], want[0], rtol=1e-6, atol=1e-7)
+
+
+def test_an_evaluation_is_bitwise_repeatable():
+    torch.set_num_threads(1)
+    env_fn = env_factory("Hopper-v5", max_episode_steps=MAX_LEN)
+    first, again = (run_episodes(agent(), env_fn, TARGETS, SEEDS, MAX_LEN, record=True, slots=3) for _ in range(2))
+    np.testing.assert_array_equal(first.returns, again.returns)
+    for got, want in zip(first.trajectories, again.trajectories):
+        for key in want:
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
