@@ -54,6 +54,9 @@ class DataConfig:
             raise ConfigError(f"data.max_episode_len must be >= 1, got {self.max_episode_len}")
 
 
+OPTIMIZERS = ("adamw", "lamb")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     steps: int = 100_000
@@ -63,6 +66,7 @@ class TrainConfig:
     betas: tuple[float, float] = (0.9, 0.999)
     warmup_steps: int = 10_000  # linear warm-up, then the schedule below
     lr_schedule: str = "constant"  # "constant" (DT gym) or "cosine" (DT Atari)
+    optimizer: str = "adamw"  # "adamw" (DT code) or "lamb" (ODT code; seqrl.training.lamb)
     grad_clip: float = 0.25
     state_loss_weight: float = 0.0
     return_loss_weight: float = 0.0
@@ -106,6 +110,8 @@ class TrainConfig:
                 raise ConfigError(f"train.device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got '{self.device}'") from None
         if self.lr_schedule not in ("constant", "cosine"):
             raise ConfigError(f"train.lr_schedule must be 'constant' or 'cosine', got '{self.lr_schedule}'")
+        if self.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"train.optimizer must be one of {', '.join(OPTIMIZERS)}, got '{self.optimizer}'")
         if self.precision not in ("fp32", "bf16"):
             raise ConfigError(f"train.precision must be 'fp32' or 'bf16', got '{self.precision}'")
 
@@ -127,6 +133,7 @@ class EvalConfig:
     # compute capability 8+, a CPU with AMX or AVX-512 bf16), else fp32
     precision: str = "auto"
     deterministic: bool = True  # use the mean action of a stochastic policy
+    context_length: int | None = None  # timesteps an action is conditioned on; None: the model's K (ODT code: 5)
 
     def __post_init__(self):
         check_finite_fields(self, "eval")
@@ -134,6 +141,8 @@ class EvalConfig:
             raise ConfigError(f"eval.episodes must be >= 1, got {self.episodes}")
         if self.max_episode_len < 1:
             raise ConfigError(f"eval.max_episode_len must be >= 1, got {self.max_episode_len}")
+        if self.context_length is not None and self.context_length < 1:
+            raise ConfigError(f"eval.context_length must be >= 1 (or null for the model's K), got {self.context_length}")
         if self.vector_env not in VECTOR_ENV_MODES:
             raise ConfigError(f"eval.vector_env must be one of {', '.join(VECTOR_ENV_MODES)}, got '{self.vector_env}'")
         if self.slots is not None and self.slots < 1:

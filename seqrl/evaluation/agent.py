@@ -15,6 +15,11 @@ with the episode length) is each timestep's three tokens as the model embeds the
 (``embed_tokens``): a token depends on its own return-to-go, state or action and its timestep
 only, so each step embeds just its new return-to-go and state (for frame stacks, one CNN pass over
 the new observations) and, once chosen, its action; the transformer then runs over the window.
+
+``context_length`` L < K conditions each action on the last L timesteps only (the window is then
+full, for forward passes and cohorts, from L timesteps on), as the ODT code evaluates (its
+``eval_context_length`` 5 with K = 20: decision_transformer.py there, which left-pads those L
+steps to K under the attention mask, the same real-token outputs).
 """
 
 from __future__ import annotations
@@ -71,10 +76,14 @@ class DTAgent:
         deterministic: bool = True,
         generator: torch.Generator | None = None,
         precision: str = "fp32",
+        context_length: int | None = None,
     ):
         self.model = model
         self.config = model.config
         self.K = model.config.context_length
+        if context_length is not None and not 1 <= context_length <= self.K:
+            raise ValueError(f"context_length must be in 1..{self.K} (the model's K), got {context_length}")
+        self.window = context_length or self.K  # timesteps each action is conditioned on
         self.state_mean = None if state_mean is None else np.asarray(state_mean, dtype=np.float32)
         self.state_std = None if state_std is None else np.asarray(state_std, dtype=np.float32)
         self.return_scale = float(return_scale)
@@ -87,7 +96,7 @@ class DTAgent:
     def spawn(self) -> DTAgent:
         """Another agent with the same model and settings, for another group of episodes."""
         return DTAgent(self.model, self.state_mean, self.state_std, self.return_scale, self.device,
-                       self.deterministic, self.generator, self.precision)
+                       self.deterministic, self.generator, self.precision, self.window)
 
     def slots(self, n: int) -> None:
         """Make room for ``n`` rows, none playing yet (``start`` begins an episode in some)."""
@@ -108,8 +117,8 @@ class DTAgent:
         self.current_return_to_go[rows] = np.asarray(target_returns, dtype=np.float64) / self.return_scale
 
     def youngest(self, rows: np.ndarray) -> int:
-        """The fewest steps any of ``rows`` has taken (K or more: every window is full)."""
-        return int(self.t[rows].min()) if len(rows) else self.K
+        """The fewest steps any of ``rows`` has taken (``window`` or more: every window is full)."""
+        return int(self.t[rows].min()) if len(rows) else self.window
 
     def _normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.state_mean is None:
@@ -130,7 +139,7 @@ class DTAgent:
             returns = torch.from_numpy(self.current_return_to_go[live].astype(np.float32)).to(self.device)[:, None, None]
             self._store(rows, slot, "R", self.model.embed_tokens("R", returns, now))
             self._store(rows, slot, "S", self.model.embed_tokens("S", self._states(obs), now))
-            lengths = np.minimum(t + 1, self.K)
+            lengths = np.minimum(t + 1, self.window)
             order = np.argsort(-lengths, kind="stable")  # one forward pass per window length
             parts = [self._predict(live[sel], t[sel], int(lengths[sel[0]]))
                      for sel in np.split(order, np.flatnonzero(np.diff(lengths[order])) + 1)]

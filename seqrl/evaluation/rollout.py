@@ -62,8 +62,10 @@ def run_episodes(
     episode's in the last bits (about 2e-7 relative in fp32), and the simulator can amplify that
     over a long episode (a trained hopper-medium model, 1000-step episodes: one in eight ended at
     another step than alone, returns up to 2.3% apart; short episodes agree to 1e-6,
-    ``tests/evaluation/test_refill.py``). The same arguments, precision and torch threads on the
-    same machine give bitwise the same results.
+    ``tests/evaluation/test_refill.py``). That is for mean actions: sampled ones
+    (``deterministic=False``) draw from one generator for the whole batch, so an episode's noise
+    depends on the others. The same arguments, precision and torch threads on the same machine
+    give bitwise the same results.
 
     ``vector_env``: "sync" (every slot in this process), "async" (Gymnasium's AsyncVectorEnv, one
     process per slot) or "pipelined": the slots split into two groups, each with its own copy
@@ -207,7 +209,7 @@ class _Group:
         free = np.flatnonzero(self.episode < 0)
         if free.size == 0 or self.episodes.next >= self.episodes.n:
             return
-        if self.agent.youngest(np.flatnonzero(self.episode >= 0)) < self.agent.K - 1:
+        if self.agent.youngest(np.flatnonzero(self.episode >= 0)) < self.agent.window - 1:
             return  # the last cohort's windows are still filling: wait for them
         new = self.episodes.take(free.size)
         rows = free[: new.size]

@@ -25,14 +25,14 @@ TARGETS = np.array([3600.0, 1800.0] * 5)
 SEEDS = [11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
 
 
-def agent():
+def agent(context_length=None):
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=1, context_length=4,
                                          dropout=0.0)).eval()
     with torch.no_grad():
         for p in model.parameters():
             p.normal_(0.0, 0.3)  # actions that vary, hoppers that fall at different steps
-    return DTAgent(model, np.zeros(11, np.float32), np.ones(11, np.float32), 1000.0)
+    return DTAgent(model, np.zeros(11, np.float32), np.ones(11, np.float32), 1000.0, context_length=context_length)
 
 
 @pytest.fixture(scope="module")
@@ -70,6 +70,14 @@ def test_a_callers_vector_env_refills_its_copies_with_each_episodes_seed(alone):
     finally:
         envs.close()
     assert_each_as_alone(rollouts, alone)
+
+
+def test_with_a_short_eval_context_refilled_episodes_equal_each_played_alone():
+    torch.set_num_threads(1)  # eval.context_length 2 of K = 4: windows are full, and cohorts start, sooner
+    env_fn = env_factory("Hopper-v5", max_episode_steps=MAX_LEN)
+    alone = [run_episodes(agent(2), env_fn, TARGETS[i : i + 1], SEEDS[i : i + 1], MAX_LEN, record=True)
+             for i in range(len(SEEDS))]
+    assert_each_as_alone(run_episodes(agent(2), env_fn, TARGETS, SEEDS, MAX_LEN, record=True, slots=3), alone)
 
 
 def test_a_row_started_later_acts_as_a_row_started_first():
