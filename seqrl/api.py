@@ -23,7 +23,7 @@ from seqrl.data.sampling import SamplerConfig, WindowSampler
 from seqrl.data import transforms
 from seqrl.envs import scores
 from seqrl.envs.make import EnvError, check_env_id
-from seqrl.evaluation.agent import DTAgent
+from seqrl.evaluation.agent import DTAgent, evaluation_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.training.checkpoint import load_model, save_model
@@ -308,11 +308,12 @@ def _train(config: ExperimentConfig, setup: Setup, run_dir: Path, resume: bool, 
     targets = target_returns_for(config, setup.env_id, setup.dataset)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, config.train.precision,
+        precision = evaluation_precision(config.train.precision, config.eval.precision)
+        agent = make_agent(tr.model, setup.model_info, tr.device, config.eval.deterministic, precision,
                            config.eval.context_length)
         result = evaluate(agent, setup.env_id, targets, config.eval.episodes, config.eval.max_episode_len,
                           config.eval.seed, config.eval.vector_env, progress=progress,
-                          env_kwargs=setup.model_info.get("env_kwargs"))
+                          env_kwargs=setup.model_info.get("env_kwargs"), slots=config.eval.slots)
         result.extra["step"] = tr.step
         result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
         tr.logger.log(tr.step, "eval", result.metrics())
@@ -374,7 +375,7 @@ def evaluate_checkpoint(
     state_mean: np.ndarray | None = None,
     state_std: np.ndarray | None = None,
     return_scale: float | None = None,
-    precision: str = "fp32",
+    precision: str | None = None,
     progress: bool = False,
     deterministic: bool | None = None,
     context_length: int | None = None,
@@ -388,7 +389,7 @@ def evaluate_checkpoint(
     ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
     when it says nothing).
     """
-    check_eval_options(episodes, max_episode_len, seed, vector_env)
+    check_eval_options(episodes, max_episode_len, seed, vector_env, precision)
     check_device(device, "--device")
     path = Path(path)
     if (path / "model" / "model.json").exists():
@@ -396,7 +397,7 @@ def evaluate_checkpoint(
     model, info = load_model(path, resolve_device(device))
     given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
              "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic,
-             "context_length": context_length}
+             "precision": precision, "context_length": context_length}
     settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
     env_id = settings.env_id or info.get("env_id")
     if not env_id:
@@ -410,10 +411,12 @@ def evaluate_checkpoint(
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
     targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
+    trained = (info.get("experiment") or {}).get("train", {}).get("precision", "fp32")
+    precision = evaluation_precision(trained, settings.precision)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
     return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
-                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"))
+                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"), slots=settings.slots)
 
 
 def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:
@@ -430,11 +433,12 @@ def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict
 
 
 def check_eval_options(episodes: int | None, max_episode_len: int | None, seed: int | None,
-                       vector_env: str | None) -> None:
+                       vector_env: str | None, precision: str | None = None) -> None:
     """The checks of the eval section of a config, named as ``seqrl eval``'s options (None: not given)."""
     from seqrl.config import EvalConfig
 
-    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env}
+    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env,
+             "precision": precision}
     try:
         EvalConfig(**{k: v for k, v in given.items() if v is not None})
     except ConfigError as exc:
