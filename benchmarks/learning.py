@@ -57,7 +57,8 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
 
     s = LEARNING_SIZES[size]
     overrides = [f"train.seed={seed}", f"train.steps={s['steps']}", f"train.warmup_steps={s['warmup']}",
-                 "train.num_threads=1", "train.device=cpu", "train.precision=fp32", f"train.checkpoint_every={s['steps']}",
+                 "train.num_threads=1", "train.device=cpu", "train.precision=fp32", "eval.precision=fp32",
+                 f"train.checkpoint_every={s['steps']}",
                  f"eval.episodes={s['episodes']}", f"eval.max_episode_len={s['max_len']}",
                  f"eval.target_returns={list(TARGETS)}", "data.dataset=unused", *ARM_OVERRIDES[arm]]
     if s["tiny"]:
