@@ -150,24 +150,22 @@ def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result
                        for job in jobs}
             runs = {job: f.result() for job, f in futures.items()}
     result.settings["workers"] = workers
+    mean_score = {}  # (arm, target) -> mean normalized score over the arm's seeds
     for arm, seeds in s["arms"].items():
         for target in TARGETS:
             means = [runs[(arm, seed)]["scores"][target][0] for seed in seeds]
+            mean_score[(arm, target)] = float(np.mean(means))
             per_seed = ", ".join(f"seed {seed}: {m:.1f}" for seed, m in zip(seeds, means))
             spread = f"std across seeds {np.std(means):.1f}; " if len(means) > 1 else ""
             result.rows.append(Row(f"{arm}, target {target:g}: normalized score, mean of {len(seeds)} seed(s)",
-                                   float(np.mean(means)), "score", None, spread + per_seed))
+                                   mean_score[(arm, target)], "score", None, spread + per_seed))
         losses = [runs[(arm, seed)]["loss"] for seed in seeds]
         result.rows.append(Row(f"{arm}: action loss, last 500 updates", float(np.mean(losses)), "MSE", None,
                                ", ".join(f"seed {seed}: {v:.4f}" for seed, v in zip(seeds, losses))))
     for (arm, seed), run in runs.items():
         result.notes.append(f"{arm}, seed {seed}: {run['seconds']:.0f} s ({workers} runs side by side, one thread each)")
-    def mean_score(arm, target):
-        return float(np.mean([runs[(arm, seed)]["scores"][target][0] for seed in s["arms"][arm]]))
-
     for target in TARGETS:
-        mean = mean_score("default", target)
-        reference = mean_score(REFERENCE_ARM, target) if REFERENCE_ARM in s["arms"] else None
+        mean, reference = mean_score[("default", target)], mean_score.get((REFERENCE_ARM, target))
         bar = (f"≥ the reference DT's {reference:.1f} (this run) − {TOLERANCE:g}" if reference is not None
                else "≥ the reference DT's level")
         result.goals.append(Goal(f"DT normalized score after {s['steps']} updates, target {target:g}",
