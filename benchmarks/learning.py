@@ -67,9 +67,11 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
     trained = api.train(load_config(None, overrides), run_dir=run_dir, progress=False, dataset=load_dataset(dataset_path))
     rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
     losses = [r["action_loss"] for r in rows if r.get("kind") == "train" and "action_loss" in r]
-    scores = {float(sm["target_return"]): (sm["normalized_mean"], sm["normalized_std"]) for sm in trained.final.summaries}
-    return {"scores": scores, "loss": float(np.mean(losses[-5:])) if losses else float("nan"),
-            "seconds": time.perf_counter() - start}
+    summaries = {float(sm["target_return"]): sm for sm in trained.final.summaries}
+    return {"scores": {t: (sm["normalized_mean"], sm["normalized_std"]) for t, sm in summaries.items()},
+            "targets": {t: {"return_mean": sm["return_mean"], "return_std": sm["return_std"],
+                            "normalized": sm["normalized_mean"], "length": sm["length_mean"]} for t, sm in summaries.items()},
+            "loss": float(np.mean(losses[-5:])) if losses else float("nan"), "seconds": time.perf_counter() - start}
 
 
 def _train_reference(seed: int, size: str, dataset_path: str) -> dict:
@@ -85,14 +87,19 @@ def _train_reference(seed: int, size: str, dataset_path: str) -> dict:
     windows = Windows(load_dataset(dataset_path))
     _, model, loss = train_arm(Arm("reference", "reference", "gelu", qkv_init="xavier"), seed, windows, (), [],
                                steps=s["steps"], warmup=s["warmup"])
-    scores = {target: evaluate_reference(model, windows, target, s["episodes"], s["max_len"]) for target in TARGETS}
-    return {"scores": scores, "loss": loss, "seconds": time.perf_counter() - start}
+    targets = {target: evaluate_reference(model, windows, target, s["episodes"], s["max_len"], details=True)
+               for target in TARGETS}
+    # the record's std is of returns; the benchmark's rows only read the normalized mean
+    return {"scores": {t: (r["normalized"], None) for t, r in targets.items()}, "targets": targets, "loss": loss,
+            "seconds": time.perf_counter() - start}
 
 
-def evaluate_reference(model, windows, target: float, episodes: int, max_len: int, seed: int = 1_000_000):
+def evaluate_reference(model, windows, target: float, episodes: int, max_len: int, seed: int = 1_000_000,
+                       details: bool = False):
     """Normalized score (mean, std) of ``episodes`` episodes, all stepped as one batch: episode i
     resets with ``seed + i`` (as seqrl's evaluator), the action is read after the last state of the
-    window of the last K steps (no padding before step K, as in CORL's evaluation loop)."""
+    window of the last K steps (no padding before step K, as in CORL's evaluation loop).
+    ``details``: a run record's target entry instead (return mean and std, normalized mean, length)."""
     import gymnasium as gym
     import torch
 
@@ -107,7 +114,7 @@ def evaluate_reference(model, windows, target: float, episodes: int, max_len: in
     rtg = np.zeros((episodes, max_len + 1, 1), np.float32)
     states[:, 0] = (np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]) - windows.mean) / windows.std
     rtg[:, 0] = target / RETURN_SCALE
-    returns, running = np.zeros(episodes), np.ones(episodes, bool)
+    returns, lengths, running = np.zeros(episodes), np.zeros(episodes), np.ones(episodes, bool)
     model.eval()
     for t in range(max_len):
         window = slice(max(0, t + 1 - K), t + 1)
@@ -119,6 +126,7 @@ def evaluate_reference(model, windows, target: float, episodes: int, max_len: in
         for i in np.flatnonzero(running):
             observation, reward, terminated, truncated, _ = envs[i].step(action[i])
             returns[i] += reward
+            lengths[i] += 1
             actions[i, t] = action[i]
             states[i, t + 1] = (observation - windows.mean) / windows.std
             rtg[i, t + 1] = rtg[i, t] - reward / RETURN_SCALE
@@ -126,7 +134,10 @@ def evaluate_reference(model, windows, target: float, episodes: int, max_len: in
         if not running.any():
             break
     scores = np.array([normalized_score(env_id, r) for r in returns], dtype=float)
-    return float(scores.mean()), float(scores.std())
+    if not details:
+        return float(scores.mean()), float(scores.std())
+    return {"return_mean": float(returns.mean()), "return_std": float(returns.std()),
+            "normalized": float(scores.mean()), "length": float(lengths.mean())}
 
 
 def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result:

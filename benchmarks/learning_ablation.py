@@ -122,6 +122,34 @@ def init_normal(module: nn.Module) -> None:
             nn.init.zeros_(module.bias)
 
 
+# seqrl's parameter names -> the reference's (the blocks' are mapped by ``_reference_name``)
+_REFERENCE_NAMES = {"embed_timestep": "timestep", "embed_return": "ret", "embed_state": "state",
+                    "embed_action": "action", "embed_ln": "ln", "gpt.ln_f": "ln_out", "action_head.linear": "head"}
+_REFERENCE_BLOCK_NAMES = {"ln_1": "ln_attention", "ln_2": "ln_mlp", "attn.qkv": "qkv", "attn.proj": "out",
+                          "mlp.fc": "mlp.0", "mlp.proj": "mlp.2"}
+
+
+def _reference_name(name: str) -> str:
+    module, kind = name.rsplit(".", 1)
+    if module in _REFERENCE_NAMES:
+        return f"{_REFERENCE_NAMES[module]}.{kind}"
+    _, _, index, *rest = module.split(".")  # gpt.blocks.<i>.<sub>
+    return f"blocks.{index}.{_REFERENCE_BLOCK_NAMES['.'.join(rest)]}.{kind}"
+
+
+def reference_names(seqrl_dt: nn.Module) -> dict[str, str]:
+    """seqrl's parameter name -> the name of the reference's parameter it corresponds to."""
+    return {name: _reference_name(name) for name, _ in seqrl_dt.named_parameters()}
+
+
+@torch.no_grad()
+def copy_reference_weights(seqrl_dt: nn.Module, reference: ReferenceDT) -> None:
+    """Give seqrl's ``DecisionTransformer`` the reference's weights, parameter for parameter (the
+    reference's timestep table is K rows longer, for its right padding: they are left out)."""
+    for name, p in seqrl_dt.named_parameters():
+        p.copy_(reference.get_parameter(_reference_name(name))[: p.shape[0]])
+
+
 # ----------------------------------------------------------------------------------------------
 # Batches
 

@@ -1,0 +1,60 @@
+"""One closed-loop run of the DT learning-gap investigation, written as a run record in
+docs/results/learning-gap/ (the table in docs/results.md is made from those records by
+``python scripts/learning_gap_table.py``).
+
+The setting is the ``learning`` benchmark's full size (hopper-medium-v5, 6000 updates of which 1000
+warm up, fp32, one thread, 50 episodes at each of the DT paper's targets with the same episode
+seeds for every run):
+
+    python scripts/learning_gap_run.py seqrl-default 5      # seqrl's DT as `seqrl train` runs it
+    python scripts/learning_gap_run.py reference 3          # the reference DT written to CORL's description
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # the benchmarks package lives beside seqrl, not inside it
+
+from benchmarks import learning  # noqa: E402
+
+# arm name -> (the benchmark's arm, the record's program and arm labels, the record file's prefix)
+ARMS = {
+    "seqrl-default": ("default", "seqrl DT", "default (N(0, 0.02))", "seqrl-default"),
+    "reference": (learning.REFERENCE_ARM, "reference DT", "GELU, N(0, 0.02), Xavier qkv, CORL-style batches",
+                  "x-ref-xav"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("arm", choices=sorted(ARMS))
+    parser.add_argument("seed", type=int)
+    parser.add_argument("--dataset", default="hopper-medium-v5", help="a seqrl dataset name or file")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "learning-gap")
+    args = parser.parse_args(argv)
+    arm, program, label, prefix = ARMS[args.arm]
+    path = args.out / f"{prefix}-s{args.seed}.json"
+    if path.exists():
+        print(f"{path}: exists; remove it to run seed {args.seed} again", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="seqrl-learning-gap-") as run_dir:
+        run = learning._train_one(arm, args.seed, "full", args.dataset, run_dir)
+    record = {"program": program, "arm": label, "seed": args.seed, "updates": learning.LEARNING_SIZES["full"]["steps"],
+              "loss": run["loss"], "loss_note": "mean of the last training losses logged",
+              "source": f"python scripts/learning_gap_run.py {args.arm} {args.seed}",
+              "seconds": round(run["seconds"]),
+              "targets": {f"{t:g}": entry for t, entry in run["targets"].items()}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=1) + "\n")
+    print(f"{path}: " + ", ".join(f"target {t}: {e['normalized']:.1f}" for t, e in record["targets"].items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
