@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -34,8 +35,11 @@ from seqrl.collection.policies import load_behaviour_policy, shipped_manifest, s
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import _SHORT_NAME, resolve_minari_id, short_name, write_d4rl_hdf5, write_minari
 from seqrl.envs import scores
+from seqrl.utils.io import atomic_write_json, read_json
+from seqrl.utils.versions import library_versions
 
 LEVELS = ("random", "medium", "expert", "medium-replay", "medium-expert")
+PROVENANCE = "provenance.json"  # beside the Minari dataset's data/ folder (Minari reads only data/)
 STANDARD_TRANSITIONS = 1_000_000  # the size of every level but medium-replay (D4RL's)
 
 
@@ -215,9 +219,21 @@ def make_dataset(
         dataset, dataset_id, env_id, algorithm_name=algorithm, ref_min_score=info.ref_min_score,
         ref_max_score=info.ref_max_score, description=description, overwrite=overwrite,
     )
+    atomic_write_json(path / PROVENANCE, {
+        "name": name, "level": level, "seed": seed, "transitions": dataset.num_transitions,
+        "episodes": dataset.num_episodes, "policy_files": sorted({s.policy_file for s in segments if s.policy_file}),
+        "made_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), "made_with": library_versions(),
+    })
     if hdf5_path:
         write_d4rl_hdf5(dataset, hdf5_path)
     return path
+
+
+def read_provenance(dataset_dir: str | Path) -> dict[str, Any] | None:
+    """What ``make_dataset`` recorded beside a dataset it made (seed, policy files, library
+    versions), or None for a dataset made otherwise (or before seqrl recorded it)."""
+    path = Path(dataset_dir) / PROVENANCE
+    return read_json(path, DatasetError) if path.is_file() else None
 
 
 def standard_transitions(name: str) -> int | None:

@@ -41,6 +41,7 @@ from seqrl.experiments.spec import (RunPlan, SweepSpec, config_from_dict, dotted
                                    load_spec)
 from seqrl.utils.io import atomic_write_json, atomic_write_text
 from seqrl.utils.runs import RunFolderBusy, run_lock
+from seqrl.utils.versions import library_versions
 
 RUNS_DIR = "runs"
 DONE = "done.json"
@@ -355,6 +356,7 @@ def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
             "seconds": seconds,
             "final_step": None if final is None else final.extra.get("step"),
             "summaries": None if final is None else final.summaries,
+            "versions": library_versions(),  # what the results depend on (seqrl.utils.versions)
         })
         print(f"--- {payload['name']}: done in {seconds:.1f} s", flush=True)
     return {"name": payload["name"], "status": "done", "seconds": seconds, "error": None}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from seqrl.collection.datasets import make_dataset, parse_name, recipe
+from seqrl.collection.datasets import make_dataset, parse_name, read_provenance, recipe
 from seqrl.collection.policies import ActorMLP, load_behaviour_policy
 from seqrl.data.dataset import DatasetError
 from seqrl.data.formats import load_dataset
@@ -109,6 +109,20 @@ def test_made_dataset_loads_identically_through_minari(policy_dir):
     assert np.array_equal(np.concatenate([e.terminations for e in episodes]), ours.terminals)
     assert theirs.storage.metadata["ref_min_score"] == pytest.approx(-20.272305)
     assert theirs.spec.env_spec.id == "Hopper-v5"
+
+
+def test_made_dataset_records_its_seed_policies_and_library_versions(policy_dir):
+    import minari
+    import mujoco
+
+    path = make_dataset("hopper-medium-expert-v5", seed=3, transitions=300, num_envs=2, progress=False,
+                        policy_dir=policy_dir)
+    record = read_provenance(path)
+    assert (record["name"], record["level"], record["seed"], record["transitions"]) == ("hopper-medium-expert-v5", "medium-expert", 3, 300)
+    assert record["policy_files"] == ["expert.safetensors", "medium.safetensors"]
+    assert record["made_with"]["mujoco"] == mujoco.__version__ and record["made_with"]["seqrl"]
+    assert "seqrl/hopper-v5/medium-expert-v0" in minari.list_local_datasets()  # the extra file leaves Minari be
+    assert read_provenance(path.parent) is None  # a folder without one
 
 
 def test_bad_names_and_missing_policies_are_reported(tmp_path):

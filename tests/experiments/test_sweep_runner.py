@@ -51,7 +51,9 @@ def test_every_run_finishes_in_its_own_folder(finished_sweep):
     plans = expand(load_spec(spec))
     for plan in plans:
         run_dir = run_folder(sweep_dir, plan)
-        assert json.loads((run_dir / "done.json").read_text())["config_sha256"] == plan.config_sha256
+        done = json.loads((run_dir / "done.json").read_text())
+        assert done["config_sha256"] == plan.config_sha256
+        assert done["versions"]["mujoco"] and done["versions"]["torch"].startswith("2.")  # what the result depends on
         assert sorted(p.name for p in (run_dir / "eval").glob("step_*.json")) == ["step_00000005.json", "step_00000010.json"]
         config_text = (run_dir / "config.yaml").read_text()
         assert f"context_length: {plan.config['model']['context_length']}" in config_text
