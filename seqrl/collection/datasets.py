@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 from typing import Any
 
@@ -222,7 +222,7 @@ def make_dataset(
     atomic_write_json(path / PROVENANCE, {
         "name": name, "level": level, "seed": seed, "transitions": dataset.num_transitions,
         "episodes": dataset.num_episodes, "policy_files": sorted({s.policy_file for s in segments if s.policy_file}),
-        "made_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), "made_with": library_versions(),
+        "made_at": datetime.now(UTC).isoformat(timespec="seconds"), "made_with": library_versions(),
     })
     if hdf5_path:
         write_d4rl_hdf5(dataset, hdf5_path)
