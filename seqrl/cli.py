@@ -393,16 +393,25 @@ def cmd_campaign_collect(args) -> int:
 def cmd_campaign_report(args) -> int:
     from seqrl.experiments import campaign_report as report
 
+    from seqrl.experiments import dataset_report
+    from seqrl.experiments.campaign import DATASETS_DIR
+
     paths = (args.specs, args.results, args.doc, args.images)
+    records = Path(args.results) / DATASETS_DIR
     if args.check:
-        if report.check_report(*paths):
-            print(f"{args.doc}: the campaign block matches {args.results}")
-            return 0
-        print(f"seqrl: {args.doc}: the campaign block differs from what {args.results} gives (run seqrl campaign report)",
-              file=sys.stderr)
-        return 1
+        stale = []
+        if not report.check_report(*paths):
+            stale.append(f"{args.doc}: the campaign block differs from what {args.results} gives")
+        if not dataset_report.check_report(records, args.datasets_doc):
+            stale.append(f"{args.datasets_doc}: the statistics block differs from what {records} gives")
+        for line in stale:
+            print(f"seqrl: {line} (run seqrl campaign report)", file=sys.stderr)
+        if not stale:
+            print(f"{args.doc} and {args.datasets_doc}: the generated blocks match {args.results}")
+        return 1 if stale else 0
     plots = report.write_report(*paths)
-    print(f"wrote the campaign block of {args.doc} and {len(plots)} plots in {args.images}")
+    dataset_report.write_report(records, args.datasets_doc)
+    print(f"wrote the campaign block of {args.doc}, {len(plots)} plots in {args.images} and the statistics of {args.datasets_doc}")
     return 0
 
 
@@ -421,15 +430,16 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--no-make-datasets", action="store_true", help="do not make the missing datasets first")
     p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
     p.set_defaults(func=cmd_campaign_run)
-    p = commands.add_parser("collect", help="copy the finished runs' small result files into the repository")
+    p = commands.add_parser("collect", help="copy the finished runs' small result files and the local datasets' records into the repository")
     p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="default: %(default)s")
     p.add_argument("--dest", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
     p.set_defaults(func=cmd_campaign_collect)
-    p = commands.add_parser("report", help="write the campaign block of docs/results.md and its plots from results/campaign/")
+    p = commands.add_parser("report", help="write the campaign block of docs/results.md, its plots and docs/datasets.md's statistics from results/campaign/")
     p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="default: %(default)s")
     p.add_argument("--results", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
     p.add_argument("--doc", default=str(report.DOC), help="default: %(default)s")
     p.add_argument("--images", default=str(report.IMAGES), help="default: %(default)s")
+    p.add_argument("--datasets-doc", default="docs/datasets.md", help="the page with the dataset statistics (default: %(default)s)")
     p.add_argument("--check", action="store_true", help="only say whether the page matches the files (exit 1 if not)")
     p.set_defaults(func=cmd_campaign_report)
 

@@ -29,6 +29,7 @@ from typing import Any
 from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments.runner import DONE, FAILED, missing_datasets, run_folder, run_state, run_sweep
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
+from seqrl.experiments.dataset_report import collect_datasets
 from seqrl.utils.io import atomic_write_json
 from seqrl.utils.logger import read_jsonl
 
@@ -40,6 +41,7 @@ EXTRA_EVAL_DIR = "eval_envs"  # a run's evaluations in other environment version
 RESULT_FILES = ("config.yaml", "metrics.jsonl", "run.json", DONE)
 RESULT_GLOBS = ("eval/*.json", f"{EXTRA_EVAL_DIR}/*.json")
 PROGRESS = "progress.json"
+DATASETS_DIR = "datasets"  # the dataset records under RESULTS_DIR (seqrl.experiments.dataset_report)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -216,7 +218,8 @@ class CollectSummary:
 
 
 def collect(root: str | Path = DEFAULT_ROOT, dest: str | Path = RESULTS_DIR) -> CollectSummary:
-    """Copy every finished run's result files under ``root`` to ``dest``; idempotent."""
+    """Copy every finished run's result files under ``root`` to ``dest``, and write the record of
+    every seqrl dataset in the local Minari store to ``dest/datasets/``; idempotent."""
     root, dest = Path(root), Path(dest)
     if not root.is_dir():
         raise ConfigError(f"{root}: no campaign folder there (seqrl campaign run --root {root} makes it)")
@@ -234,6 +237,7 @@ def collect(root: str | Path = DEFAULT_ROOT, dest: str | Path = RESULTS_DIR) -> 
                 progress[run["name"]] = entry
         summary.unfinished += len(progress)
         summary.copied += write_progress(dest / manifest["name"] / PROGRESS, progress)
+    summary.copied += collect_datasets(dest / DATASETS_DIR)
     return summary
 
 

@@ -23,6 +23,7 @@ from seqrl.config import ConfigError
 from seqrl.experiments.campaign import EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
+from seqrl.experiments.docblocks import current_block, replace_block
 from seqrl.utils.io import atomic_write_text
 
 DOC = Path("docs/results.md")
@@ -279,19 +280,6 @@ def plot_calibration(s: SpecResults, path: Path) -> Path | None:
         return _save(fig, path)
 
 
-def replace_block(text: str, block: str, where: str) -> str:
-    if BEGIN not in text or END not in text:
-        raise ConfigError(f"{where}: no campaign block (the lines '{BEGIN}' and '{END}')")
-    head, rest = text.split(BEGIN, 1)
-    return head + BEGIN + "\n" + block + END + rest.split(END, 1)[1]
-
-
-def current_block(text: str, where: str) -> str:
-    if BEGIN not in text or END not in text:
-        raise ConfigError(f"{where}: no campaign block (the lines '{BEGIN}' and '{END}')")
-    return text.split(BEGIN, 1)[1].split(END, 1)[0].removeprefix("\n")
-
-
 def image_link(doc: Path, images: Path) -> str:
     return Path(os.path.relpath(images / "calibration.png", doc.parent)).as_posix()
 
@@ -305,7 +293,7 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     """Rewrite the campaign block of ``doc`` and draw the plots into ``images``; returns the plots."""
     block, specs = make_block(specs_dir, results_dir, doc, images)
     doc = Path(doc)
-    atomic_write_text(doc, replace_block(doc.read_text(), block, str(doc)))
+    atomic_write_text(doc, replace_block(doc.read_text(), block, BEGIN, END, str(doc)))
     calibration = next((s for s in specs if s.spec.name == CALIBRATION), None)
     plot = plot_calibration(calibration, Path(images) / "calibration.png") if calibration else None
     return [plot] if plot else []
@@ -314,5 +302,5 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
 def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> bool:
     """Whether ``doc``'s campaign block is what the committed files give."""
     block, _ = make_block(specs_dir, results_dir, doc, images)
-    return current_block(Path(doc).read_text(), str(doc)) == block
+    return current_block(Path(doc).read_text(), BEGIN, END, str(doc)) == block
 

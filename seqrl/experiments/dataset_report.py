@@ -1,0 +1,149 @@
+"""The statistics table of ``docs/datasets.md``, made from committed dataset records.
+
+``collect_datasets`` writes one record per dataset of seqrl's that is in the local Minari store
+(``results/campaign/datasets/<name>.json``: ``TrajectoryDataset.statistics`` and what
+``make_dataset`` recorded beside it, seed, policy files and library versions); ``render`` puts
+them beside D4RL's v2 figures; ``seqrl campaign collect`` and ``seqrl campaign report`` call these.
+A record is rewritten only when its content changes, so collecting on another machine with the
+same datasets changes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from seqrl.experiments.docblocks import current_block, replace_block
+from seqrl.utils.io import atomic_write_text
+
+DOC = Path("docs/datasets.md")
+BEGIN = "<!-- datasets:begin (made by `seqrl campaign report` from results/campaign/datasets/: do not edit by hand) -->"
+END = "<!-- datasets:end -->"
+FAMILIES = ("hopper", "halfcheetah", "walker2d", "ant")
+
+# D4RL's v2 datasets (MuJoCo v2 simulator): return min, max, mean, std over episodes, as Table 2 of
+# "Exploration of Sequence Modeling for Reinforcement Learning" gives them (no medium-replay or
+# medium-expert rows there, no Ant)
+D4RL_RETURNS = {
+    "hopper-random": (2.9, 292.6, 18.4, 17.5),
+    "hopper-medium": (315.9, 3222.4, 1422.1, 379.0),
+    "hopper-expert": (1645.3, 3759.1, 3511.4, 328.6),
+    "halfcheetah-random": (-524.0, -85.4, -288.8, 80.4),
+    "halfcheetah-medium": (-310.2, 5309.4, 4770.3, 355.8),
+    "halfcheetah-expert": (2045.8, 11252.0, 10656.4, 441.7),
+    "walker2d-random": (-17.0, 75.0, 1.9, 5.8),
+    "walker2d-medium": (-6.6, 4226.9, 2852.1, 1095.4),
+    "walker2d-expert": (763.4, 5011.7, 4920.5, 136.4),
+}
+# the targets seqrl's levels are made to (docs/datasets.md, "Levels"): the medium mean within 20%
+# of D4RL's, the expert mean at least 90% of it
+MEDIUM_TOLERANCE, EXPERT_FRACTION = 0.20, 0.90
+
+
+# ----------------------------------------------------------------------------------------------
+# Records
+
+
+def dataset_record(name: str) -> dict[str, Any] | None:
+    """The record of seqrl dataset ``name`` (e.g. ``hopper-medium-v5``) in the local Minari
+    store, or None if the store lacks it."""
+    from seqrl.collection.datasets import read_provenance
+    from seqrl.data.formats import load_dataset, minari_store_root, resolve_minari_id
+
+    dataset_id = resolve_minari_id(name)
+    folder = minari_store_root() / dataset_id
+    if not (folder / "data").is_dir():
+        return None
+    statistics = load_dataset(name).statistics()
+    return {"name": name, "minari_id": dataset_id, "statistics": statistics, "provenance": read_provenance(folder)}
+
+
+def collect_datasets(dest: str | Path) -> list[Path]:
+    """Write the record of every dataset seqrl makes that the local store holds into ``dest``;
+    returns the files written (new or changed)."""
+    from seqrl.collection.datasets import makeable
+
+    written = []
+    for name in makeable():
+        record = dataset_record(name)
+        if record is None:
+            continue
+        path = Path(dest) / f"{name}.json"
+        text = json.dumps(record, indent=1, sort_keys=True) + "\n"
+        if path.exists() and path.read_text() == text:
+            continue
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, text)
+        written.append(path)
+    return written
+
+
+def load_records(folder: str | Path) -> dict[str, dict[str, Any]]:
+    return {p.stem: json.loads(p.read_text()) for p in sorted(Path(folder).glob("*.json"))}
+
+
+# ----------------------------------------------------------------------------------------------
+# The table
+
+
+def _level_of(name: str) -> tuple[str, str, str]:
+    """'hopper-medium-replay-v5' -> ('hopper', 'medium-replay', 'v5')."""
+    family, rest = name.split("-", 1)
+    level, version = rest.rsplit("-", 1)
+    return family, level, version
+
+
+def versus_d4rl(family: str, level: str, mean: float) -> str:
+    """seqrl's mean return as a share of D4RL's, and whether the level's target is met."""
+    d4rl = D4RL_RETURNS.get(f"{family}-{level}")
+    if d4rl is None:
+        return ""
+    share = mean / d4rl[2]
+    if level == "medium":
+        return f"{share:.0%} (target ±{MEDIUM_TOLERANCE:.0%}: {'met' if abs(share - 1) <= MEDIUM_TOLERANCE else 'not met'})"
+    if level == "expert":
+        return f"{share:.1%} (target ≥ {EXPERT_FRACTION:.0%}: {'met' if share >= EXPERT_FRACTION else '**not met**'})"
+    return f"{share:.0%}"
+
+
+def made_with(provenance: dict[str, Any] | None) -> str:
+    if not provenance:
+        return "not recorded"
+    versions = provenance.get("made_with") or {}
+    return f"seed {provenance['seed']}, MuJoCo {versions.get('mujoco')}, seqrl {versions.get('seqrl')}"
+
+
+def _row(label: str, episodes: Any, transitions: Any, returns: tuple, versus: str, made: str) -> str:
+    numbers = " | ".join(f"{v:.1f}" for v in returns)
+    return f"| {label} | {episodes} | {transitions} | {numbers} | {versus} | {made} |"
+
+
+def render(records: dict[str, dict[str, Any]]) -> str:
+    from seqrl.collection.datasets import LEVELS
+
+    lines = ["| dataset | episodes | transitions | return min | return max | return mean | return std | vs D4RL mean | made with |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+    ordered = sorted(records.values(), key=lambda r: (FAMILIES.index(_level_of(r["name"])[0]),
+                                                      LEVELS.index(_level_of(r["name"])[1]), _level_of(r["name"])[2]))
+    shown = set()
+    for record in ordered:
+        family, level, _ = _level_of(record["name"])
+        if f"{family}-{level}" in D4RL_RETURNS and f"{family}-{level}" not in shown:
+            shown.add(f"{family}-{level}")
+            lines.append(_row(f"D4RL {family}-{level}-v2", "", 1000000, D4RL_RETURNS[f"{family}-{level}"], "", ""))
+        s = record["statistics"]
+        lines.append(_row(f"seqrl {record['name']}", s["episodes"], s["transitions"],
+                          (s["return_min"], s["return_max"], s["return_mean"], s["return_std"]),
+                          versus_d4rl(family, level, s["return_mean"]), made_with(record.get("provenance"))))
+    return "\n".join(lines) + "\n"
+
+
+def write_report(records_dir: str | Path, doc: str | Path = DOC) -> None:
+    doc = Path(doc)
+    atomic_write_text(doc, replace_block(doc.read_text(), render(load_records(records_dir)), BEGIN, END, str(doc)))
+
+
+def check_report(records_dir: str | Path, doc: str | Path = DOC) -> bool:
+    """Whether ``doc``'s statistics block is what the records in ``records_dir`` give."""
+    return current_block(Path(doc).read_text(), BEGIN, END, str(doc)) == render(load_records(records_dir))
