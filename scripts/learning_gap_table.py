@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
+
+from seqrl.experiments.docblocks import replace_block
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORDS = ROOT / "docs" / "results" / "learning-gap"
@@ -59,10 +60,7 @@ def table(records: list[dict]) -> str:
 
 
 def refresh(text: str, records: list[dict]) -> str:
-    pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
-    if not pattern.search(text):
-        raise SystemExit(f"{DOC}: no block {BEGIN!r} ... {END!r}")
-    return pattern.sub(lambda _: f"{BEGIN}\n{table(records)}\n{END}", text)
+    return replace_block(text, table(records) + "\n", BEGIN, END, str(DOC))
 
 
 def main(argv: list[str] | None = None) -> int:

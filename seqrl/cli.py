@@ -434,7 +434,7 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="default: %(default)s")
     p.add_argument("--dest", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
     p.set_defaults(func=cmd_campaign_collect)
-    p = commands.add_parser("report", help="write the campaign block of docs/results.md, its plots and docs/datasets.md's statistics from results/campaign/")
+    p = commands.add_parser("report", help="write docs/results.md's campaign block, its plots and docs/datasets.md's statistics")
     p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="default: %(default)s")
     p.add_argument("--results", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
     p.add_argument("--doc", default=str(report.DOC), help="default: %(default)s")

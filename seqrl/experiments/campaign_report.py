@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.config import ConfigError
 from seqrl.experiments.campaign import EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec

@@ -125,7 +125,7 @@ def render(records: dict[str, dict[str, Any]]) -> str:
     lines = ["| dataset | episodes | transitions | return min | return max | return mean | return std | vs D4RL mean | made with |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     ordered = sorted(records.values(), key=lambda r: (FAMILIES.index(_level_of(r["name"])[0]),
-                                                      LEVELS.index(_level_of(r["name"])[1]), _level_of(r["name"])[2]))
+                                                      LEVELS.index(_level_of(r["name"])[1]), -int(_level_of(r["name"])[2][1:])))
     shown = set()
     for record in ordered:
         family, level, _ = _level_of(record["name"])

@@ -10,7 +10,7 @@ import yaml
 from seqrl.cli import main
 from seqrl.config import ConfigError
 from seqrl.envs.scores import normalized_score
-from seqrl.experiments import campaign
+from seqrl.experiments import campaign, dataset_report
 from seqrl.experiments import campaign_report as report
 from seqrl.experiments.spec import expand, load_spec
 
@@ -267,15 +267,17 @@ def test_check_fails_on_a_hand_edit_and_on_new_results(collected, tmp_path):
     specs_dir, root, dest, _ = collected
     doc, images = doc_with_block(tmp_path / "results.md"), tmp_path / "images"
     report.write_report(specs_dir, dest, doc, images)
+    datasets_doc = tmp_path / "datasets.md"  # no dataset records in dest: an empty statistics table
+    datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.render({})}{dataset_report.END}\n")
     assert main(["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
-                 "--images", str(images)]) == 0
+                 "--images", str(images), "--datasets-doc", str(datasets_doc)]) == 0
     doc.write_text(doc.read_text().replace("2 done", "3 done", 1))
     assert not report.check_report(specs_dir, dest, doc, images)
     report.write_report(specs_dir, dest, doc, images)
     assert report.check_report(specs_dir, dest, doc, images)
     (dest / "tokenization" / campaign.PROGRESS).unlink()  # e.g. the run finished and was collected
     assert main(["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
-                 "--images", str(images)]) == 1
+                 "--images", str(images), "--datasets-doc", str(datasets_doc)]) == 1
 
 
 def test_a_result_of_another_config_is_flagged(collected, tmp_path):
@@ -293,7 +295,7 @@ def test_a_page_without_the_markers_is_a_clear_error(tmp_path, capsys):
     doc.write_text("# Results\n")
     assert main(["campaign", "report", "--specs", str(SPECS), "--results", str(tmp_path / "r"), "--doc", str(doc),
                  "--images", str(tmp_path / "i")]) == 2
-    assert "no campaign block" in capsys.readouterr().err
+    assert "no generated block" in capsys.readouterr().err
 
 
 def test_committed_results_page_matches_the_committed_results():

@@ -1,0 +1,77 @@
+"""docs/datasets.md's statistics: records of the local datasets, the table made from them."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from seqrl.cli import main
+from seqrl.collection.datasets import make_dataset
+from seqrl.experiments import dataset_report as report
+
+REPO = Path(__file__).resolve().parents[2]
+PAGE = f"# Datasets\n\nprose\n\n{report.BEGIN}\nold\n{report.END}\n\nmore prose\n"
+
+
+def _record(name, episodes, mean, seed=0, mujoco="4.2.0"):
+    stats = {"episodes": episodes, "transitions": 1000000, "return_min": 1.0, "return_max": 2.0,
+             "return_mean": mean, "return_std": 0.5}
+    provenance = None if seed is None else {"seed": seed, "made_with": {"mujoco": mujoco, "seqrl": "0.1.0"}}
+    return {"name": name, "minari_id": f"seqrl/{name}", "statistics": stats, "provenance": provenance}
+
+
+def test_rows_in_level_order_beside_d4rl_with_the_targets_judged():
+    records = {r["name"]: r for r in [_record("hopper-expert-v5", 1000, 3000.0), _record("hopper-medium-v5", 2000, 1422.1 * 1.25, seed=None),
+                                      _record("ant-random-v5", 50, -53.0), _record("hopper-medium-v4", 2000, 1422.1)]}
+    rows = report.render(records).splitlines()[2:]
+    assert [r.split(" | ")[0] for r in rows] == [
+        "| D4RL hopper-medium-v2", "| seqrl hopper-medium-v5", "| seqrl hopper-medium-v4",
+        "| D4RL hopper-expert-v2", "| seqrl hopper-expert-v5", "| seqrl ant-random-v5"]
+    assert "| 125% (target ±20%: not met) | not recorded |" in rows[1]
+    assert "| 100% (target ±20%: met) | seed 0, MuJoCo 4.2.0, seqrl 0.1.0 |" in rows[2]
+    assert "| 85.4% (target ≥ 90%: **not met**) |" in rows[4]  # 3000 / 3511.4
+    assert rows[5].endswith("| -53.0 | 0.5 |  | seed 0, MuJoCo 4.2.0, seqrl 0.1.0 |")  # no D4RL Ant
+
+
+def test_collect_records_the_stores_datasets_and_the_report_round_trips(tmp_path):
+    make_dataset("hopper-random-v5", seed=4, transitions=300, num_envs=2, progress=False)
+    dest = tmp_path / "datasets"
+    [path] = report.collect_datasets(dest)
+    record = json.loads(path.read_text())
+    assert path.name == "hopper-random-v5.json" and record["statistics"]["transitions"] == 300
+    assert record["provenance"]["seed"] == 4 and record["provenance"]["policy_files"] == []
+    assert report.collect_datasets(dest) == []  # unchanged: not rewritten
+
+    doc = tmp_path / "datasets.md"
+    doc.write_text(PAGE)
+    assert not report.check_report(dest, doc)
+    report.write_report(dest, doc)
+    text = doc.read_text()
+    assert text.startswith("# Datasets\n\nprose\n\n") and text.endswith(f"{report.END}\n\nmore prose\n")
+    assert "| seqrl hopper-random-v5 | " in text and "| seed 4, MuJoCo" in text
+    assert report.check_report(dest, doc)
+
+
+def test_report_check_names_the_stale_page(tmp_path, capsys):
+    specs = REPO / "seqrl" / "configs" / "campaign"
+    results = tmp_path / "results"
+    (results / "datasets").mkdir(parents=True)
+    (results / "datasets" / "hopper-random-v5.json").write_text(json.dumps(_record("hopper-random-v5", 10, 18.0)))
+    results_doc, datasets_doc = tmp_path / "results.md", tmp_path / "datasets.md"
+    from seqrl.experiments.campaign_report import BEGIN, END
+
+    results_doc.write_text(f"{BEGIN}\n{END}\n")
+    datasets_doc.write_text(PAGE)
+    args = ["campaign", "report", "--specs", str(specs), "--results", str(results), "--doc", str(results_doc),
+            "--images", str(tmp_path / "images"), "--datasets-doc", str(datasets_doc)]
+    assert main(args) == 0
+    assert main([*args, "--check"]) == 0
+    datasets_doc.write_text(PAGE)
+    assert main([*args, "--check"]) == 1
+    assert f"{datasets_doc}: the statistics block differs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("folder", ["results/campaign/datasets"])
+def test_committed_datasets_page_matches_the_committed_records(folder):
+    assert report.check_report(REPO / folder, REPO / "docs" / "datasets.md"), \
+        "docs/datasets.md is out of date with results/campaign/datasets/: run `seqrl campaign report` and commit"
