@@ -44,12 +44,18 @@ class Policy:
         return self.agent.act(np.asarray(observation)[None], self._live)[0]
 
 
-def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = True) -> Policy:
+def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = True,
+                context_length: int | None = None) -> Policy:
+    """The policy of a run folder or saved model folder. ``context_length=None`` conditions each
+    action on as many timesteps as the run evaluated with (its ``eval.context_length``, the model's
+    K when it set none), so that the policy acts as ``seqrl eval`` does."""
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
     model, info = load_model(path, device)
     info.setdefault("return_scale", 1000.0)
+    if context_length is None:
+        context_length = ((info.get("experiment") or {}).get("eval") or {}).get("context_length")
     agent = DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
-                    deterministic=deterministic)
+                    deterministic=deterministic, context_length=context_length)
     return Policy(agent, info)

@@ -26,7 +26,7 @@ def one_thread():
     torch.set_num_threads(1)
 
 
-def native_checkpoint(folder):
+def native_checkpoint(folder, **info):
     torch.manual_seed(0)
     config = DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=1, n_head=2, context_length=4,
                       dropout=0.0, max_episode_len=100)
@@ -34,7 +34,7 @@ def native_checkpoint(folder):
     with torch.no_grad():
         for p in model.parameters():
             p.normal_(0.0, 0.5)  # actions that vary from step to step, not ~0 everywhere
-    return save_model(folder, model, {"env_id": "Hopper-v5", "return_scale": 1000.0, "target_returns": [TARGET], **STATS})
+    return save_model(folder, model, {"env_id": "Hopper-v5", "return_scale": 1000.0, "target_returns": [TARGET], **STATS, **info})
 
 
 def imported_checkpoint(folder):
@@ -90,3 +90,13 @@ def test_policy_needs_the_reward_after_the_first_step(tmp_path):
     policy.act(obs)
     with pytest.raises(ValueError, match="pass the reward"):
         policy.act(obs)
+
+
+
+@pytest.mark.parametrize("saved_eval, asked, window", [({"context_length": 2}, None, 2), ({"context_length": 2}, 3, 3),
+                                                        ({}, None, 4)])
+def test_policy_conditions_on_the_runs_evaluation_context(tmp_path, saved_eval, asked, window):
+    """A run evaluated with eval.context_length L < K: load_policy acts on the last L timesteps, as
+    seqrl eval does, unless told otherwise; with none saved, on the model's K (4)."""
+    path = native_checkpoint(tmp_path / "m", experiment={"eval": saved_eval})
+    assert load_policy(path, context_length=asked).agent.window == window
