@@ -35,6 +35,7 @@ from seqrl.collection.policies import load_behaviour_policy, shipped_manifest, s
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import _SHORT_NAME, resolve_minari_id, short_name, write_d4rl_hdf5, write_minari
 from seqrl.envs import scores
+from seqrl.envs.mujoco_warnings import drop_harmless_warnings
 from seqrl.utils.io import atomic_write_json, read_json
 from seqrl.utils.versions import library_versions
 
@@ -124,6 +125,7 @@ def _collect_all(env_id, segments, policy_dir, seed, num_envs, max_episode_steps
 
 
 def _collect_segment(env_id, segment, policy, seed, num_envs, max_episode_steps, bar) -> dict[str, np.ndarray]:
+    drop_harmless_warnings()
     envs = gym.vector.SyncVectorEnv(
         [lambda: gym.make(env_id, max_episode_steps=max_episode_steps)] * num_envs,
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,

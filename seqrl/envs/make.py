@@ -6,6 +6,8 @@ from collections.abc import Callable
 
 import gymnasium as gym
 
+from seqrl.envs.mujoco_warnings import drop_harmless_warnings
+
 
 class EnvError(ValueError):
     pass
@@ -37,6 +39,7 @@ def env_factory(env_id: str, max_episode_steps: int | None = None, **kwargs) -> 
 
     def make() -> gym.Env:
         _ensure_registered(env_id)
+        drop_harmless_warnings()
         return gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
 
     return make
