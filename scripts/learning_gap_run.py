@@ -37,14 +37,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("seed", type=int)
     parser.add_argument("--dataset", default="hopper-medium-v5", help="a seqrl dataset name or file")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "learning-gap")
+    parser.add_argument("--run-dir", type=Path, help="where seqrl's run folder is kept (default: runs/learning-gap/<record name>)")
     args = parser.parse_args(argv)
     arm, program, label, prefix = ARMS[args.arm]
     path = args.out / f"{prefix}-s{args.seed}.json"
     if path.exists():
         print(f"{path}: exists; remove it to run seed {args.seed} again", file=sys.stderr)
         return 2
-    with tempfile.TemporaryDirectory(prefix="seqrl-learning-gap-") as run_dir:
-        run = learning._train_one(arm, args.seed, "full", args.dataset, run_dir)
+    run_dir = args.run_dir or ROOT / "runs" / "learning-gap" / path.stem
+    if arm == learning.REFERENCE_ARM:  # trained in memory by the benchmark: no run folder
+        with tempfile.TemporaryDirectory(prefix="seqrl-learning-gap-") as scratch:
+            run = learning._train_one(arm, args.seed, "full", args.dataset, scratch)
+    elif run_dir.exists():
+        print(f"{run_dir}: exists; remove it (or pass --run-dir) to run seed {args.seed} again", file=sys.stderr)
+        return 2
+    else:
+        run = learning._train_one(arm, args.seed, "full", args.dataset, str(run_dir))
     record = {"program": program, "arm": label, "seed": args.seed, "updates": learning.LEARNING_SIZES["full"]["steps"],
               "loss": run["loss"], "loss_note": "mean of the last training losses logged",
               "source": f"python scripts/learning_gap_run.py {args.arm} {args.seed}",
