@@ -6,6 +6,7 @@
     python -m benchmarks.run --only bf16-quality      # the slow quality check (not in the default set)
     python -m benchmarks.run --only learning          # DT score after 6000 updates, 3 seeds (about an hour)
     python -m benchmarks.run --only learning-ablation # which difference slowed DT learning (about an hour)
+    python -m benchmarks.run --only campaign-throughput  # two runs side by side or one at a time (minutes)
     python -m benchmarks.run --report-only            # rewrite BENCHMARKS.md from the stored results
 
 Each benchmark's figures are kept in ``benchmarks/results/<name>.json``; BENCHMARKS.md is made
@@ -31,7 +32,7 @@ NOTES = Path(__file__).with_name("report_notes.md")
 
 
 def _registry() -> dict[str, Callable[[str, int], Result]]:
-    from benchmarks import evaluation, learning, learning_ablation, protocol, resources, sac, sampling, training
+    from benchmarks import evaluation, learning, learning_ablation, protocol, resources, sac, sampling, throughput, training
 
     return {
         "train-speed": training.train_speed,
@@ -45,12 +46,13 @@ def _registry() -> dict[str, Callable[[str, int], Result]]:
         "bf16-quality": training.bf16_quality,
         "learning": learning.learning,
         "learning-ablation": learning_ablation.learning_ablation,
+        "campaign-throughput": throughput.campaign_throughput,
     }
 
 
 NAMES = ("train-speed", "eval-speed", "eval-real", "protocol", "sampling", "sac", "dataset-time", "memory", "bf16-quality", "learning",
-         "learning-ablation")
-SLOW = ("bf16-quality", "learning", "learning-ablation")  # run only when asked for by name
+         "learning-ablation", "campaign-throughput")
+SLOW = ("bf16-quality", "learning", "learning-ablation", "campaign-throughput")  # run only when asked for by name
 DEFAULT = tuple(n for n in NAMES if n not in SLOW)
 
 

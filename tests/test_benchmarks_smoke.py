@@ -246,3 +246,13 @@ def test_refresh_blocks_replaces_only_measured_blocks():
     new = run.refresh_blocks(text, [result])
     assert "old" not in new and "#### learning: a title" in new and "| a row | 1.5 | score |" in new
     assert "<!-- benchmark:sac -->\nkept\n<!-- /benchmark -->" in new and new.startswith("intro\n")
+
+
+def test_campaign_throughput_times_both_ways(tmp_path):
+    smoke(tmp_path, ["campaign-throughput"])
+    result = json.loads((tmp_path / "results" / "campaign-throughput.json").read_text())
+    assert [row["label"] for row in result["rows"]] == ["reference: one run at a time, two torch threads",
+                                                        "two runs side by side, one torch thread each"]
+    serial, side = (row["value"] for row in result["rows"])
+    assert serial > 0 and side > 0 and result["rows"][1]["ratio"] == pytest.approx(side / serial)
+    assert result["goals"][0]["measured"].startswith(("side by side", "one at a time"))
