@@ -1,5 +1,5 @@
 # Results campaign, step 0: budget calibration (issue 20). The DT paper's gym config
-# (configs/dt/base.yaml) on hopper-medium-v5 and halfcheetah-medium-v5 to 60k steps, evaluated
+# (configs/dt/base.yaml) on hopper-medium-v5 and halfcheetah-medium-v5 to 50k steps, evaluated
 # every 5k steps with 20 episodes per target return, with the fastest validated settings (bf16
 # autocast, one torch thread per run). The campaign's step budget (train.steps of
 # 01_main_table.yaml, 04_tokenization.yaml, 05_architecture.yaml, 06_main_table_seeds.yaml) is
@@ -8,14 +8,14 @@
 #   seqrl campaign run --only 00_calibration        (or: seqrl sweep configs/campaign/00_calibration.yaml)
 name: calibration
 description: >-
-  Budget calibration: the DT paper's config on hopper-medium-v5 and halfcheetah-medium-v5 to 60k
+  Budget calibration: the DT paper's config on hopper-medium-v5 and halfcheetah-medium-v5 to 50k
   steps, evaluated every 5k steps with 20 episodes per target return.
 budget: >-
-  2 runs; each 60k steps (about 1 hour at 0.06 s per step in bf16 on one thread) and 12
-  evaluations x 2 targets x 20 episodes (about 20 minutes): about 1.5 hours with both at once.
+  2 runs; each 50k steps (about 70 minutes at 0.083 s per step in bf16 on one thread, measured) and
+  10 evaluations x 2 targets x 20 episodes: about 80 minutes per run, both at once.
 base: ../dt/base.yaml
 overrides:
-  train.steps: 60000
+  train.steps: 50000
   train.precision: bf16
   train.num_threads: 1
   train.checkpoint_every: 5000
