@@ -79,20 +79,6 @@ def game_info(game_or_env_id: str) -> AtariGame | None:
     return GAMES.get(game_key(game_or_env_id))
 
 
-def gamer_normalized_score(game_or_env_id: str, score):
-    """The DT paper's score: 0 for the random policy, 100 for the human gamer.
-
-    >>> gamer_normalized_score("ALE/Breakout-v5", 30.5), gamer_normalized_score("breakout", 1.7)
-    (100.0, 0.0)
-    >>> round(gamer_normalized_score("pong", -3.05), 6)
-    50.0
-    """
-    info = game_info(game_or_env_id)
-    if info is None:
-        raise KeyError(f"no random/gamer scores for '{game_or_env_id}' (known: {', '.join(GAMES)})")
-    return 100.0 * (score - info.random_score) / (info.gamer_score - info.random_score)
-
-
 # ----------------------------------------------------------------------------------------------
 # Environments
 
@@ -116,7 +102,7 @@ def make_atari_env(
     import gymnasium as gym
     from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation, TimeLimit
 
-    from seqrl.envs.make import EnvError, check_env_id
+    from seqrl.envs.registry import EnvError, check_env_id
     from seqrl.utils.extras import require
 
     if stack_padding not in STACK_PADDINGS:

@@ -6,25 +6,9 @@ from collections.abc import Callable
 
 import gymnasium as gym
 
+from seqrl.envs.registry import EnvError, check_env_id, ensure_registered
 
-class EnvError(ValueError):
-    pass
-
-
-def check_env_id(env_id: str) -> None:
-    _ensure_registered(env_id)
-    try:
-        gym.spec(env_id)
-    except gym.error.Error as exc:
-        raise EnvError(f"unknown environment id '{env_id}' ({exc.__class__.__name__})") from None
-
-
-def _ensure_registered(env_id: str) -> None:
-    # ALE environments register themselves when ale_py is imported; import it only when needed
-    if env_id.startswith("ALE/"):
-        from seqrl.utils.extras import require
-
-        gym.register_envs(require("ale_py", "atari", "Atari"))
+__all__ = ["EnvError", "check_env_id", "env_factory", "make_vector_env"]
 
 
 def env_factory(env_id: str, max_episode_steps: int | None = None, **kwargs) -> Callable[[], gym.Env]:
@@ -36,7 +20,7 @@ def env_factory(env_id: str, max_episode_steps: int | None = None, **kwargs) -> 
         return atari_env_factory(env_id, max_episode_steps=max_episode_steps, **kwargs)
 
     def make() -> gym.Env:
-        _ensure_registered(env_id)
+        ensure_registered(env_id)
         return gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
 
     return make

@@ -228,10 +228,6 @@ class DecisionTransformer(nn.Module):
             self._read_plans[key] = (query, read, 3 * K + offset if every_token else union[-1] + 1)
         return self._read_plans[key]
 
-    def hidden_states(self, states, actions, returns_to_go, timesteps, mask=None) -> torch.Tensor:
-        x = self._embed(states, actions, returns_to_go, timesteps)
-        return self.gpt(x, self._token_mask(mask))  # (B, T, C)
-
     # -- predictions ----------------------------------------------------------------------------
     def forward(
         self,

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from seqrl.envs.atari import gamer_normalized_score
+from seqrl.envs.scores import normalized_score
 from tests.test_cli import seqrl
 
 CONFIG = "atari/breakout"
@@ -52,7 +52,7 @@ def test_make_train_eval_on_a_tiny_breakout_dataset(tmp_path, tiny_breakout):
     result = json.loads(out.read_text())
     assert [e["length"] for e in result["episodes"]] == [10, 10]
     for episode in result["episodes"]:
-        assert episode["normalized_score"] == pytest.approx(gamer_normalized_score("breakout", episode["return"]))
+        assert episode["normalized_score"] == pytest.approx(normalized_score("breakout", episode["return"]))
 
 
 def test_continuous_head_on_atari_data_is_a_config_error():

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from seqrl.envs import scores
-from seqrl.envs.atari import atari_env_id, gamer_normalized_score, make_atari_env
+from seqrl.envs.atari import atari_env_id, make_atari_env
+from seqrl.envs.scores import normalized_score
 from seqrl.envs.make import EnvError, env_factory
 
 
@@ -69,18 +70,17 @@ def test_bad_options_are_env_errors():
 
 def test_gamer_normalized_score_by_hand():
     # 100 * (score - random) / (gamer - random), DQN Zoo random / gamer scores
-    assert gamer_normalized_score("breakout", 1.7) == 0.0
-    assert gamer_normalized_score("breakout", 30.5) == 100.0
-    assert gamer_normalized_score("breakout", 16.1) == pytest.approx(50.0)
-    assert gamer_normalized_score("ALE/Pong-v5", -20.7) == 0.0
-    assert gamer_normalized_score("Pong", 14.6) == pytest.approx(100.0)
-    assert gamer_normalized_score("qbert", 163.9 + 0.25 * (13455 - 163.9)) == pytest.approx(25.0)
-    assert gamer_normalized_score("seaquest", 42054.7) == pytest.approx(100.0)
+    assert normalized_score("breakout", 1.7) == 0.0
+    assert normalized_score("breakout", 30.5) == 100.0
+    assert normalized_score("breakout", 16.1) == pytest.approx(50.0)
+    assert normalized_score("ALE/Pong-v5", -20.7) == 0.0
+    assert normalized_score("Pong", 14.6) == pytest.approx(100.0)
+    assert normalized_score("qbert", 163.9 + 0.25 * (13455 - 163.9)) == pytest.approx(25.0)
+    assert normalized_score("seaquest", 42054.7) == pytest.approx(100.0)
     # the DT paper's Breakout 267.5 is a raw return of about 78.7
-    assert gamer_normalized_score("breakout", 1.7 + 2.675 * 28.8) == pytest.approx(267.5)
-    np.testing.assert_allclose(gamer_normalized_score("pong", np.array([-20.7, 14.6])), [0.0, 100.0])
-    with pytest.raises(KeyError, match="no random/gamer scores"):
-        gamer_normalized_score("montezumarevenge", 0.0)
+    assert normalized_score("breakout", 1.7 + 2.675 * 28.8) == pytest.approx(267.5)
+    np.testing.assert_allclose(normalized_score("pong", np.array([-20.7, 14.6])), [0.0, 100.0])
+    assert normalized_score("montezumarevenge", 0.0) is None  # no random/gamer scores
 
 
 def test_score_table_knows_atari_games():

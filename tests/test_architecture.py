@@ -1,0 +1,125 @@
+"""The package's layers, as README's "Where the code lives" states them, kept by its imports.
+
+Every module of ``seqrl`` is parsed (not imported) and every import in it, at module level or
+inside a function, is an edge of the import graph; importing ``seqrl.a.b`` also runs package
+``seqrl.a``, so it is an edge to that package too. The graph must have no circle, and no module
+may import from a layer above its own.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "seqrl"
+
+# the first name under seqrl -> its layer; a module may import from its own layer and the ones below
+LAYERS = [
+    ("_version", "utils"),
+    ("data", "envs", "models"),
+    ("config", "evaluation"),
+    ("training", "collection", "interop", "policy"),
+    ("setup",),
+    ("offline", "online"),
+    ("experiments",),
+    ("api", "cli", ""),  # "": the package itself (seqrl/__init__.py, whose exports are lazy)
+]
+LAYER = {part: rank for rank, parts in enumerate(LAYERS) for part in parts}
+
+
+def module_files() -> dict[str, Path]:
+    modules = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        modules[".".join(parts)] = path
+    return modules
+
+
+def imported_names(module: str, path: Path) -> set[str]:
+    """Every seqrl name ``module`` imports (``from a import b`` gives both ``a`` and ``a.b``)."""
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(up + ([node.module] if node.module else []))
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in node.names)
+    return {name for name in names if name == "seqrl" or name.startswith("seqrl.")}
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the seqrl modules and packages it imports (its own packages left out)."""
+    modules = module_files()
+    graph = {}
+    for module, path in modules.items():
+        targets = set()
+        for name in imported_names(module, path):
+            parts = name.split(".")
+            for end in range(2, len(parts) + 1):  # seqrl.a.b: package seqrl.a, then seqrl.a.b
+                target = ".".join(parts[:end])
+                if target in modules and not f"{module}.".startswith(f"{target}."):
+                    targets.add(target)
+        graph[module] = targets
+    return graph
+
+
+def layer_of(module: str) -> int:
+    return LAYER[module.split(".")[1] if "." in module else ""]
+
+
+def find_circle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle (its modules, the first repeated at the end), or None."""
+    state: dict[str, str] = {}
+    stack: list[str] = []
+
+    def visit(module: str) -> list[str] | None:
+        state[module] = "open"
+        stack.append(module)
+        for target in sorted(graph[module]):
+            if state.get(target) == "open":
+                return stack[stack.index(target):] + [target]
+            if target not in state:
+                found = visit(target)
+                if found:
+                    return found
+        stack.pop()
+        state[module] = "done"
+        return None
+
+    for module in sorted(graph):
+        if module not in state:
+            found = visit(module)
+            if found:
+                return found
+    return None
+
+
+def test_every_module_has_a_layer():
+    unplaced = sorted(m for m in module_files() if (m.split(".")[1] if "." in m else "") not in LAYER)
+    assert not unplaced, f"modules in no layer (add them to LAYERS and README): {unplaced}"
+
+
+def test_no_import_circles():
+    circle = find_circle(import_graph())
+    assert circle is None, "import circle: " + " -> ".join(circle)
+
+
+def test_no_import_from_a_lower_layer_into_a_higher_one():
+    upward = sorted(f"{module} (layer {layer_of(module)}) imports {target} (layer {layer_of(target)})"
+                    for module, targets in import_graph().items() for target in targets
+                    if layer_of(target) > layer_of(module))
+    assert not upward, "imports into a higher layer:\n" + "\n".join(upward)
+
+
+def test_the_graph_sees_function_level_and_relative_imports(tmp_path):
+    path = tmp_path / "mod.py"
+    path.write_text("def f():\n    from seqrl.api import train\n    from .sampling import WindowSampler\n")
+    names = imported_names("seqrl.data.mod", path)
+    assert {"seqrl.api", "seqrl.api.train", "seqrl.data.sampling"} <= names
