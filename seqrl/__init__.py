@@ -22,7 +22,7 @@ _EXPORTS = {
     "GPTConfig": "seqrl.models.gpt",
     "GPT": "seqrl.models.gpt",
     "TrajectoryDataset": "seqrl.data.dataset",
-    "load_dataset": "seqrl.data.formats",
+    "load_dataset": "seqrl.setup",
     "write_minari": "seqrl.data.formats",
     "write_d4rl_hdf5": "seqrl.data.formats",
     "SamplerConfig": "seqrl.data.sampling",

@@ -161,7 +161,7 @@ def format_stats_table(rows: list[tuple[str, dict]]) -> str:
 
 
 def cmd_data_stats(args) -> int:
-    from seqrl.data.formats import load_dataset
+    from seqrl.setup import load_dataset
 
     rows = []
     for spec in args.datasets:
@@ -207,7 +207,8 @@ def cmd_data_make(args) -> int:
 
 
 def cmd_data_export(args) -> int:
-    from seqrl.data.formats import load_dataset, unterminated_tail, write_d4rl_hdf5
+    from seqrl.data.formats import unterminated_tail, write_d4rl_hdf5
+    from seqrl.setup import load_dataset
 
     dataset = load_dataset(args.dataset)
     out = write_d4rl_hdf5(dataset, args.output, tail_timeout=args.tail_timeout)
@@ -238,8 +239,8 @@ def cmd_import_hf(args) -> int:
     if args.state_stats:
         state_mean, state_std = hf.load_state_stats(args.state_stats, hf.read_hf_config(Path(args.hf_dir))["state_dim"])
     elif args.dataset:
-        from seqrl.data.formats import load_dataset
         from seqrl.data.transforms import state_statistics
+        from seqrl.setup import load_dataset
 
         state_mean, state_std = state_statistics(load_dataset(args.dataset).observations)
     out = hf.import_hf_checkpoint(args.hf_dir, args.out_dir, env_id=args.env, state_mean=state_mean, state_std=state_std,

@@ -19,6 +19,7 @@ import yaml
 from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
 from seqrl.evaluation import EVAL_PRECISIONS
 from seqrl.models.decision_transformer import DTConfig
+from seqrl.utils.io import json_ready
 
 
 class ConfigError(ValueError):
@@ -174,7 +175,7 @@ class ExperimentConfig:
                                   f"(set model.predict_{head}=true, or the weight to 0)")
 
     def to_dict(self) -> dict[str, Any]:
-        return _to_plain(dataclasses.asdict(self))
+        return json_ready(dataclasses.asdict(self))
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
@@ -354,11 +355,3 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         data = deep_merge(data, parse_overrides(overrides))
         where = f"{where} (with overrides)"
     return from_dict(cls, data, where)
-
-
-def _to_plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _to_plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_to_plain(v) for v in value]
-    return value

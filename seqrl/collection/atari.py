@@ -11,7 +11,7 @@ Levels (dataset names ``<game>-<level>-v5``, Minari ids ``seqrl/<game>-v5/<level
 * ``epsilon-greedy``: the trained agent of the game's ``dqn-replay`` (else ``ppo-replay``) dataset,
   acting greedily except for a random action with probability ``epsilon``.
 
-Every dataset stores single frames (``seqrl.data.atari.FrameDataset``), never the 4-frame stacks.
+Every dataset stores single frames (``seqrl.data.frame_dataset.FrameDataset``), never the 4-frame stacks.
 The environment is ``seqrl.envs.atari.make_atari_env`` with the DT paper's evaluation settings
 (no sticky actions, no termination on life loss, up to 30 no-ops), so the stacks a model is
 trained on are the stacks it sees in evaluation. Episodes still running when the budget is spent
@@ -28,7 +28,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from seqrl.data.atari import FrameDataset, write_frame_minari
+from seqrl.data.frame_dataset import FrameDataset
+from seqrl.data.frame_minari import write_frame_minari
 from seqrl.data.dataset import DatasetError
 from seqrl.data.frames import CompressedFrames
 
@@ -57,10 +58,10 @@ class AtariDatasetSpec:
 
 def parse_name(name: str) -> AtariDatasetSpec | None:
     """'breakout-dqn-replay-v5' -> its spec; None for names that are not Atari datasets."""
-    from seqrl.data.formats import _SHORT_NAME, seqrl_dataset_id
+    from seqrl.data.minari_store import SHORT_NAME, seqrl_dataset_id
     from seqrl.envs.atari import GAMES, atari_env_id
 
-    match = _SHORT_NAME.match(name)
+    match = SHORT_NAME.match(name)
     if not match or match["env"] not in GAMES:
         return None
     if match["level"] not in LEVELS or match["version"] != "5":
@@ -77,10 +78,10 @@ def makeable() -> list[str]:
 
 
 def is_atari_dataset_name(name: str) -> bool:
-    from seqrl.data.formats import _SHORT_NAME
+    from seqrl.data.minari_store import SHORT_NAME
     from seqrl.envs.atari import GAMES
 
-    match = _SHORT_NAME.match(name)
+    match = SHORT_NAME.match(name)
     return bool(match) and match["env"] in GAMES
 
 
@@ -366,7 +367,7 @@ def make_dataset(
     progress: bool = True,
 ) -> Path:
     """Make the named Atari dataset and write it into the local Minari store; returns its folder."""
-    from seqrl.data.formats import minari_store_root
+    from seqrl.data.minari_store import minari_store_root
     from seqrl.envs.atari import game_info, make_atari_env
 
     spec = parse_name(name)
@@ -401,7 +402,7 @@ def make_dataset(
 
 
 def _find_agent(game: str) -> Path:
-    from seqrl.data.formats import minari_store_root, seqrl_dataset_id
+    from seqrl.data.minari_store import minari_store_root, seqrl_dataset_id
 
     for level in LEARNERS:
         folder = minari_store_root() / seqrl_dataset_id(game, level, 5) / "agent"

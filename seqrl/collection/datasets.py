@@ -21,6 +21,7 @@ seeded, and inference is batched over a vector env.
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,8 @@ import torch
 from seqrl.collection import atari
 from seqrl.collection.policies import load_behaviour_policy, shipped_manifest, shipped_policy_dir
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
-from seqrl.data.formats import _SHORT_NAME, resolve_minari_id, short_name, write_d4rl_hdf5, write_minari
+from seqrl.data.formats import write_d4rl_hdf5, write_minari
+from seqrl.data.minari_store import SHORT_NAME, minari_store_root, resolve_minari_id, short_name
 from seqrl.envs import scores
 
 LEVELS = ("random", "medium", "expert", "medium-replay", "medium-expert")
@@ -48,7 +50,7 @@ class Segment:
 
 def parse_name(name: str) -> tuple[str, str, str]:
     """'hopper-medium-replay-v5' -> ('hopper', 'medium-replay', 'Hopper-v5')."""
-    match = _SHORT_NAME.match(name)
+    match = SHORT_NAME.match(name)
     if not match or match["level"] not in LEVELS or match["env"] not in scores.SUPPORTED_MUJOCO:
         raise DatasetError(
             f"{name}: not a dataset seqrl can make (expected <env>-<level>-v<4|5>, env in "
@@ -193,8 +195,6 @@ def make_dataset(
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else None
     if level != "random" and manifest is None:
         raise DatasetError(f"{name}: no behaviour policy for {env_id} in {policy_dir} (only '{family}-random-v*' can be made)")
-    from seqrl.data.formats import minari_store_root
-
     dataset_id = resolve_minari_id(name)
     if (minari_store_root() / dataset_id).exists() and not overwrite:
         raise DatasetError(f"{name}: already in the Minari store as {dataset_id} (pass --overwrite to make it again)")
@@ -244,6 +244,13 @@ def size_note(name: str, transitions: int) -> str | None:
             f"(made with --transitions {transitions}); results on it are not comparable to the standard dataset's")
 
 
+def say_size(dataset: TrajectoryDataset) -> None:
+    """On stderr, one line when a dataset seqrl makes was made at another size than its level's."""
+    note = size_note(dataset.name, dataset.num_transitions)
+    if note:
+        print(f"seqrl: {note}", file=sys.stderr)
+
+
 def makeable() -> list[str]:
     names = []
     for family in scores.SUPPORTED_MUJOCO:
@@ -256,8 +263,6 @@ def makeable() -> list[str]:
 
 def listing() -> str:
     import minari
-
-    from seqrl.data.formats import minari_store_root
 
     local = minari.list_local_datasets()
     lines = [f"Local Minari store ({minari_store_root()}):"]

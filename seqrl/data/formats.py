@@ -5,7 +5,7 @@
     ``timeouts``; optional ``next_observations`` and ``infos/*``),
   * a path to a Minari dataset folder (the one holding ``data/``),
   * a DQN Replay ``<Game>/<run>/replay_logs`` folder (the DT paper's 500k-step sample, see
-    ``seqrl.data.atari.load_replay_logs``), or
+    ``seqrl.data.dqn_replay.load_replay_logs``), or
   * a Minari dataset id in the local Minari store (``$MINARI_DATASETS_PATH``, default
     ``~/.minari/datasets``), including the short names of datasets seqrl makes
     (``hopper-medium-v5`` is the Minari id ``seqrl/hopper-v5/medium-v0``).
@@ -13,52 +13,28 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
-import re
-import shutil
-import sys
-import tempfile
 from pathlib import Path
-from typing import Any
-from collections.abc import Iterator
 
 import numpy as np
 
-from seqrl.data.atari import FRAME_STACK_KEY, STACK_PADDING_KEY
 from seqrl.data.dataset import DatasetError, TrajectoryDataset, validate_arrays
-from seqrl.utils.io import atomic_path, replace_dir
+from seqrl.data.frame_dataset import FRAME_STACK_KEY, STACK_PADDING_KEY, FrameDataset
+from seqrl.data.minari_store import (minari_env_id, minari_episodes, minari_store_root, new_dataset_root, open_minari,
+                                     package_permalink, resolve_minari_id, seqrl_dataset_id, short_name,
+                                     unreadable_minari, writing_minari)
+from seqrl.utils.io import atomic_path, json_ready
 
 D4RL_REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
 FINAL_FRAMES_KEY = "seqrl_final_frames"  # Atari frame datasets in D4RL files (write_d4rl_hdf5)
-SEQRL_NAMESPACE = "seqrl"
-_SHORT_NAME = re.compile(r"^(?P<env>[a-z0-9]+)-(?P<level>[a-z-]+?)-v(?P<version>\d+)$")
+# the store's names and helpers, importable from here as before
+__all__ = ["dataset_exists", "load_d4rl_hdf5", "load_dataset", "load_minari", "minari_store_root", "package_permalink",
+           "resolve_minari_id", "seqrl_dataset_id", "short_name", "unterminated_tail", "write_d4rl_hdf5",
+           "write_minari", "writing_minari"]
 
 
 # ----------------------------------------------------------------------------------------------
 # Names
-
-
-def seqrl_dataset_id(env_name: str, level: str, env_version: int) -> str:
-    """The Minari id under which seqrl stores a dataset it made: ``seqrl/hopper-v5/medium-v0``."""
-    return f"{SEQRL_NAMESPACE}/{env_name}-v{env_version}/{level}-v0"
-
-
-def resolve_minari_id(name: str) -> str:
-    """Map a short seqrl name (``hopper-medium-v5``) to its Minari id; other ids pass through."""
-    match = _SHORT_NAME.match(name)
-    if "/" not in name and match:
-        return seqrl_dataset_id(match["env"], match["level"], int(match["version"]))
-    return name
-
-
-def short_name(dataset_id: str) -> str | None:
-    """The inverse of ``resolve_minari_id`` for datasets seqrl makes: ``seqrl/hopper-v5/medium-v0``
-    (or ``hopper-medium-v5`` itself) -> ``hopper-medium-v5``; None for other ids."""
-    match = re.match(rf"^{SEQRL_NAMESPACE}/(?P<env>[a-z0-9]+)-v(?P<version>\d+)/(?P<level>[a-z-]+)-v0$", dataset_id)
-    if match:
-        return f"{match['env']}-{match['level']}-v{match['version']}"
-    return dataset_id if "/" not in dataset_id and _SHORT_NAME.match(dataset_id) else None
 
 
 def dataset_exists(spec: str | os.PathLike) -> bool:
@@ -90,7 +66,7 @@ def load_d4rl_hdf5(path: str | os.PathLike) -> TrajectoryDataset:
             arrays = {key: f[key][()] for key in D4RL_REQUIRED_KEYS}
             timeouts = f["timeouts"][()] if "timeouts" in f else np.zeros_like(arrays["terminals"])
             next_obs = f["next_observations"][()] if "next_observations" in f else None
-            attrs = {k: _plain(v) for k, v in f.attrs.items()}
+            attrs = {k: json_ready(v) for k, v in f.attrs.items()}
             final_frames = f[FINAL_FRAMES_KEY][()] if FINAL_FRAMES_KEY in f else None
         except OSError as exc:
             raise DatasetError(f"{path}: truncated or corrupt HDF5 data ({exc})") from None
@@ -103,8 +79,6 @@ def load_d4rl_hdf5(path: str | os.PathLike) -> TrajectoryDataset:
         arrays["rewards"] = arrays["rewards"].reshape(n)
     kind, frame_options = TrajectoryDataset, {}
     if FRAME_STACK_KEY in attrs:  # single Atari frames, written by write_d4rl_hdf5 with their stacking
-        from seqrl.data.atari import FrameDataset
-
         kind, frame_options = FrameDataset, {"frame_stack": int(attrs[FRAME_STACK_KEY]), "final_frames": final_frames,
                                              "stack_padding": str(attrs.get(STACK_PADDING_KEY, "reset"))}
     dataset = kind(
@@ -203,154 +177,35 @@ def write_d4rl_hdf5(dataset: TrajectoryDataset, path: str | os.PathLike, tail_ti
 # Minari
 
 
-@contextlib.contextmanager
-def _minari_root(root: str | os.PathLike) -> Iterator[None]:
-    """Point Minari's store at ``root`` for the duration of the block."""
-    previous = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    try:
-        yield
-    finally:
-        if previous is None:
-            del os.environ["MINARI_DATASETS_PATH"]
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = previous
-
-
-@contextlib.contextmanager
-def writing_minari(dataset_id: str, root: Path) -> Iterator[Path]:
-    """Point Minari at a scratch store inside ``root`` for the block; when it succeeds, move the
-    new dataset to ``root/dataset_id`` whole, so an interrupted write never leaves a partial
-    dataset under the final id. Yields the final folder."""
-    from minari.dataset.minari_dataset import parse_dataset_id
-    from minari.namespace import create_namespace, list_local_namespaces
-
-    final_dir = root / dataset_id
-    scratch = Path(tempfile.mkdtemp(prefix=".seqrl-writing-", dir=root))
-    try:
-        with _minari_root(scratch):
-            yield final_dir
-        namespace = parse_dataset_id(dataset_id)[0]
-        with _minari_root(root):
-            if namespace is not None and namespace not in list_local_namespaces():
-                create_namespace(namespace)
-        final_dir.parent.mkdir(parents=True, exist_ok=True)
-        # an existing dataset (overwrite) is swapped out whole, never deleted before its successor is in place
-        replace_dir(scratch / dataset_id, final_dir)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-
-
-def package_permalink() -> str:
-    """What a dataset's ``code_permalink`` names: the homepage in seqrl's package metadata and the
-    version that wrote it, e.g. ``https://host/seqrl (seqrl 0.1.0)``; the version alone without one."""
-    import importlib.metadata
-
-    from seqrl._version import __version__
-
-    try:
-        meta = importlib.metadata.metadata("seqrl")
-    except importlib.metadata.PackageNotFoundError:
-        return f"seqrl {__version__}"
-    urls = dict(url.split(", ", 1) for url in meta.get_all("Project-URL") or [] if ", " in url)
-    home = urls.get("Homepage") or urls.get("homepage") or meta.get("Home-page")
-    return f"{home} (seqrl {__version__})" if home else f"seqrl {__version__}"
-
-
-def minari_store_root() -> Path:
-    return Path(os.environ.get("MINARI_DATASETS_PATH", Path.home() / ".minari" / "datasets"))
-
-
 def load_minari(id_or_path: str | os.PathLike) -> TrajectoryDataset:
     """Read a Minari dataset (by id from the local store, or by the path of its folder)."""
-    import minari
+    from seqrl.data.frame_minari import is_frame_minari, load_frame_minari
 
-    path = Path(id_or_path)
     source = str(id_or_path)
-    try:
-        if path.is_dir():
-            data_dir = path / "data" if (path / "data").is_dir() else path
-            dataset = minari.MinariDataset(str(data_dir))
-        else:
-            dataset = minari.load_dataset(resolve_minari_id(source))
-    except FileNotFoundError:
-        hint = f" (make it with: seqrl data make {source})" if _SHORT_NAME.match(source) and "/" not in source else ""
-        raise DatasetError(f"{source}: no such dataset file, folder or Minari id in {minari_store_root()}{hint}") from None
-    except ValueError as exc:
-        raise DatasetError(f"{source}: {exc}") from None
-    except (OSError, KeyError) as exc:
-        raise _unreadable_minari(source, exc) from None
-    from seqrl.data.atari import is_frame_minari, load_frame_minari
-
+    dataset = open_minari(id_or_path)
     try:  # a truncated or damaged data file fails only when the episodes are read
         if is_frame_minari(dataset):  # Atari frames stored once; stacks are rebuilt at sampling time
             return load_frame_minari(dataset, source)
-        observations, next_observations, actions, rewards, terminals, timeouts = _read_minari_episodes(dataset, source)
+        episodes = list(minari_episodes(dataset, source))
     except (OSError, KeyError) as exc:
-        raise _unreadable_minari(source, exc) from None
-    if not rewards:
+        raise unreadable_minari(source, exc) from None
+    if not episodes:
         raise DatasetError(f"{source}: Minari dataset has no steps")
+    observations, actions, rewards, terminals, timeouts = zip(*episodes)
     metadata = dict(dataset.storage.metadata)
-    env_spec = metadata.get("env_spec")
-    env_id = None
-    if env_spec:
-        import json
-
-        env_id = json.loads(env_spec).get("id") if isinstance(env_spec, str) else None
     result = TrajectoryDataset(
-        observations=_as_observations(np.concatenate(observations)),
+        observations=_as_observations(np.concatenate([obs[:-1] for obs in observations])),
         actions=_as_actions(np.concatenate(actions)),
         rewards=np.concatenate(rewards),
         terminals=np.concatenate(terminals),
         timeouts=np.concatenate(timeouts),
-        next_observations=_as_observations(np.concatenate(next_observations)),
+        next_observations=_as_observations(np.concatenate([obs[1:] for obs in observations])),
         name=metadata.get("dataset_id", source),
-        env_id=env_id,
-        metadata={k: _plain(v) for k, v in metadata.items()},
+        env_id=minari_env_id(metadata),
+        metadata={k: json_ready(v) for k, v in metadata.items()},
     )
     validate_arrays(result, source)
-    say_size(result)
     return result
-
-
-def say_size(dataset: TrajectoryDataset) -> None:
-    """On stderr, one line when a dataset seqrl makes was made at another size than its level's."""
-    from seqrl.collection.datasets import size_note
-
-    note = size_note(dataset.name, dataset.num_transitions)
-    if note:
-        print(f"seqrl: {note}", file=sys.stderr)
-
-
-def _unreadable_minari(source: str, exc: Exception) -> DatasetError:
-    detail = str(exc).splitlines()[0] if str(exc) else ""
-    return DatasetError(f"{source}: unreadable Minari dataset ({exc.__class__.__name__}: {detail})")
-
-
-def _read_minari_episodes(dataset, source: str) -> tuple[list[np.ndarray], ...]:
-    observations, next_observations, actions, rewards, terminals, timeouts = [], [], [], [], [], []
-    total_episodes = dataset.total_episodes
-    for number, episode in enumerate(dataset.iterate_episodes()):
-        n = len(episode.rewards)
-        if n == 0:
-            continue
-        obs = np.asarray(episode.observations)
-        if obs.shape[0] != n + 1:
-            raise DatasetError(f"{source}: episode {episode.id} has {obs.shape[0]} observations for {n} steps (expected {n + 1})")
-        observations.append(obs[:-1])
-        next_observations.append(obs[1:])
-        actions.append(np.asarray(episode.actions))
-        rewards.append(np.asarray(episode.rewards, dtype=np.float32))
-        term = np.asarray(episode.terminations, dtype=bool)
-        trunc = np.asarray(episode.truncations, dtype=bool)
-        if not (term[-1] or trunc[-1]) and number < total_episodes - 1:
-            # an episode cut without either flag is still an episode: mark its end so that the
-            # flat layout does not join it to the next one (a last such episode is a tail anyway)
-            trunc = trunc.copy()
-            trunc[-1] = True
-        terminals.append(term)
-        timeouts.append(trunc)
-    return observations, next_observations, actions, rewards, terminals, timeouts
 
 
 def write_minari(
@@ -376,12 +231,7 @@ def write_minari(
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    root = minari_store_root()
-    root.mkdir(parents=True, exist_ok=True)
-    final_dir = root / dataset_id
-    if final_dir.exists() and not overwrite:
-        raise DatasetError(f"{dataset_id}: already exists in {root} (delete it, or pass overwrite)")
-
+    root = new_dataset_root(dataset_id, overwrite)
     buffers = []
     next_obs = dataset.next_observations
     for i in range(dataset.num_episodes):
@@ -397,7 +247,7 @@ def write_minari(
                 truncations=episode["timeouts"],
             )
         )
-    with writing_minari(dataset_id, root):
+    with writing_minari(dataset_id, root) as final_dir:
         minari.create_dataset_from_buffers(
             dataset_id=dataset_id,
             buffer=buffers,
@@ -435,7 +285,7 @@ def load_dataset(spec: str | os.PathLike) -> TrajectoryDataset:
             return load_d4rl_hdf5(path)
         raise DatasetError(f"{path}: unknown dataset file type '{path.suffix}' (expected .hdf5)")
     if path.is_dir():
-        from seqrl.data.atari import is_replay_logs, load_replay_logs
+        from seqrl.data.dqn_replay import is_replay_logs, load_replay_logs
 
         if is_replay_logs(path):  # a DQN Replay <Game>/<run>/replay_logs folder: the DT paper's sample
             return load_replay_logs(path)
@@ -457,13 +307,3 @@ def _as_actions(x: np.ndarray) -> np.ndarray:
     if np.issubdtype(x.dtype, np.integer):
         return x.astype(np.int64, copy=False).reshape(-1)
     return x.astype(np.float32, copy=False).reshape(x.shape[0], -1)
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, bytes):
-        return value.decode("utf-8", "replace")
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value

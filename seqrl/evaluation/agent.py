@@ -24,12 +24,12 @@ steps to K under the attention mask, the same real-token outputs).
 
 from __future__ import annotations
 
-import contextlib
 
 import numpy as np
 import torch
 
 from seqrl.models.decision_transformer import DecisionTransformer
+from seqrl.models.precision import autocast
 
 
 def resolve_precision(precision: str, device: torch.device, observation_shape: tuple[int, ...]) -> str:
@@ -133,7 +133,7 @@ class DTAgent:
         now = torch.as_tensor(np.minimum(t, self.config.max_episode_len - 1)[:, None], device=self.device)
         slot = torch.as_tensor(t % self.K, device=self.device)
         self.model.eval()
-        with torch.no_grad(), self._autocast():
+        with torch.no_grad(), autocast(self.precision, self.device):
             # this step's return-to-go and state tokens; its action token (read by no prediction
             # of this step: it comes after the query) once the action is chosen
             returns = torch.from_numpy(self.current_return_to_go[live].astype(np.float32)).to(self.device)[:, None, None]
@@ -172,8 +172,3 @@ class DTAgent:
         """Rewards of the step just taken by the live episodes; advances their time by one step."""
         self.current_return_to_go[live] -= np.asarray(rewards, dtype=np.float64) / self.return_scale
         self.t[live] += 1
-
-    def _autocast(self):
-        if self.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()

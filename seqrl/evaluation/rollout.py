@@ -321,6 +321,15 @@ class EvalResult:
         return "\n".join(lines)
 
 
+def load_eval_result(path: str | Path) -> EvalResult:
+    """An ``EvalResult`` as ``EvalResult.save`` wrote it."""
+    import json
+
+    data = json.loads(Path(path).read_text())
+    extra = {k: v for k, v in data.items() if k not in ("env_id", "summaries", "episodes", "env_steps", "seconds")}
+    return EvalResult(data["env_id"], data["summaries"], data["episodes"], data["env_steps"], data["seconds"], extra)
+
+
 def summarize(env_id: str, rollouts: Rollouts) -> EvalResult:
     episodes, summaries = [], []
     for i in range(len(rollouts.returns)):

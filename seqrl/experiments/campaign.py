@@ -188,7 +188,7 @@ def evaluate_elsewhere(job: ExtraEvaluation) -> str | None:
 def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
     import gymnasium as gym
 
-    from seqrl import api
+    from seqrl.offline import evaluate_checkpoint
     from seqrl.training.checkpoint import load_model
 
     model, info = load_model(job.run_dir / "model")
@@ -200,7 +200,7 @@ def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
     common = {"env_id": job.env_id, "trained_env_id": info.get("env_id"), "step": done.get("final_step")}
     if shape != wanted:
         return {**common, "skipped": f"{job.env_id} observations have shape {list(shape)}, the model's {list(wanted)}"}
-    result = api.evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
+    result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
     return {**result.to_dict(), **common}
 
 

@@ -5,7 +5,7 @@ Sweep folder layout::
     SWEEP_DIR/
       spec.yaml                  the spec as given (plus command-line overrides, if any)
       sweep.json                 the expanded study: settings and runs, read by the report
-      runs/<setting>/seed=<s>/   one run: seqrl.api.train's files, plus
+      runs/<setting>/seed=<s>/   one run: seqrl.offline.train's files, plus
         run.json                   what the run is (setting, seed, overrides, config hash)
         log.txt                    the run's stdout and stderr
         done.json                  written atomically once the run has finished: it is skipped on re-run
@@ -37,7 +37,7 @@ from collections.abc import Callable
 import yaml
 
 from seqrl.config import ConfigError
-from seqrl.experiments.spec import (RunPlan, SweepSpec, config_from_dict, dotted_overrides, entry_point, expand,
+from seqrl.experiments.spec import (RunPlan, SweepSpec, config_from_dict, dotted_overrides, expand, kind,
                                    load_spec)
 from seqrl.utils.io import atomic_write_json, atomic_write_text
 from seqrl.utils.runs import RunFolderBusy, run_lock
@@ -364,7 +364,7 @@ def _train(payload: dict[str, Any]):
     import torch
 
     torch.set_num_threads(max(1, int(payload["threads"])))
-    train = entry_point(payload["kind"], payload["name"])
+    train = kind(payload["kind"]).run
     config = config_from_dict(payload["kind"], payload["config"])
     return train(config, run_dir=payload["run_dir"], resume=True, progress=False)
 

@@ -3,7 +3,7 @@
 A spec names a base config, the settings to compare, the seeds and the evaluation schedule::
 
     name: hidden_size
-    kind: dt                                # dt (seqrl.api.train) or odt (seqrl.online)
+    kind: dt                                # dt (seqrl.offline.train) or odt (seqrl.online.finetune)
     base: ../dt/halfcheetah-medium.yaml     # a config file (relative to the spec) or a mapping
     overrides: {train.steps: 100000}        # for every run; also a list of "section.key=value"
     grid:                                   # every combination of these values ...
@@ -25,11 +25,10 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
-import importlib.util
 import itertools
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,12 +36,7 @@ from typing import Any
 from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
                           read_yaml_mapping, resolve_config)
 
-# kind -> (config class, training entry point), as "module:attribute". The entry point is called as
-# ``entry(config, run_dir=..., resume=True, progress=False)``.
-KINDS = {
-    "dt": ("seqrl.config:ExperimentConfig", "seqrl.api:train"),
-    "odt": ("seqrl.online:FinetuneConfig", "seqrl.online:finetune"),
-}
+KINDS = ("dt", "odt")  # the run kinds; ``kind(name)`` gives each one's config class and training function
 # config values a kind implies, under everything a spec says (as seqrl.online.load_finetune_config
 # does: a model section of an ODT config gets ODT's stochastic head unless it names another)
 KIND_DEFAULTS = {
@@ -56,8 +50,24 @@ EVALUATION_KEYS = {"every": "train.eval_every", "target_returns": "eval.target_r
 ALSO_EVALUATE_KEYS = ("env_version", "episodes")  # episodes: default the run's eval.episodes
 
 
-class KindUnavailable(ConfigError):
-    """The run's kind needs a part of seqrl this installation lacks (e.g. ``seqrl.online``)."""
+@dataclass(frozen=True)
+class Kind:
+    config_class: type
+    run: Callable[..., Any]  # called as run(config, run_dir=..., resume=True, progress=False)
+
+
+def kind(name: str) -> Kind:
+    """The config class and the training function of run kind ``name`` (imported here, when a
+    sweep needs them, so that reading a spec does not load torch)."""
+    if name == "dt":
+        from seqrl.offline import train
+
+        return Kind(ExperimentConfig, train)
+    if name == "odt":
+        from seqrl.online.finetune import FinetuneConfig, finetune
+
+        return Kind(FinetuneConfig, finetune)
+    raise ConfigError(f"'kind' must be one of {', '.join(KINDS)}, got {name!r}")
 
 
 @dataclass(frozen=True)
@@ -345,43 +355,11 @@ def expand(spec: SweepSpec) -> list[RunPlan]:
     return plans
 
 
-def validate(kind: str, data: dict[str, Any], where: str) -> dict[str, Any]:
-    """The run's config, checked and completed with defaults, as plain data.
-
-    Where the kind's config class is not installed (``odt`` without ``seqrl.online``), the
-    sections ``seqrl.config`` knows are still checked; the run itself then fails with a clear error.
-    """
-    try:
-        cls = config_class(kind, where)
-    except KindUnavailable:
-        known = {f.name for f in dataclasses.fields(ExperimentConfig)}
-        from_dict(ExperimentConfig, {k: v for k, v in data.items() if k in known}, where)
-        return data
-    config = from_dict(cls, data, where)
+def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]:
+    """The run's config, checked and completed with defaults, as plain data."""
+    config = from_dict(kind(kind_name).config_class, data, where)
     return config.to_dict() if hasattr(config, "to_dict") else json.loads(json.dumps(dataclasses.asdict(config)))
 
 
-def resolve(target: str, where: str = "sweep"):
-    """``"package.module:attribute"`` -> the attribute; ``KindUnavailable`` where it is not installed.
-
-    A module that exists but fails to import raises its own error: that is a bug, not a missing part.
-    """
-    module_name, attribute = target.split(":")
-    if importlib.util.find_spec(module_name) is None:
-        raise KindUnavailable(f"{where}: needs {module_name}.{attribute}, and this installation of seqrl has no {module_name}")
-    module = importlib.import_module(module_name)
-    if not hasattr(module, attribute):
-        raise KindUnavailable(f"{where}: needs {module_name}.{attribute}, which {module_name} does not define")
-    return getattr(module, attribute)
-
-
-def config_class(kind: str, where: str = "sweep"):
-    return resolve(KINDS[kind][0], f"{where}: kind '{kind}'")
-
-
-def entry_point(kind: str, where: str = "run"):
-    return resolve(KINDS[kind][1], f"{where}: kind '{kind}'")
-
-
-def config_from_dict(kind: str, data: dict[str, Any]):
-    return from_dict(config_class(kind), data, "run config")
+def config_from_dict(kind_name: str, data: dict[str, Any]):
+    return from_dict(kind(kind_name).config_class, data, "run config")

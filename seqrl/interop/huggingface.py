@@ -421,7 +421,7 @@ def export_hf_checkpoint(checkpoint: str | os.PathLike, out_dir: str | os.PathLi
     transformers = require("transformers", "interop", "Export to the Hugging Face format")
     DecisionTransformerConfig, DecisionTransformerModel = (transformers.DecisionTransformerConfig,
                                                            transformers.DecisionTransformerModel)
-    from seqrl.training.checkpoint import _plain
+    from seqrl.utils.io import json_ready
 
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
     if (checkpoint / "model" / "model.json").exists():
@@ -440,8 +440,8 @@ def export_hf_checkpoint(checkpoint: str | os.PathLike, out_dir: str | os.PathLi
     sidecar = {
         "format_version": 1,
         "seqrl_version": __version__,
-        "model": _plain(dataclasses.asdict(model.config)),
-        "info": _plain({k: v for k, v in info.items() if k not in ("format_version", "seqrl_version", "model")}),
+        "model": json_ready(dataclasses.asdict(model.config)),
+        "info": json_ready({k: v for k, v in info.items() if k not in ("format_version", "seqrl_version", "model")}),
     }
     (tmp / SIDECAR).write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
     (tmp / "README.md").write_text(_model_card(model.config, info))

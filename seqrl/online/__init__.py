@@ -2,7 +2,7 @@
 hindsight return relabeling, and the offline-to-online finetuning loop (``seqrl finetune``)."""
 
 from seqrl.online.finetune import FinetuneConfig, FinetuneResult, OnlineConfig, finetune, load_finetune_config
-from seqrl.online.objective import CategoricalODTObjective, ODTObjective, make_odt_objective
+from seqrl.training.odt_objective import CategoricalODTObjective, ODTObjective, make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 
 __all__ = [

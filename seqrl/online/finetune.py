@@ -25,7 +25,7 @@ Choices the ODT code makes differently are options (issue 21): ``train.optimizer
 trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
 ``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
 K = 20 steps; default the whole K); the report002 and odt-paper configs take the ODT code's.
-Departure kept: entropy averaged over real steps only (see ``seqrl.online.objective``).
+Departure kept: entropy averaged over real steps only (see ``seqrl.training.odt_objective``).
 
 Per round the run logs (kind ``online``) the exploration return, the temperature, the policy's
 NLL, entropy, std and mean-action gap on a fixed-seed buffer batch, and the buffer's return
@@ -46,17 +46,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from seqrl import api
+from seqrl import setup as run_setup
 from seqrl.config import (ConfigError, ExperimentConfig, check_finite_fields, check_seed, deep_merge, from_dict,
                           load_yaml, parse_overrides, resolve_config)
 from seqrl.data.dataset import TrajectoryDataset
-from seqrl.data.formats import load_dataset
-from seqrl.data.sampling import SamplerConfig, WindowSampler
-from seqrl.envs.make import EnvError, check_env_id, env_factory, make_vector_env
-from seqrl.evaluation.agent import DTAgent, evaluation_precision
-from seqrl.evaluation.rollout import EvalResult, evaluate, run_episodes
+from seqrl.data.sampling import WindowSampler
+from seqrl.envs.make import env_factory, make_vector_env
+from seqrl.evaluation.agent import DTAgent
+from seqrl.evaluation.rollout import EvalResult, load_eval_result, run_episodes
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
-from seqrl.online.objective import make_odt_objective
+from seqrl.training.odt_objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.trainer import Trainer, batch_to_tensors, check_device
@@ -189,45 +188,30 @@ def as_stochastic(model: DecisionTransformer, seed: int = 0) -> DecisionTransfor
     return stochastic.to(next(model.parameters()).device)
 
 
-@dataclass
-class Setup:
-    dataset: TrajectoryDataset
-    env_id: str
-    model: DecisionTransformer
-    model_info: dict[str, Any]
-    targets: tuple[float, ...]
-
-
 def prepare(config: FinetuneConfig, latest_checkpoint: Path | None = None,
-            dataset: TrajectoryDataset | None = None) -> Setup:
-    """The dataset, environment, model and model info of a run: a fresh model as ``seqrl train``
-    builds it, the (converted) ``online.init_from`` model, or the latest training checkpoint."""
-    dataset = dataset if dataset is not None else load_dataset(config.data.dataset)
+            dataset: TrajectoryDataset | None = None) -> run_setup.RunSetup:
+    """The run's setup: a fresh model as ``seqrl train`` builds it, the (converted)
+    ``online.init_from`` model, or the latest training checkpoint."""
+    dataset = dataset if dataset is not None else run_setup.load_dataset(config.data.dataset)
     if latest_checkpoint is None and config.online.init_from is None:
-        setup = api.build(config, dataset)
-        return Setup(dataset, setup.env_id, setup.model, setup.model_info, tuple(setup.model_info["target_returns"]))
+        return run_setup.build(config, dataset)
     source = latest_checkpoint or _model_folder(config.online.init_from)
     model, meta = ckpt.load_model(source)
     info = {k: v for k, v in meta.items() if k not in ("format_version", "seqrl_version", "model")}
-    env_id = config.eval.env_id or info.get("env_id") or api.infer_env_id(dataset, None)
-    try:
-        check_env_id(env_id)
-    except EnvError as exc:
-        raise ConfigError(f"eval.env_id: {exc}") from None
-    act_dim = api.check_env_matches(env_id, dataset)
+    env_id = config.eval.env_id or info.get("env_id") or run_setup.infer_env_id(dataset, None)
+    run_setup.check_config_env_id(env_id)
+    act_dim = run_setup.check_env_matches(env_id, dataset)
     if model.config.observation_shape != dataset.observation_shape or model.config.act_dim != act_dim:
         raise ConfigError(
             f"{source}: the model takes observations {model.config.observation_shape} and {model.config.act_dim} action "
             f"dimensions; {config.data.dataset} and {env_id} have {dataset.observation_shape} and {act_dim}"
         )
-    api.check_eval_context(config.eval, model.config)
+    run_setup.check_eval_context(config.eval, model.config)
     if latest_checkpoint is None:
         model = as_stochastic(model, config.train.seed)
         info.update(env_id=env_id, dataset=config.data.dataset, init_from=str(source), experiment=config.to_dict())
-        info.setdefault("return_scale", api.return_scale_for(config, env_id))
-    targets = api.target_returns_for(config, env_id, dataset)
-    info["target_returns"] = list(targets)
-    return Setup(dataset, env_id, model, info, targets)
+        info.setdefault("return_scale", run_setup.return_scale_for(config, env_id))
+    return run_setup.assemble(config, dataset, env_id, model, info)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -312,22 +296,22 @@ def finetune(
     temperature's learning rate is this config's; the optimiser must be the same kind. Round 0
     is evaluated again, with this config's evaluation settings.
     """
-    run_dir = Path(run_dir) if run_dir is not None else api.default_run_dir(config)
-    api.check_run_folder(config, run_dir, resume)
+    run_dir = Path(run_dir) if run_dir is not None else run_setup.default_run_dir(config)
+    run_setup.check_run_folder(config, run_dir, resume)
     check_device(config.train.device)
     pointer = run_dir / "checkpoints" / "latest.json"
     latest = ckpt.latest_training_checkpoint(pointer.parent) if resume and pointer.exists() else None
-    api.announce_run(run_dir, resume, log)
+    run_setup.announce_run(run_dir, resume, log)
     setup = prepare(config, latest, dataset)
-    api.check_batch_memory(config, setup.model.config)
+    run_setup.check_batch_memory(config, setup.model.config)
     with run_lock(run_dir):
-        api.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
+        run_setup.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
         atomic_write_text(run_dir / "config.yaml", config.to_yaml())
         return _OnlineRun(config, run_dir, setup, progress).run(stop_after_rounds)
 
 
 class _OnlineRun:
-    def __init__(self, config: FinetuneConfig, run_dir: Path, setup: Setup, progress: bool):
+    def __init__(self, config: FinetuneConfig, run_dir: Path, setup: run_setup.RunSetup, progress: bool):
         self.config, self.online, self.run_dir, self.setup = config, config.online, run_dir, setup
         self.progress = progress
         oc, info, model = config.online, setup.model_info, setup.model
@@ -344,32 +328,17 @@ class _OnlineRun:
 
     # -- pieces ------------------------------------------------------------------------------------
     def _initial_state(self) -> RoundState:
-        cfg, info, model = self.config, self.setup.model_info, self.setup.model
-        offline = api.keep_top_episodes(self.setup.dataset, cfg.data.top_fraction)
-        gather_observations = api.observation_source(offline)  # pixels: raw uint8, frame stacks rebuilt
-        mean, std = info.get("state_mean"), info.get("state_std")
-        if gather_observations is None and mean is None:  # vector states the model takes unnormalised
-            obs_shape = self.setup.dataset.observation_shape
-            mean, std = np.zeros(obs_shape, np.float32), np.ones(obs_shape, np.float32)
-        sampler_config = SamplerConfig(
-            context_length=model.config.context_length,
-            batch_size=cfg.train.batch_size,
-            return_scale=info["return_scale"],
-            max_episode_len=cfg.data.max_episode_len,
-            discount=cfg.data.discount,
-        )
-        sampler = WindowSampler(offline, sampler_config, mean, std, seed=cfg.train.seed,
-                                gather_observations=gather_observations)
-        buffer = TrajectoryReplay.from_dataset(self.setup.dataset, self.online.buffer_size, sampler_config, mean, std,
-                                               seed=cfg.train.seed + 1)
+        """The offline sampler the setup built, and the replay buffer filled from the whole dataset
+        with the same windows and state statistics."""
+        sampler, seed = self.setup.sampler, self.config.train.seed
+        buffer = TrajectoryReplay.from_dataset(self.setup.dataset, self.online.buffer_size, sampler.config,
+                                               sampler.state_mean, sampler.state_std, seed=seed + 1)
         generator = torch.Generator(device=self.device).manual_seed(self.online.exploration_seed)
         return RoundState(sampler, buffer, generator)
 
     def _agent(self, deterministic: bool, generator: torch.Generator, precision: str | None = None) -> DTAgent:
-        info = self.setup.model_info
-        return DTAgent(self.trainer.model, info.get("state_mean"), info.get("state_std"), info["return_scale"],
-                       self.device, deterministic=deterministic, generator=generator,
-                       precision=precision or self.config.train.precision, context_length=self.config.eval.context_length)
+        return self.setup.agent(self.trainer.model, self.device, deterministic,
+                                precision or self.config.train.precision, generator)
 
     def _env_kwargs(self) -> dict[str, Any]:
         return dict(self.setup.model_info.get("env_kwargs") or {})  # Atari: the dataset's frame stacking
@@ -408,12 +377,9 @@ class _OnlineRun:
         return result
 
     def _evaluate_with(self, deterministic: bool, kind: str) -> EvalResult:
-        cfg, state, step = self.config.eval, self.state, self.trainer.step
-        generator = torch.Generator(device=self.device).manual_seed(cfg.seed)  # used by sampled actions
-        precision = evaluation_precision(self.config.train.precision, cfg.precision)
-        result = evaluate(self._agent(deterministic, generator, precision), self.setup.env_id, self.setup.targets,
-                          cfg.episodes, cfg.max_episode_len, cfg.seed, cfg.vector_env, env_kwargs=self._env_kwargs(),
-                          slots=cfg.slots)
+        state, step = self.state, self.trainer.step
+        generator = torch.Generator(device=self.device).manual_seed(self.config.eval.seed)  # used by sampled actions
+        result = self.setup.evaluate(self._agent(deterministic, generator, self.setup.evaluation_precision()))
         actions = ACTION_MODES[deterministic]
         result.extra.update(round=state.round, step=step, online_env_steps=state.env_steps, actions=actions)
         result.save(self.run_dir / kind / f"round_{state.round:05d}.json")
@@ -523,7 +489,7 @@ class _OnlineRun:
         return tqdm(total=last_round, initial=self.state.round, desc="online rounds", unit="round", dynamic_ncols=True)
 
     def _result(self) -> FinetuneResult:
-        evaluations = [api.load_eval_result(p) for p in sorted((self.run_dir / "eval").glob("round_*.json"))]
+        evaluations = [load_eval_result(p) for p in sorted((self.run_dir / "eval").glob("round_*.json"))]
         initial = evaluations[0] if evaluations else None
         final = evaluations[-1] if len(evaluations) > 1 else None
         sections = []

@@ -13,7 +13,7 @@ the last step's return-to-go is its own reward (``relabel``).
 
 Atari: a buffer made with ``frame_stack`` holds single uint8 frames (the newest frame of each
 stack: stacks (T, S, H, W) given to ``add`` are cut down to it) and rebuilds the stacks when a
-batch is drawn, as ``seqrl.data.atari.FrameDataset`` does. Memory: every held step once (7 kB a
+batch is drawn, as ``seqrl.data.frame_dataset.FrameDataset`` does. Memory: every held step once (7 kB a
 step for 84x84 frames: 1000 trajectories of 1000 steps are 7 GB), and for a moment twice, while
 the sampling arrays are rebuilt after ``add``.
 """
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.data import transforms
-from seqrl.data.atari import frames_from_stacks, stack_frames
+from seqrl.data.frame_dataset import frames_from_stacks, stack_frames
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.sampling import SamplerConfig, window_indices
 

@@ -26,7 +26,7 @@ import torch
 
 from seqrl._version import __version__
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
-from seqrl.utils.io import atomic_write_json, file_sha256, read_json, replace_dir, save_safetensors
+from seqrl.utils.io import atomic_write_json, file_sha256, json_ready, read_json, replace_dir, save_safetensors
 
 FORMAT_VERSION = 1
 
@@ -71,8 +71,8 @@ def save_model(folder: str | os.PathLike, model: DecisionTransformer, info: dict
     meta = {
         "format_version": FORMAT_VERSION,
         "seqrl_version": __version__,
-        "model": _plain(dataclasses.asdict(model.config)),
-        **_plain(info),
+        "model": json_ready(dataclasses.asdict(model.config)),
+        **json_ready(info),
         SHA256_KEY: {"model.safetensors": file_sha256(tmp / "model.safetensors")},
     }
     atomic_write_json(tmp / "model.json", meta)
@@ -148,7 +148,7 @@ def save_training_checkpoint(
     tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
     save_safetensors(folder / "trainer.safetensors", tensors)
     digests = {SHA256_KEY: {"trainer.safetensors": file_sha256(folder / "trainer.safetensors")}}
-    atomic_write_json(folder / "trainer.json", _plain({"step": step, **state, **digests}))
+    atomic_write_json(folder / "trainer.json", json_ready({"step": step, **state, **digests}))
     atomic_write_json(root / "latest.json", {"step": step, "folder": folder.name})
     steps = sorted(root.glob("step_*"))
     for old in steps[:-keep]:
@@ -215,17 +215,3 @@ def optimizer_from_tensors(optimizer: torch.optim.Optimizer, tensors: dict, plai
                 raise ValueError(f"tensor '{prefix}.{idx}.{name}' has shape {tuple(value.shape)}, "
                                  f"its parameter {tuple(params[int(idx)].shape)}")
     optimizer.load_state_dict({"state": state, "param_groups": plain["param_groups"]})
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    return value

@@ -2,7 +2,7 @@
 
 ``DTObjective``: masked MSE on continuous actions (DT), cross-entropy on discrete ones (DT Atari),
 plus optional next-state and return-to-go losses with their own weights. ODT's objective lives in
-``seqrl.online.objective`` and plugs into the same trainer.
+``seqrl.training.odt_objective`` and plugs into the same trainer.
 """
 
 from __future__ import annotations

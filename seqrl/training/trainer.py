@@ -8,7 +8,6 @@ resumes exactly (model, optimiser, objective state, batch-source RNG and torch R
 
 from __future__ import annotations
 
-import contextlib
 import time
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -17,6 +16,7 @@ import numpy as np
 import torch
 
 from seqrl.config import ConfigError, TrainConfig
+from seqrl.models.precision import autocast
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.losses import DTObjective, Objective
 from seqrl.training.optim import learning_rate_at, make_optimizer, set_learning_rate
@@ -91,15 +91,10 @@ class Trainer:
         self._forward_model = torch.compile(self.model) if config.compile else self.model
 
     # -- one update ---------------------------------------------------------------------------
-    def _autocast(self):
-        if self.config.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
-
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         self.model.train()
         set_learning_rate(self.optimizer, learning_rate_at(self.step, self.config))
-        with self._autocast():
+        with autocast(self.config.precision, self.device):
             loss, metrics = self.objective(self._forward_model, batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -31,6 +31,29 @@ def read_json(path: str | os.PathLike, error: type[Exception] = ValueError) -> A
         raise error(f"{path}: not valid JSON ({exc})") from None
 
 
+def json_ready(value: Any) -> Any:
+    """``value`` as JSON can hold it: mappings with string keys, lists for tuples and arrays, Python
+    scalars for numpy and torch scalars, text for bytes and paths."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "replace")
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if hasattr(value, "item") and callable(value.item):  # numpy and torch scalars
+        try:
+            return value.item()
+        except (ValueError, RuntimeError):
+            pass
+    return value
+
+
 def file_sha256(path: str | os.PathLike) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from seqrl.utils.io import atomic_write_text, named_os_error
+from seqrl.utils.io import atomic_write_text, json_ready, named_os_error
 
 
 class RunLogger:
@@ -39,7 +39,7 @@ class RunLogger:
 
     def log(self, step: int, kind: str, metrics: dict[str, Any]) -> None:
         row = {"step": int(step), "kind": kind}
-        row.update({k: _plain(v) for k, v in metrics.items()})
+        row.update({k: json_ready(v) for k, v in metrics.items()})
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             try:
@@ -101,12 +101,3 @@ def _is_json(line: str) -> bool:
     except json.JSONDecodeError:
         return False
     return True
-
-
-def _plain(value: Any) -> Any:
-    if hasattr(value, "item") and callable(value.item):
-        try:
-            return value.item()
-        except (ValueError, RuntimeError):
-            pass
-    return value

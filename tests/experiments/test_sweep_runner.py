@@ -9,8 +9,7 @@ import pytest
 
 from seqrl.config import ConfigError
 from seqrl.experiments import make_report, run_sweep
-from seqrl.experiments.runner import execute_run, outcome_from_markers, payload_for, run_folder, sweep_lock
-from seqrl.experiments import spec as spec_module
+from seqrl.experiments.runner import outcome_from_markers, run_folder, sweep_lock
 from seqrl.experiments.spec import expand, load_spec
 from tests.conftest import TINY_MODEL, write_d4rl_file
 
@@ -109,16 +108,6 @@ def test_a_failing_run_is_recorded_and_the_others_complete(tmp_path, hopper_file
     report = make_report(tmp_path / "sweep")
     assert [r.setting for r in report.rows] == ["good", "good"]
     assert f"- `broken/seed=0`: DatasetError: {tmp_path / 'nowhere.hdf5'}: no such file" in report.markdown
-
-
-def test_a_kind_that_is_not_installed_fails_its_run_clearly(tmp_path, monkeypatch):
-    monkeypatch.setitem(spec_module.KINDS, "odt", ("seqrl.not_there:Config", "seqrl.not_there:finetune"))
-    [plan] = expand(load_spec({"base": {"data": {"dataset": "x.hdf5"}}, "kind": "odt"}))
-    outcome = execute_run(payload_for(tmp_path, plan, threads=1))
-    assert outcome["status"] == "failed"
-    failed = json.loads((run_folder(tmp_path, plan) / "failed.json").read_text())
-    assert failed["error"] == ("KindUnavailable: base/seed=0: kind 'odt': needs seqrl.not_there.finetune, "
-                               "and this installation of seqrl has no seqrl.not_there")
 
 
 def test_a_worker_that_dies_without_a_word_is_recorded_as_failed(tmp_path):

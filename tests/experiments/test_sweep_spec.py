@@ -115,15 +115,6 @@ def test_a_bad_spec_names_the_file_and_the_key(tmp_path, spec, message):
     assert str(path) in str(info.value) and message in str(info.value)
 
 
-def test_a_kind_not_installed_still_checks_the_known_sections(tmp_path, monkeypatch):
-    monkeypatch.setitem(spec_module.KINDS, "odt", ("seqrl.not_there:Config", "seqrl.not_there:run"))
-    spec = {"base": BASE, "kind": "odt", "overrides": {"online.rounds": 3}}
-    [plan] = expand(load_spec(spec))
-    assert plan.kind == "odt" and plan.config["online"] == {"rounds": 3}
-    with pytest.raises(ConfigError, match="unknown key 'model.n_layr'"):
-        expand(load_spec({**spec, "grid": {"model.n_layr": [1]}}))
-
-
 def test_odt_settings_validate_with_the_online_config(tmp_path):
     pytest.importorskip("seqrl.online")
     spec = {"base": BASE, "settings": [{"name": "dt"}, {"name": "odt", "kind": "odt", "online.rounds": 2}]}
@@ -201,3 +192,14 @@ def test_dataset_level_study_covers_every_env_and_level():
     datasets = {p.config["data"]["dataset"] for p in plans}
     assert datasets == {f"{env}-{level}-v5" for env in ("hopper", "walker2d", "halfcheetah")
                         for level in ("random", "medium", "expert")}
+
+
+def test_each_kind_names_its_config_class_and_training_function():
+    from seqrl.config import ExperimentConfig
+    from seqrl.offline import train
+    from seqrl.online.finetune import FinetuneConfig, finetune
+
+    assert (spec_module.kind("dt").config_class, spec_module.kind("dt").run) == (ExperimentConfig, train)
+    assert (spec_module.kind("odt").config_class, spec_module.kind("odt").run) == (FinetuneConfig, finetune)
+    with pytest.raises(ConfigError, match="'kind' must be one of dt, odt"):
+        spec_module.kind("ppo")

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from seqrl.models.heads import categorical_entropy, categorical_log_prob
-from seqrl.online.objective import CategoricalODTObjective, ODTObjective, make_odt_objective
+from seqrl.training.odt_objective import CategoricalODTObjective, ODTObjective, make_odt_objective
 
 # p = (0.1, 0.2, 0.3, 0.4): entropy -sum p log p, by hand
 P = torch.tensor([0.1, 0.2, 0.3, 0.4], dtype=torch.float64)

@@ -11,7 +11,7 @@ import torch
 from seqrl.evaluation.agent import DTAgent
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.models.heads import TanhGaussianHead, tanh_gaussian_entropy, tanh_gaussian_log_prob
-from seqrl.online.objective import ODTObjective
+from seqrl.training.odt_objective import ODTObjective
 
 
 def normal_cdf(x):

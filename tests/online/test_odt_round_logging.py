@@ -14,7 +14,7 @@ from seqrl.evaluation.agent import DTAgent
 from seqrl.evaluation.rollout import run_episodes
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.online import finetune, load_finetune_config
-from seqrl.online.objective import ODTObjective
+from seqrl.training.odt_objective import ODTObjective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL

@@ -7,7 +7,7 @@
 # Discrete actions: the categorical head (a softmax policy, so exploration samples from it) with
 # CategoricalODTObjective. The report's target entropy -dim(A) cannot bind for a categorical
 # (its entropy is >= 0), so online.target_entropy: null means 0.5 * log|A| (0.69 nats for
-# Breakout's 4 actions; the choice is explained in seqrl/online/objective.py).
+# Breakout's 4 actions; the choice is explained in seqrl/training/odt_objective.py).
 #
 # Data: a dataset seqrl made (`seqrl data make breakout-dqn-replay-v5 --transitions 50000`) or a
 # DQN Replay folder (data.dataset=/path/to/Breakout/1/replay_logs). The replay buffer keeps single

@@ -1,0 +1,226 @@
+"""Offline runs: train a Decision Transformer as a config says (``seqrl train``), evaluate a saved
+model (``seqrl eval``), and the README's first command (``seqrl quickstart``).
+
+A training run goes through each piece once, in order: ``seqrl.setup`` builds the dataset, model,
+sampler and objective, ``Trainer.fit`` trains, the setup's evaluator evaluates, and the model
+folder is saved. ``seqrl.online.finetune`` is the other kind of run, on the same setup.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from seqrl import setup as run_setup
+from seqrl.config import ConfigError, EvalConfig, ExperimentConfig
+from seqrl.data.dataset import TrajectoryDataset
+from seqrl.envs import scores
+from seqrl.envs.registry import check_env_id
+from seqrl.evaluation.agent import evaluation_precision
+from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
+from seqrl.models.decision_transformer import DTConfig
+from seqrl.setup import RunSetup, check_eval_context, make_agent
+from seqrl.training.checkpoint import load_model, save_model
+from seqrl.training.trainer import Trainer, check_device, resolve_device
+from seqrl.utils.io import atomic_write_text
+from seqrl.utils.runs import run_lock
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    evaluations: list[dict[str, Any]]
+    final: EvalResult | None
+
+
+def train(
+    config: ExperimentConfig,
+    run_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    dataset: TrajectoryDataset | None = None,
+    log: Callable[[str], None] | None = None,
+) -> TrainResult:
+    """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says.
+
+    ``log`` (``seqrl train``: print) hears the run folder first, and the step a resume starts at.
+    """
+    run_dir = Path(run_dir) if run_dir is not None else run_setup.default_run_dir(config)
+    run_setup.check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} "
+                                                             f"--resume reads this file)")
+    check_device(config.train.device)
+    run_setup.announce_run(run_dir, resume, log)
+    setup = run_setup.build(config, dataset)
+    run_setup.check_batch_memory(config, setup.model.config)
+    with run_lock(run_dir):
+        run_setup.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
+        return _train(setup, run_dir, resume, progress, log)
+
+
+def _train(setup: RunSetup, run_dir: Path, resume: bool, progress: bool,
+           log: Callable[[str], None] | None) -> TrainResult:
+    config = setup.config
+    atomic_write_text(run_dir / "config.yaml", config.to_yaml())
+    trainer = Trainer(setup.model, config.train, objective=setup.objective,
+                      run_dir=run_dir, model_info=setup.model_info, progress=progress)
+
+    def run_eval(tr: Trainer) -> dict[str, Any]:
+        agent = setup.agent(tr.model, tr.device, config.eval.deterministic, setup.evaluation_precision())
+        result = setup.evaluate(agent, progress=progress)
+        result.extra["step"] = tr.step
+        result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
+        tr.logger.log(tr.step, "eval", result.metrics())
+        if log is not None:
+            log(f"step {tr.step}: {result.status_line()}")
+        return result.to_dict()
+
+    evaluations = trainer.fit(setup.sampler, evaluate=run_eval, resume=resume)
+    trainer.logger.close()
+    save_model(run_dir / "model", trainer.model, setup.model_info)
+    final = None
+    final_path = run_dir / "eval" / f"step_{trainer.step:08d}.json"
+    if final_path.exists():
+        final = load_eval_result(final_path)
+        atomic_write_text(run_dir / "eval_table.md", final.table() + "\n")
+    return TrainResult(run_dir, evaluations, final)
+
+
+# ----------------------------------------------------------------------------------------------
+# Evaluating a saved model
+
+
+def evaluate_checkpoint(
+    path: str | Path,
+    env_id: str | None = None,
+    target_returns: tuple[float, ...] | None = None,
+    episodes: int | None = None,
+    max_episode_len: int | None = None,
+    seed: int | None = None,
+    vector_env: str | None = None,
+    device: str = "auto",
+    state_mean: np.ndarray | None = None,
+    state_std: np.ndarray | None = None,
+    return_scale: float | None = None,
+    precision: str | None = None,
+    progress: bool = False,
+    deterministic: bool | None = None,
+    context_length: int | None = None,
+    overrides: list[str] | None = None,
+) -> EvalResult:
+    """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
+
+    The evaluation settings are the run's own ``eval`` section (``EvalConfig``'s defaults for a
+    model without one, such as an imported one), then ``overrides`` (``"eval.episodes=100"``), then
+    the keyword arguments that are not None (``deterministic=None``: as the run's
+    ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
+    when it says nothing).
+    """
+    check_eval_options(episodes, max_episode_len, seed, vector_env, precision)
+    check_device(device, "--device")
+    path = Path(path)
+    if (path / "model" / "model.json").exists():
+        path = path / "model"
+    model, info = load_model(path, resolve_device(device))
+    given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
+             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic,
+             "precision": precision, "context_length": context_length}
+    settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
+    env_id = settings.env_id or info.get("env_id")
+    if not env_id:
+        raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
+    check_env_id(env_id)
+    check_model_fits_env(model.config, env_id, info.get("env_kwargs") or {}, path)
+    check_eval_context(settings, model.config)
+    if state_mean is not None:
+        info["state_mean"], info["state_std"] = state_mean, state_std
+    if return_scale is not None:
+        info["return_scale"] = return_scale
+    info.setdefault("return_scale", 1000.0)
+    targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
+    trained = (info.get("experiment") or {}).get("train", {}).get("precision", "fp32")
+    precision = evaluation_precision(trained, settings.precision)
+    agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
+                       context_length=settings.context_length)
+    return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
+                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"), slots=settings.slots)
+
+
+def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:
+    """The run's ``eval`` section, then ``eval.key=value`` overrides, then ``given`` keys."""
+    from seqrl.config import deep_merge, from_dict, parse_overrides
+
+    nested = parse_overrides(list(overrides or []))
+    other = [key for key in nested if key != "eval"]
+    if other:
+        raise ConfigError(f"override '{other[0]}...': seqrl eval takes eval.key=value overrides only")
+    saved = dict(info.get("experiment", {}).get("eval") or {})
+    data = deep_merge(deep_merge(saved, nested.get("eval", {})), given)
+    return from_dict(EvalConfig, data, f"{where} (eval settings)", "eval.")
+
+
+def check_eval_options(episodes: int | None, max_episode_len: int | None, seed: int | None,
+                       vector_env: str | None, precision: str | None = None) -> None:
+    """The checks of the eval section of a config, named as ``seqrl eval``'s options (None: not given)."""
+    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env,
+             "precision": precision}
+    try:
+        EvalConfig(**{k: v for k, v in given.items() if v is not None})
+    except ConfigError as exc:
+        key, rest = str(exc).split(" ", 1)
+        raise ConfigError(f"--{key.removeprefix('eval.').replace('_', '-')} {rest}") from None
+
+
+def check_model_fits_env(model_config: DTConfig, env_id: str, env_kwargs: dict[str, Any], path: Path) -> None:
+    import gymnasium as gym
+
+    from seqrl.envs.make import env_factory
+
+    env = env_factory(env_id, **env_kwargs)()
+    try:
+        obs_shape, space = tuple(env.observation_space.shape), env.action_space
+    finally:
+        env.close()
+    if obs_shape != model_config.observation_shape:
+        raise ConfigError(f"--env {env_id}: observations have shape {obs_shape}, the model in {path} takes "
+                          f"{model_config.observation_shape}")
+    discrete = isinstance(space, gym.spaces.Discrete)
+    size = int(space.n) if discrete else int(space.shape[0])
+    if discrete != model_config.discrete_actions or size != model_config.act_dim:
+        kind = "discrete actions" if discrete else "continuous actions"
+        raise ConfigError(f"--env {env_id}: {size} {kind}, the model in {path} has {model_config.act_dim} "
+                          f"({model_config.action_head} head)")
+
+
+# ----------------------------------------------------------------------------------------------
+# The README's first command
+
+
+QUICKSTART_DATASET = "hopper-medium-v5"
+QUICKSTART_OVERRIDES = [
+    "name=quickstart",
+    f"data.dataset={QUICKSTART_DATASET}",
+    "train.steps=2000",
+    "train.warmup_steps=500",
+    "train.checkpoint_every=1000",
+    "eval.episodes=10",
+]
+
+
+def quickstart(overrides: list[str] | None = None, run_dir: str | Path | None = None, progress: bool = True,
+               transitions: int = 1_000_000, log: Callable[[str], None] | None = None) -> TrainResult:
+    """Make hopper-medium-v5 from the shipped policy if it is not there, train a DT briefly on it
+    (DT paper model and optimiser, 2000 steps), and evaluate 10 episodes at each paper target."""
+    from seqrl.config import load_config
+    from seqrl.data.minari_store import minari_store_root, resolve_minari_id
+
+    if not (minari_store_root() / resolve_minari_id(QUICKSTART_DATASET) / "data").exists():
+        from seqrl.collection.datasets import make_dataset
+
+        print(f"making {QUICKSTART_DATASET} from the shipped behaviour policy (once) ...")
+        make_dataset(QUICKSTART_DATASET, transitions=transitions, progress=progress)
+    config = load_config(None, QUICKSTART_OVERRIDES + list(overrides or []))
+    return train(config, run_dir=run_dir, progress=progress, log=log)

@@ -1,0 +1,356 @@
+"""The one place that assembles a run from its config: the dataset, the environment it is checked
+against, the model, the objective, the sampler (with the model's K) and the evaluator.
+
+``seqrl train`` (``seqrl.offline``), ``seqrl finetune`` (``seqrl.online.finetune``), the sweeps
+and the benchmarks all build their runs here, so a check or a default lives in one function: the
+environment a dataset is evaluated in, the return scale, the target returns, the episodes kept
+(``data.top_fraction``), the run folder's name and the checks of an existing one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from seqrl.collection.datasets import say_size
+from seqrl.config import ConfigError, EvalConfig, ExperimentConfig
+from seqrl.data import formats, transforms
+from seqrl.data.dataset import DatasetError, TrajectoryDataset
+from seqrl.data.sampling import SamplerConfig, WindowSampler
+from seqrl.envs import scores
+from seqrl.envs.registry import EnvError, check_env_id
+from seqrl.evaluation.agent import DTAgent, evaluation_precision
+from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
+from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
+from seqrl.training.odt_objective import ODTObjective
+from seqrl.training.trainer import resolve_device
+from seqrl.utils.io import read_json
+from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
+
+__all__ = [
+    "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
+    "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
+    "check_eval_context", "make_sampler", "objective_for", "make_agent", "default_run_dir", "check_run_folder",
+    "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes", "check_batch_memory",
+    "load_eval_result",
+]
+
+
+def load_dataset(spec: str | os.PathLike) -> TrajectoryDataset:
+    """``seqrl.data.formats.load_dataset``, and on stderr one line when a dataset seqrl makes was
+    made at another size than its level's standard (its results are not comparable)."""
+    dataset = formats.load_dataset(spec)
+    say_size(dataset)
+    return dataset
+
+
+# ----------------------------------------------------------------------------------------------
+# Resolving what a config refers to
+
+
+def infer_env_id(dataset: TrajectoryDataset, configured: str | None) -> str:
+    """The environment to evaluate in: the config's, else the dataset's own, else from its name."""
+    if configured:
+        return configured
+    if dataset.env_id:
+        return dataset.env_id
+    match = re.search(r"(hopper|halfcheetah|walker2d|ant)", dataset.name.lower())
+    if match:
+        # D4RL files name the dataset (hopper-medium-v2) but not the simulator version; v5 is current
+        return scores.gym_env_id(match.group(1), 5)
+    raise ConfigError(f"dataset '{dataset.name}' does not say its environment: set eval.env_id")
+
+
+def check_config_env_id(env_id: str) -> None:
+    """An unknown environment id, as the config error of ``eval.env_id``."""
+    try:
+        check_env_id(env_id)
+    except EnvError as exc:
+        raise ConfigError(f"eval.env_id: {exc}") from None
+
+
+def check_env_matches(env_id: str, dataset: TrajectoryDataset) -> int:
+    """Check the dataset against the environment's spaces; returns the model's ``act_dim``."""
+    import gymnasium as gym
+
+    from seqrl.envs.make import env_factory
+
+    env = env_factory(env_id, **dataset_env_kwargs(dataset))()
+    try:
+        obs_shape = env.observation_space.shape
+        if tuple(obs_shape) != dataset.observation_shape:
+            raise DatasetError(
+                f"{dataset.name}: observations have shape {dataset.observation_shape}, environment {env_id} gives {tuple(obs_shape)}"
+            )
+        space = env.action_space
+        if isinstance(space, gym.spaces.Box) and dataset.discrete_actions:
+            raise DatasetError(f"{dataset.name}: discrete actions, environment {env_id} takes continuous actions of {space.shape[0]} dimensions")
+        if isinstance(space, gym.spaces.Box) and space.shape[0] != dataset.action_dim:
+            raise DatasetError(f"{dataset.name}: actions have {dataset.action_dim} dimensions, environment {env_id} takes {space.shape[0]}")
+        if isinstance(space, gym.spaces.Discrete):
+            if not dataset.discrete_actions:
+                raise DatasetError(f"{dataset.name}: continuous actions, environment {env_id} has discrete actions")
+            if int(dataset.actions.max()) >= space.n:
+                raise DatasetError(f"{dataset.name}: action {int(dataset.actions.max())} is outside {env_id}'s {space.n} actions")
+            return int(space.n)
+        return int(space.shape[0])
+    finally:
+        env.close()
+
+
+def check_action_head(config: ExperimentConfig, dataset: TrajectoryDataset) -> None:
+    if dataset.discrete_actions != config.model.discrete_actions:
+        needed = "categorical" if dataset.discrete_actions else "deterministic or tanh_gaussian"
+        raise ConfigError(f"model.action_head: '{config.model.action_head}' does not fit {dataset.name}'s "
+                          f"{'discrete' if dataset.discrete_actions else 'continuous'} actions (use {needed})")
+
+
+def dataset_env_kwargs(dataset: TrajectoryDataset) -> dict[str, Any]:
+    """Environment settings a dataset's observations need (Atari frame datasets: the stacking)."""
+    return dict(getattr(dataset, "env_kwargs", {}))
+
+
+def observation_source(dataset: TrajectoryDataset):
+    """How the sampler gets observations: None (normalised vector states) or a function of (B, K)
+    step indices. Frame datasets rebuild their stacks; other image datasets pass raw uint8 pixels,
+    which the CNN scales itself, with no per-pixel statistics."""
+    if hasattr(dataset, "stacked_observations"):
+        return dataset.stacked_observations
+    if dataset.observations.dtype == np.uint8:
+        return lambda indices: dataset.observations[indices]
+    return None
+
+
+def return_scale_for(config: ExperimentConfig, env_id: str) -> float:
+    if config.data.return_scale is not None:
+        return config.data.return_scale
+    info = scores.env_info(env_id)
+    return info.return_scale if info else 1000.0
+
+
+def target_returns_for(config: ExperimentConfig, env_id: str, dataset: TrajectoryDataset | None = None) -> tuple[float, ...]:
+    if config.eval.target_returns:
+        return tuple(config.eval.target_returns)
+    info = scores.env_info(env_id)
+    if info:
+        return info.target_returns
+    if dataset is not None:
+        return (float(dataset.episode_returns().max()),)
+    raise ConfigError(f"no default target return for {env_id}: set eval.target_returns")
+
+
+def keep_top_episodes(dataset: TrajectoryDataset, fraction: float) -> TrajectoryDataset:
+    if fraction >= 1.0:
+        return dataset
+    returns = dataset.episode_returns()
+    n_keep = max(1, int(round(fraction * dataset.num_episodes)))
+    best = np.sort(np.argsort(-returns, kind="stable")[:n_keep])
+    return dataset.select_episodes(best)
+
+
+def check_eval_context(eval_config: EvalConfig, model_config: DTConfig) -> None:
+    length = eval_config.context_length
+    if length is not None and length > model_config.context_length:
+        raise ConfigError(f"eval.context_length ({length}) must be at most the model's context length "
+                          f"K = {model_config.context_length}")
+
+
+# ----------------------------------------------------------------------------------------------
+# Building the pieces
+
+
+@dataclass
+class RunSetup:
+    """What a run is made of. ``dataset`` is the whole dataset; ``sampler`` draws windows of the
+    model's K from the episodes ``data.top_fraction`` keeps; ``objective`` is None for the
+    trainer's ``DTObjective``."""
+
+    config: ExperimentConfig
+    dataset: TrajectoryDataset
+    env_id: str
+    model: DecisionTransformer
+    model_info: dict[str, Any]
+    targets: tuple[float, ...]
+    sampler: WindowSampler
+    objective: Any = None
+
+    def agent(self, model, device, deterministic: bool, precision: str, generator=None) -> DTAgent:
+        return make_agent(model, self.model_info, device, deterministic, precision, self.config.eval.context_length,
+                          generator)
+
+    def evaluate(self, agent: DTAgent, progress: bool = False) -> EvalResult:
+        """``agent`` at every target return, as the config's ``eval`` section says."""
+        cfg = self.config.eval
+        return evaluate(agent, self.env_id, self.targets, cfg.episodes, cfg.max_episode_len, cfg.seed, cfg.vector_env,
+                        progress=progress, env_kwargs=self.model_info.get("env_kwargs"), slots=cfg.slots)
+
+    def evaluation_precision(self) -> str:
+        return evaluation_precision(self.config.train.precision, self.config.eval.precision)
+
+
+def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) -> RunSetup:
+    """Load the dataset and build a fresh model, its sampler and objective as a config describes."""
+    if dataset is None:
+        dataset = load_dataset(config.data.dataset)
+    env_id = infer_env_id(dataset, config.eval.env_id)
+    check_config_env_id(env_id)
+    act_dim = check_env_matches(env_id, dataset)
+    check_action_head(config, dataset)
+    scale = return_scale_for(config, env_id)
+    model_config = dataclasses.replace(
+        config.model,
+        observation_shape=dataset.observation_shape,
+        act_dim=act_dim,
+        max_episode_len=max(config.model.max_episode_len, config.data.max_episode_len),
+    )
+    check_eval_context(config.eval, model_config)
+    state_mean = state_std = None
+    if observation_source(dataset) is None:
+        # state statistics over the whole dataset, as the DT code computes them
+        state_mean, state_std = transforms.state_statistics(dataset.observations)
+    sampler = make_sampler(config, dataset, model_config, scale, state_mean, state_std)
+    import torch
+
+    torch.manual_seed(config.train.seed)
+    model = DecisionTransformer(model_config)
+    model_info = {
+        "env_id": env_id,
+        "dataset": config.data.dataset,
+        "return_scale": scale,
+        "state_mean": state_mean,
+        "state_std": state_std,
+        "target_returns": list(target_returns_for(config, env_id, dataset)),
+        "experiment": config.to_dict(),
+    }
+    if dataset_env_kwargs(dataset):
+        model_info["env_kwargs"] = dataset_env_kwargs(dataset)
+    return RunSetup(config, dataset, env_id, model, model_info, tuple(model_info["target_returns"]), sampler,
+                    objective_for(model))
+
+
+def assemble(config: ExperimentConfig, dataset: TrajectoryDataset, env_id: str, model: DecisionTransformer,
+             model_info: dict[str, Any]) -> RunSetup:
+    """The setup of a model that exists already (a checkpoint's): its info's return scale and
+    state statistics, this config's target returns, a sampler of the model's K."""
+    targets = target_returns_for(config, env_id, dataset)
+    model_info["target_returns"] = list(targets)
+    sampler = make_sampler(config, dataset, model.config, model_info["return_scale"], model_info.get("state_mean"),
+                           model_info.get("state_std"))
+    return RunSetup(config, dataset, env_id, model, model_info, targets, sampler, objective_for(model))
+
+
+def make_sampler(config: ExperimentConfig, dataset: TrajectoryDataset, model_config: DTConfig, return_scale: float,
+                 state_mean: np.ndarray | None, state_std: np.ndarray | None) -> WindowSampler:
+    """Windows of the model's K over the episodes ``data.top_fraction`` keeps; vector states
+    without statistics (a model that takes them unnormalised) pass as they are."""
+    kept = keep_top_episodes(dataset, config.data.top_fraction)
+    gather_observations = observation_source(kept)  # pixels: raw uint8, frame stacks rebuilt
+    if gather_observations is None and state_mean is None:
+        state_mean = np.zeros(dataset.observation_shape, np.float32)
+        state_std = np.ones(dataset.observation_shape, np.float32)
+    sampler_config = SamplerConfig(
+        context_length=model_config.context_length,
+        batch_size=config.train.batch_size,
+        return_scale=return_scale,
+        max_episode_len=config.data.max_episode_len,
+        discount=config.data.discount,
+    )
+    return WindowSampler(kept, sampler_config, state_mean, state_std, seed=config.train.seed,
+                         gather_observations=gather_observations)
+
+
+def objective_for(model: DecisionTransformer):
+    """The offline training objective a model's action head calls for (None: the trainer's DTObjective)."""
+    if model.config.action_head == "tanh_gaussian":
+        return ODTObjective(model.config.act_dim)
+    return None
+
+
+def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = True, precision: str = "fp32",
+               context_length: int | None = None, generator=None) -> DTAgent:
+    """An agent of ``model`` with its run's state statistics and return scale (``info``)."""
+    device = device or next(model.parameters()).device
+    return DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
+                   deterministic=deterministic, generator=generator, precision=precision, context_length=context_length)
+
+
+# ----------------------------------------------------------------------------------------------
+# The run folder
+
+
+def default_run_dir(config: ExperimentConfig) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    dataset = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(config.data.dataset).stem)
+    return Path(config.output_dir) / f"{config.name}_{dataset}_seed{config.train.seed}_{stamp}"
+
+
+def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint: str = "") -> None:
+    """Refuse a folder that is not this run's: another process's, the user's own, a finished run
+    without its checkpoints, or (with ``resume``) a run of another config. Reads only."""
+    from seqrl.config import from_dict, load_yaml
+
+    check_run_dir(run_dir, DT_RUN_NAMES, resume, ("config.yaml", "run.json", "log.txt"), finished="model",
+                  checkpoint=run_dir / "checkpoints" / "latest.json")
+    config_path = run_dir / "config.yaml"
+    if resume and config_path.exists():
+        saved = from_dict(type(config), load_yaml(config_path), str(config_path))
+        if saved != config:
+            raise ConfigError(f"{config_path}: the run was started with a different config; "
+                              f"resume with the same one{hint}")
+
+
+def announce_run(run_dir: Path, resume: bool, log: Callable[[str], None] | None) -> None:
+    """Say where a run writes before it starts (so TensorBoard can watch it train) and, resuming,
+    the step it continues from."""
+    if log is None:
+        return
+    log(f"run folder: {run_dir}  (watch it: tensorboard --logdir {run_dir / 'tensorboard'})")
+    if resume:
+        step = resume_step(run_dir)
+        log(f"resuming from step {step} (checkpoint in {run_dir / 'checkpoints'})" if step is not None
+            else f"no checkpoint in {run_dir / 'checkpoints'}: starting from step 0")
+
+
+def resume_step(run_dir: Path) -> int | None:
+    """The step of the run's latest training checkpoint; None when it has none."""
+    folder = latest_training_checkpoint(run_dir / "checkpoints")
+    state = None if folder is None else read_json(folder / "trainer.json", CheckpointError)
+    step = state.get("step") if isinstance(state, dict) else None
+    return step if isinstance(step, int) else None  # a malformed file is named by the resume itself
+
+
+def batch_memory_bytes(config: ExperimentConfig, model: DTConfig) -> int:
+    """A rough lower bound on the memory one training batch needs: the batch itself and the
+    activations the backward pass keeps (per token and layer: ~16 vectors of the embedding size,
+    and 3 attention rows per head)."""
+    B, K, C = config.train.batch_size, model.context_length, model.embed_dim
+    tokens = B * (3 * K + 1)
+    per_token = model.n_layer * (16 * C + 3 * model.n_head * (3 * K + 1)) + 8 * C
+    batch = B * K * (int(np.prod(model.observation_shape)) + model.act_dim + 4)
+    return 4 * (tokens * per_token + batch)
+
+
+def machine_memory_bytes(device: str) -> tuple[int, str]:
+    import torch
+
+    resolved = resolve_device(device)
+    if resolved.type == "cuda":
+        return torch.cuda.get_device_properties(resolved).total_memory, f"GPU {resolved}"
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine"
+
+
+def check_batch_memory(config: ExperimentConfig, model: DTConfig) -> None:
+    need = batch_memory_bytes(config, model)
+    have, where = machine_memory_bytes(config.train.device)
+    if need > have:
+        raise ConfigError(f"train.batch_size={config.train.batch_size}: one batch needs about {need / 2**30:,.1f} GiB "
+                          f"(batch and activations, estimated), {where} has {have / 2**30:,.1f} GiB")
