@@ -200,7 +200,7 @@ def serial_episode(
     act_dim = env.action_space.shape[0]
     mean = torch.from_numpy(np.asarray(state_mean, dtype=np.float32))
     std = torch.from_numpy(np.asarray(state_std, dtype=np.float32))
-    last_timestep = model.config.max_episode_len - 1
+    last_timestep = model.config.timestep_table_size - 1
 
     obs, _ = env.reset(seed=seed)
     states = torch.from_numpy(np.asarray(obs)).reshape(1, state_dim).to(torch.float32)

@@ -16,10 +16,10 @@ import numpy as np
 SIZES = ("smoke", "quick", "full")  # smoke: seconds, for the test suite; quick: minutes; full: the real figures
 
 # the DT paper's gym model and optimiser (reference-facts.md, "Hyperparameters")
-PAPER_MODEL = dict(embed_dim=128, n_layer=3, n_head=1, context_length=20, dropout=0.1, max_episode_len=1000)
-TINY_MODEL = dict(embed_dim=16, n_layer=1, n_head=1, context_length=5, dropout=0.1, max_episode_len=1000)
+PAPER_MODEL = dict(embed_dim=128, n_layer=3, n_head=1, context_length=20, dropout=0.1, timestep_table_size=1000)
+TINY_MODEL = dict(embed_dim=16, n_layer=1, n_head=1, context_length=5, dropout=0.1, timestep_table_size=1000)
 HOPPER_OBS, HOPPER_ACT = 11, 3
-# Hopper never terminates early, so every episode has max_episode_len steps: both sides of an
+# Hopper never terminates early, so every episode has eval.max_episode_steps steps: both sides of an
 # evaluation comparison then step exactly the same number of environment steps
 FULL_LENGTH_EPISODES = {"terminate_when_unhealthy": False}
 

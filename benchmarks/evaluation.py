@@ -226,7 +226,7 @@ def _train_short(size: str, tmp: str):
 
     s = REAL_SIZES[size]
     overrides = [f"train.steps={s['steps']}", f"train.warmup_steps={max(1, s['steps'] // 6)}", "train.num_threads=1",
-                 "train.device=cpu", f"train.checkpoint_every={s['steps']}", "eval.episodes=1", "eval.max_episode_len=5",
+                 "train.device=cpu", f"train.checkpoint_every={s['steps']}", "eval.episodes=1", "eval.max_episode_steps=5",
                  "data.dataset=unused"]
     if s["tiny"]:
         overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]

@@ -59,7 +59,7 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
     overrides = [f"train.seed={seed}", f"train.steps={s['steps']}", f"train.warmup_steps={s['warmup']}",
                  "train.num_threads=1", "train.device=cpu", "train.precision=fp32", "eval.precision=fp32",
                  f"train.checkpoint_every={s['steps']}",
-                 f"eval.episodes={s['episodes']}", f"eval.max_episode_len={s['max_len']}",
+                 f"eval.episodes={s['episodes']}", f"eval.max_episode_steps={s['max_len']}",
                  f"eval.target_returns={list(TARGETS)}", "data.dataset=unused", *ARM_OVERRIDES[arm]]
     if s["tiny"]:
         overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]

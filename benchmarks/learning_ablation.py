@@ -213,7 +213,7 @@ def seqrl_model(arm: Arm, state_dim: int, act_dim: int):
 @contextlib.contextmanager
 def without_fast_paths():
     """torch's own dropout and fused attention in place of seqrl's CPU training kernels."""
-    from seqrl.models import gpt
+    from seqrl.models import gpt, kernels
 
     def plain_attention(self, x, attn_mask=None, query_positions=None):
         B, T, C = x.shape
@@ -222,7 +222,7 @@ def without_fast_paths():
                                            dropout_p=self.dropout if self.training else 0.0)
         return self.resid_dropout(self.proj(y.transpose(1, 2).reshape(B, T, C)))
 
-    with mock.patch.object(gpt, "dropout", lambda x, p, training=True: F.dropout(x, p, training)), \
+    with mock.patch.object(kernels, "dropout", lambda x, p, training=True: F.dropout(x, p, training)), \
             mock.patch.object(gpt.CausalSelfAttention, "forward", plain_attention):
         yield
 

@@ -98,7 +98,7 @@ def memory(size: str, threads: int) -> Result:
         path = write_d4rl_hdf5(synthetic_hopper(s["transitions"]), Path(tmp) / "hopper-synthetic.hdf5")
         command = [sys.executable, "-m", "seqrl.cli", "train", f"data.dataset={path}", "eval.env_id=Hopper-v5",
                    f"train.steps={s['steps']}", f"train.checkpoint_every={s['steps']}", f"train.num_threads={threads}",
-                   "train.device=cpu", "eval.episodes=1", "eval.max_episode_len=10", "eval.target_returns=[3600]",
+                   "train.device=cpu", "eval.episodes=1", "eval.max_episode_steps=10", "eval.target_returns=[3600]",
                    "--run-dir", f"{tmp}/run", "--no-progress"]
         if s["tiny"]:
             command += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]

@@ -116,7 +116,7 @@ def _train_at(precision: str, size: str, threads: int, dataset_path: str, run_di
     s = QUALITY_SIZES[size]
     overrides = [f"train.precision={precision}", f"train.steps={s['steps']}", f"train.warmup_steps={s['warmup']}",
                  f"train.num_threads={threads}", "train.device=cpu", f"train.checkpoint_every={s['steps']}",
-                 f"eval.episodes={s['episodes']}", f"eval.max_episode_len={s['max_len']}",
+                 f"eval.episodes={s['episodes']}", f"eval.max_episode_steps={s['max_len']}",
                  f"eval.target_returns={QUALITY_TARGETS}", "data.dataset=unused"]
     if s["tiny"]:
         overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]
@@ -137,7 +137,7 @@ def _evaluate_at(precision: str, size: str, threads: int, run_dir: str) -> dict:
     torch.set_num_threads(threads)
     s = QUALITY_SIZES[size]
     result = api.evaluate_checkpoint(run_dir, target_returns=tuple(json.loads(QUALITY_TARGETS)),
-                                     episodes=s["episodes"], max_episode_len=s["max_len"], device="cpu",
+                                     episodes=s["episodes"], max_episode_steps=s["max_len"], device="cpu",
                                      precision=precision)
     return {sm["target_return"]: sm for sm in result.summaries}
 

@@ -40,7 +40,7 @@ from tests.conftest import TINY_MODEL, random_hopper_arrays, write_d4rl_file
 from tests.reliability.resume_checks import assert_same_run
 
 TRAIN_ARGS = [*TINY_MODEL, "train.steps=240", "train.num_threads=1", "train.log_every=1", "train.checkpoint_every=7",
-              "train.eval_every=120", "eval.episodes=1", "eval.max_episode_len=30", "eval.target_returns=[3600]"]
+              "train.eval_every=120", "eval.episodes=1", "eval.max_episode_steps=30", "eval.target_returns=[3600]"]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}
 
 

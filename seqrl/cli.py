@@ -105,7 +105,7 @@ def cmd_eval(args) -> int:
         env_id=args.env,
         target_returns=tuple(args.targets) if args.targets else None,
         episodes=args.episodes,
-        max_episode_len=args.max_episode_len,
+        max_episode_steps=args.max_episode_steps,
         seed=args.seed,
         vector_env=args.vector_env,
         device=args.device,
@@ -481,7 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", help="environment id (eval.env_id; default: the one the checkpoint was trained for)")
     p.add_argument("--targets", type=float, nargs="+", help="target returns (eval.target_returns; default: the checkpoint's)")
     p.add_argument("--episodes", type=int, help="episodes per target return (eval.episodes; default: the run's)")
-    p.add_argument("--max-episode-len", type=int, help="eval.max_episode_len (default: the run's)")
+    p.add_argument("--max-episode-steps", "--max-episode-len", dest="max_episode_steps", type=int,
+                   help="eval.max_episode_steps (default: the run's; --max-episode-len: its old name)")
     p.add_argument("--seed", type=int, help="eval.seed (default: the run's)")
     p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, help=VECTOR_ENV_HELP)
     p.add_argument("--device", default="auto")

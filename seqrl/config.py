@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import types
 import typing
 from dataclasses import dataclass, field
@@ -40,7 +41,7 @@ class DataConfig:
     dataset: str = "hopper-medium-v5"  # D4RL HDF5 path, Minari folder, or Minari id
     return_scale: float | None = None  # None: the environment's default (1000 for MuJoCo)
     discount: float = 1.0  # returns-to-go discount (the DT uses undiscounted returns)
-    max_episode_len: int = 1000  # timesteps are clipped to this - 1
+    timestep_limit: int = 1000  # timesteps are clipped to timestep_limit - 1 (and the model's table holds them)
     top_fraction: float = 1.0  # keep only the best fraction of episodes by return (%BC); 1.0 keeps all
 
     def __post_init__(self):
@@ -51,8 +52,8 @@ class DataConfig:
             raise ConfigError(f"data.return_scale must be > 0, got {self.return_scale}")
         if not 0.0 < self.top_fraction <= 1.0:
             raise ConfigError(f"data.top_fraction must be in (0, 1], got {self.top_fraction}")
-        if self.max_episode_len < 1:
-            raise ConfigError(f"data.max_episode_len must be >= 1, got {self.max_episode_len}")
+        if self.timestep_limit < 1:
+            raise ConfigError(f"data.timestep_limit must be >= 1, got {self.timestep_limit}")
 
 
 OPTIMIZERS = ("adamw", "lamb")
@@ -122,7 +123,7 @@ class EvalConfig:
     env_id: str | None = None  # None: the dataset's environment
     episodes: int = 10  # per target return (the papers use 100)
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
-    max_episode_len: int = 1000
+    max_episode_steps: int = 1000  # an evaluation episode ends after this many steps
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
     # "sync", "async" (a process per copy), "pipelined" (seqrl.evaluation.rollout: faster than sync
     # only with a spare core for its env workers; on one core it is slower) or "auto": pipelined
@@ -140,8 +141,8 @@ class EvalConfig:
         check_finite_fields(self, "eval")
         if self.episodes < 1:
             raise ConfigError(f"eval.episodes must be >= 1, got {self.episodes}")
-        if self.max_episode_len < 1:
-            raise ConfigError(f"eval.max_episode_len must be >= 1, got {self.max_episode_len}")
+        if self.max_episode_steps < 1:
+            raise ConfigError(f"eval.max_episode_steps must be >= 1, got {self.max_episode_steps}")
         if self.context_length is not None and self.context_length < 1:
             raise ConfigError(f"eval.context_length must be >= 1 (or null for the model's K), got {self.context_length}")
         if self.vector_env not in VECTOR_ENV_MODES:
@@ -185,10 +186,45 @@ class ExperimentConfig:
 # Parsing
 
 
-def from_dict(cls, data: dict[str, Any], where: str = "config", prefix: str = ""):
-    """Build dataclass ``cls`` from a nested dict, checking keys and types."""
+# settings that were renamed, old dotted key -> new: a config that still uses an old name loads,
+# with a one-line warning (each source is upgraded before sources are merged)
+RENAMED_KEYS = {
+    "data.max_episode_len": "data.timestep_limit",
+    "model.max_episode_len": "model.timestep_table_size",
+    "eval.max_episode_len": "eval.max_episode_steps",
+}
+
+
+def upgrade_keys(data: Any, where: str = "config", prefix: str = "", warn: bool = True) -> Any:
+    """``data`` (a config mapping, or its section ``prefix`` such as ``"eval."``) with every
+    renamed key under its new name; giving both names of one setting is an error."""
+    if not isinstance(data, dict):
+        return data
+    for old, new in RENAMED_KEYS.items():
+        section, old_key = old.split(".")
+        new_key = new.split(".")[1]
+        if prefix == "" and isinstance(data.get(section), dict) and old_key in data[section]:
+            data = {**data, section: _rename_key(data[section], old_key, new_key, where, old, new, warn)}
+        elif prefix == f"{section}." and old_key in data:
+            data = _rename_key(data, old_key, new_key, where, old, new, warn)
+    return data
+
+
+def _rename_key(node: dict[str, Any], old_key: str, new_key: str, where: str, old: str, new: str,
+                warn: bool) -> dict[str, Any]:
+    if new_key in node:
+        raise ConfigError(f"{where}: '{old}' is the old name of '{new}': give '{new}' only")
+    if warn:
+        print(f"seqrl: warning: {where}: '{old}' is deprecated, it is now '{new}'", file=sys.stderr)
+    return {(new_key if key == old_key else key): value for key, value in node.items()}
+
+
+def from_dict(cls, data: dict[str, Any], where: str = "config", prefix: str = "", warn_renamed: bool = True):
+    """Build dataclass ``cls`` from a nested dict, checking keys and types (``warn_renamed``:
+    warn about old key names; False for files seqrl wrote itself, such as checkpoints)."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: '{prefix or cls.__name__}' must be a mapping, got {type(data).__name__}")
+    data = upgrade_keys(data, where, prefix, warn_renamed)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in data if k not in fields]
@@ -200,7 +236,7 @@ def from_dict(cls, data: dict[str, Any], where: str = "config", prefix: str = ""
         key = f"{prefix}{name}"
         hint = hints[name]
         if dataclasses.is_dataclass(hint):
-            kwargs[name] = from_dict(hint, value or {}, where, f"{key}.")
+            kwargs[name] = from_dict(hint, value or {}, where, f"{key}.", warn_renamed)
         else:
             kwargs[name] = _coerce(value, hint, where, key)
     try:
@@ -274,7 +310,7 @@ def parse_overrides(overrides: list[str]) -> dict[str, Any]:
             if not isinstance(node, dict):
                 raise ConfigError(f"override '{item}': '{part}' is not a section")
         node[parts[-1]] = value
-    return nested
+    return upgrade_keys(nested, "override")
 
 
 def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
@@ -335,7 +371,7 @@ def load_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]
     if path.resolve() in _chain:
         chain = " -> ".join(p.name for p in (*_chain, path))
         raise ConfigError(f"{path}: 'base:' chain comes back to this file ({chain})")
-    data = read_yaml_mapping(path)
+    data = upgrade_keys(read_yaml_mapping(path), str(path))
     # `base: other.yaml` composes configs (paths relative to this file)
     if "base" in data:
         base_name = data.pop("base")

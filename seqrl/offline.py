@@ -98,7 +98,7 @@ def evaluate_checkpoint(
     env_id: str | None = None,
     target_returns: tuple[float, ...] | None = None,
     episodes: int | None = None,
-    max_episode_len: int | None = None,
+    max_episode_steps: int | None = None,
     seed: int | None = None,
     vector_env: str | None = None,
     device: str = "auto",
@@ -119,14 +119,14 @@ def evaluate_checkpoint(
     ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
     when it says nothing).
     """
-    check_eval_options(episodes, max_episode_len, seed, vector_env, precision)
+    check_eval_options(episodes, max_episode_steps, seed, vector_env, precision)
     check_device(device, "--device")
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
     model, info = load_model(path, resolve_device(device))
     given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
-             "max_episode_len": max_episode_len, "vector_env": vector_env, "deterministic": deterministic,
+             "max_episode_steps": max_episode_steps, "vector_env": vector_env, "deterministic": deterministic,
              "precision": precision, "context_length": context_length}
     settings = eval_settings(info, overrides, {k: v for k, v in given.items() if v is not None}, str(path))
     env_id = settings.env_id or info.get("env_id")
@@ -145,27 +145,27 @@ def evaluate_checkpoint(
     precision = evaluation_precision(trained, settings.precision)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
-    return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_len, settings.seed,
+    return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_steps, settings.seed,
                     settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"), slots=settings.slots)
 
 
 def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:
     """The run's ``eval`` section, then ``eval.key=value`` overrides, then ``given`` keys."""
-    from seqrl.config import deep_merge, from_dict, parse_overrides
+    from seqrl.config import deep_merge, from_dict, parse_overrides, upgrade_keys
 
     nested = parse_overrides(list(overrides or []))
     other = [key for key in nested if key != "eval"]
     if other:
         raise ConfigError(f"override '{other[0]}...': seqrl eval takes eval.key=value overrides only")
-    saved = dict(info.get("experiment", {}).get("eval") or {})
+    saved = upgrade_keys(dict(info.get("experiment", {}).get("eval") or {}), where, "eval.", warn=False)
     data = deep_merge(deep_merge(saved, nested.get("eval", {})), given)
     return from_dict(EvalConfig, data, f"{where} (eval settings)", "eval.")
 
 
-def check_eval_options(episodes: int | None, max_episode_len: int | None, seed: int | None,
+def check_eval_options(episodes: int | None, max_episode_steps: int | None, seed: int | None,
                        vector_env: str | None, precision: str | None = None) -> None:
     """The checks of the eval section of a config, named as ``seqrl eval``'s options (None: not given)."""
-    given = {"episodes": episodes, "max_episode_len": max_episode_len, "seed": seed, "vector_env": vector_env,
+    given = {"episodes": episodes, "max_episode_steps": max_episode_steps, "seed": seed, "vector_env": vector_env,
              "precision": precision}
     try:
         EvalConfig(**{k: v for k, v in given.items() if v is not None})

@@ -190,7 +190,7 @@ class RunSetup:
     def evaluate(self, agent: DTAgent, progress: bool = False) -> EvalResult:
         """``agent`` at every target return, as the config's ``eval`` section says."""
         cfg = self.config.eval
-        return evaluate(agent, self.env_id, self.targets, cfg.episodes, cfg.max_episode_len, cfg.seed, cfg.vector_env,
+        return evaluate(agent, self.env_id, self.targets, cfg.episodes, cfg.max_episode_steps, cfg.seed, cfg.vector_env,
                         progress=progress, env_kwargs=self.model_info.get("env_kwargs"), slots=cfg.slots)
 
     def evaluation_precision(self) -> str:
@@ -210,7 +210,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
         config.model,
         observation_shape=dataset.observation_shape,
         act_dim=act_dim,
-        max_episode_len=max(config.model.max_episode_len, config.data.max_episode_len),
+        timestep_table_size=max(config.model.timestep_table_size, config.data.timestep_limit),
     )
     check_eval_context(config.eval, model_config)
     state_mean = state_std = None
@@ -257,11 +257,11 @@ def make_sampler(config: ExperimentConfig, dataset: TrajectoryDataset, model_con
     if gather_observations is None and state_mean is None:
         state_mean = np.zeros(dataset.observation_shape, np.float32)
         state_std = np.ones(dataset.observation_shape, np.float32)
-    sampler_config = SamplerConfig(
-        context_length=model_config.context_length,
+    sampler_config = SamplerConfig.for_model(
+        model_config,
         batch_size=config.train.batch_size,
         return_scale=return_scale,
-        max_episode_len=config.data.max_episode_len,
+        timestep_limit=config.data.timestep_limit,
         discount=config.data.discount,
     )
     return WindowSampler(kept, sampler_config, state_mean, state_std, seed=config.train.seed,

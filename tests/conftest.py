@@ -63,5 +63,5 @@ TINY_MODEL = [
     "train.warmup_steps=5",
     "train.log_every=5",
     "eval.episodes=2",
-    "eval.max_episode_len=50",
+    "eval.max_episode_steps=50",
 ]

@@ -27,7 +27,7 @@ def test_train_then_eval_on_d4rl_hdf5(tmp_path, hopper_hdf5):
     for name in ("config.yaml", "metrics.jsonl", "model/model.safetensors", "model/model.json", "eval_table.md"):
         assert (run_dir / name).exists(), name
     result_file = tmp_path / "eval.json"
-    proc = seqrl("eval", run_dir, "--episodes", 3, "--targets", 500, "--max-episode-len", 40, "--output", result_file,
+    proc = seqrl("eval", run_dir, "--episodes", 3, "--targets", 500, "--max-episode-steps", 40, "--output", result_file,
                  "--no-progress")
     assert "| 500 | 3 |" in proc.stdout
     result = json.loads(result_file.read_text())
@@ -119,7 +119,7 @@ def test_corrupt_checkpoint_is_reported(tmp_path, hopper_hdf5):
 def test_quickstart_at_small_sizes(tmp_path, minari_store):
     tiny = [a for a in TINY_MODEL if not a.startswith("eval.episodes=")]
     proc = seqrl("quickstart", "--transitions", 400, "--steps", 4, "--episodes", 1, *tiny, "train.num_threads=1",
-                 "eval.max_episode_len=20", "--run-dir", tmp_path / "run", "--no-progress")
+                 "eval.max_episode_steps=20", "--run-dir", tmp_path / "run", "--no-progress")
     assert "making hopper-medium-v5" in proc.stdout and "after 4 training steps" in proc.stdout
     assert "| 3600 | 1 |" in proc.stdout and "| 1800 | 1 |" in proc.stdout
     assert load_dataset("hopper-medium-v5").num_transitions == 400

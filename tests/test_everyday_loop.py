@@ -10,7 +10,7 @@ from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
 from tests.test_cli import seqrl
 
-TARGETS = ["eval.target_returns=[3600,1800]", "eval.max_episode_len=20"]
+TARGETS = ["eval.target_returns=[3600,1800]", "eval.max_episode_steps=20"]
 
 
 def tensorboard_scalars(run_dir):

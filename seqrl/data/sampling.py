@@ -25,11 +25,16 @@ from seqrl.data.dataset import TrajectoryDataset
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    context_length: int = 20  # K
+    context_length: int  # K: the model's (``for_model``), one source for both
     batch_size: int = 64
     return_scale: float = 1000.0  # returns-to-go are divided by this (MuJoCo convention of the DT code)
-    max_episode_len: int = 1000  # timesteps are clipped to max_episode_len - 1
+    timestep_limit: int = 1000  # timesteps are clipped to timestep_limit - 1 (data.timestep_limit)
     discount: float = 1.0
+
+    @classmethod
+    def for_model(cls, model_config, **settings) -> SamplerConfig:
+        """Windows of the K of ``model_config`` (a ``DTConfig``), with the other ``settings``."""
+        return cls(context_length=model_config.context_length, **settings)
 
 
 def window_indices(
@@ -67,7 +72,7 @@ class WindowSampler:
     def __init__(
         self,
         dataset: TrajectoryDataset,
-        config: SamplerConfig = SamplerConfig(),
+        config: SamplerConfig,
         state_mean: np.ndarray | None = None,
         state_std: np.ndarray | None = None,
         seed: int = 0,
@@ -85,7 +90,7 @@ class WindowSampler:
         rtg = transforms.returns_to_go(dataset.rewards, self.starts, self.lengths, config.discount)
         self.returns_to_go = (rtg / config.return_scale).astype(np.float32)
         timesteps = transforms.timesteps_in_episode(self.starts, self.lengths)
-        self.timesteps = np.minimum(timesteps, config.max_episode_len - 1)
+        self.timesteps = np.minimum(timesteps, config.timestep_limit - 1)
         if gather_observations is None:
             if state_mean is None or state_std is None:
                 state_mean, state_std = transforms.state_statistics(dataset.observations)

@@ -130,7 +130,7 @@ class DTAgent:
         live = np.asarray(live)
         t = self.t[live]
         rows = torch.as_tensor(live, device=self.device)
-        now = torch.as_tensor(np.minimum(t, self.config.max_episode_len - 1)[:, None], device=self.device)
+        now = torch.as_tensor(np.minimum(t, self.config.timestep_table_size - 1)[:, None], device=self.device)
         slot = torch.as_tensor(t % self.K, device=self.device)
         self.model.eval()
         with torch.no_grad(), autocast(self.precision, self.device):

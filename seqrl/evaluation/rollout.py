@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from seqrl.config import EvalConfig
 from seqrl.envs import VECTOR_ENV_MODES
 from seqrl.envs.make import env_factory, make_vector_env
 from seqrl.envs.scores import normalized_score, score_name
@@ -42,7 +43,7 @@ def run_episodes(
     env_fn: Callable[[], gym.Env],
     target_returns: np.ndarray,
     seeds: list[int],
-    max_episode_len: int = 1000,
+    max_episode_steps: int = EvalConfig.max_episode_steps,
     vector_env: str = "sync",
     record: bool = False,
     progress: bool = False,
@@ -74,7 +75,7 @@ def run_episodes(
     thread fewer (the workers' core). "auto": see ``resolve_vector_env``. ``envs``: a vector env
     made by the caller (``make_vector_env``), one slot per copy.
     """
-    episodes = _Episodes(np.asarray(target_returns, dtype=np.float64), list(seeds), max_episode_len, record)
+    episodes = _Episodes(np.asarray(target_returns, dtype=np.float64), list(seeds), max_episode_steps, record)
     vector_env = resolve_vector_env(vector_env)
     if vector_env not in VECTOR_ENV_MODES:
         raise ValueError(f"vector_env must be one of {VECTOR_ENV_MODES}, got '{vector_env}'")
@@ -151,8 +152,8 @@ def _slots(env_fn, width: int, vector_env: str, envs):
 class _Episodes:
     """Every episode of a rollout: its target and seed, what it gave, and which starts next."""
 
-    def __init__(self, targets: np.ndarray, seeds: list[int], max_episode_len: int, record: bool):
-        self.targets, self.seeds, self.max_episode_len, self.record = targets, seeds, max_episode_len, record
+    def __init__(self, targets: np.ndarray, seeds: list[int], max_episode_steps: int, record: bool):
+        self.targets, self.seeds, self.max_episode_steps, self.record = targets, seeds, max_episode_steps, record
         self.n = n = len(targets)
         if len(seeds) != n:
             raise ValueError(f"{len(seeds)} seeds for {n} episodes")
@@ -250,7 +251,7 @@ class _Group:
                 e.buffers["actions"][i].append(self.actions[j])
                 e.buffers["rewards"][i].append(reward[j])
                 e.buffers["next_observations"][i].append(next_obs[j])
-        done = terminated | truncated | (e.lengths[playing] >= e.max_episode_len)
+        done = terminated | truncated | (e.lengths[playing] >= e.max_episode_steps)
         self.obs[live] = next_obs
         self.episode[live[done]] = -1
         e.finished += int(done.sum())
@@ -363,9 +364,9 @@ def evaluate(
     agent: DTAgent,
     env_id: str,
     target_returns: tuple[float, ...] | list[float],
-    episodes: int = 10,
-    max_episode_len: int = 1000,
-    seed: int = 1_000_000,
+    episodes: int = EvalConfig.episodes,
+    max_episode_steps: int = EvalConfig.max_episode_steps,
+    seed: int = EvalConfig.seed,
     vector_env: str = "sync",
     progress: bool = False,
     env_kwargs: dict[str, Any] | None = None,
@@ -379,6 +380,6 @@ def evaluate(
     """
     targets = np.repeat(np.asarray(target_returns, dtype=np.float64), episodes)
     seeds = [seed + i for _ in target_returns for i in range(episodes)]
-    env_fn = env_fn or env_factory(env_id, max_episode_steps=max_episode_len, **(env_kwargs or {}))
-    rollouts = run_episodes(agent, env_fn, targets, seeds, max_episode_len, vector_env, progress=progress, slots=slots)
+    env_fn = env_fn or env_factory(env_id, max_episode_steps=max_episode_steps, **(env_kwargs or {}))
+    rollouts = run_episodes(agent, env_fn, targets, seeds, max_episode_steps, vector_env, progress=progress, slots=slots)
     return summarize(env_id, rollouts)

@@ -290,7 +290,7 @@ def variance_table(rows: list[Row]) -> str:
 
 # the config keys that make a study's budget, as the report states them
 BUDGET_KEYS = ("data.dataset", "train.steps", "train.eval_every", "eval.episodes", "eval.target_returns",
-               "eval.max_episode_len", "online.rounds", "online.updates_per_round")
+               "eval.max_episode_steps", "online.rounds", "online.updates_per_round")
 
 
 def settings_used(study: Study) -> list[tuple[str, str]]:

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
-                          read_yaml_mapping, resolve_config)
+                          read_yaml_mapping, resolve_config, upgrade_keys)
 
 KINDS = ("dt", "odt")  # the run kinds; ``kind(name)`` gives each one's config class and training function
 # config values a kind implies, under everything a spec says (as seqrl.online.load_finetune_config
@@ -206,7 +206,7 @@ def nest(dotted: dict[str, Any]) -> dict[str, Any]:
         for part in parts[:-1]:
             node = node.setdefault(part, {})
         node[parts[-1]] = value
-    return nested
+    return upgrade_keys(nested, "sweep spec")
 
 
 def _settings(raw: dict[str, Any], where: str) -> tuple[Setting, ...]:

@@ -45,9 +45,9 @@ from seqrl.training.checkpoint import CheckpointError, load_model, save_model
 from seqrl.utils.io import read_json
 
 SIDECAR = "seqrl.json"
-# the context length of the published checkpoints (K = 20, as in the DT paper for MuJoCo);
-# transformers' config does not record it
-DEFAULT_CONTEXT_LENGTH = 20
+# the context length of the published checkpoints (K = 20, as in the DT paper for MuJoCo, and
+# DTConfig's default); transformers' config does not record it
+DEFAULT_CONTEXT_LENGTH = DTConfig.context_length
 ACTIVATIONS_FROM_HF = {"relu": "relu", "gelu": "gelu", "gelu_new": "gelu_new", "gelu_pytorch_tanh": "gelu_new"}
 # transformers' DecisionTransformerConfig defaults, for keys an older config.json may leave out
 HF_DEFAULTS = {
@@ -171,7 +171,7 @@ def dt_config_from_hf(hf: dict[str, Any], context_length: int, where: str) -> DT
             # seqrl has one dropout rate; it matters only when fine-tuning the imported model
             dropout=float(hf["resid_pdrop"]),
             activation=activation,
-            max_episode_len=hf["max_ep_len"],
+            timestep_table_size=hf["max_ep_len"],
             predict_state=True,
             predict_return=True,
             position_embedding="constant",
@@ -219,7 +219,7 @@ def model_from_hf(folder: str | os.PathLike, context_length: int | None = None) 
         from seqrl.config import ConfigError, from_dict
 
         try:
-            config = from_dict(DTConfig, sidecar["model"], str(folder / SIDECAR), "model.")
+            config = from_dict(DTConfig, sidecar["model"], str(folder / SIDECAR), "model.", warn_renamed=False)
         except ConfigError as exc:
             raise CheckpointError(str(exc)) from None
         if context_length is not None:
@@ -381,7 +381,7 @@ def hf_config_from_dt(config: DTConfig, base: dict[str, Any] | None = None) -> d
         "n_layer": config.n_layer,
         "n_head": config.n_head,
         "n_inner": None,
-        "max_ep_len": config.max_episode_len,
+        "max_ep_len": config.timestep_table_size,
         "action_tanh": True,
         "activation_function": base["activation_function"] if keep_activation else activation,
         "layer_norm_epsilon": config.layer_norm_eps,

@@ -46,7 +46,7 @@ class DTConfig:
     context_length: int = 20  # K timesteps
     dropout: float = 0.1
     activation: str = "relu"
-    max_episode_len: int = 1000  # size of the timestep embedding table
+    timestep_table_size: int = 1000  # rows of the timestep embedding: timesteps 0 .. timestep_table_size - 1
     token_order: str = "RSA"  # any permutation of R (return-to-go), S (state), A (action)
     information_integration: bool = False
     action_head: str = "deterministic"  # "deterministic" (DT), "tanh_gaussian" (ODT), "categorical" (Atari)
@@ -78,8 +78,8 @@ class DTConfig:
             raise ValueError(f"action_head must be one of {ACTION_HEADS}, got '{self.action_head}'")
         if self.position_embedding not in POSITION_EMBEDDINGS:
             raise ValueError(f"position_embedding must be one of {POSITION_EMBEDDINGS}, got '{self.position_embedding}'")
-        if self.max_episode_len < 1:
-            raise ValueError(f"max_episode_len must be >= 1, got {self.max_episode_len}")
+        if self.timestep_table_size < 1:
+            raise ValueError(f"timestep_table_size must be >= 1, got {self.timestep_table_size}")
         if self.weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got '{self.weight_init}'")
         self.gpt_config()  # validates heads vs. embedding size and the activation
@@ -108,7 +108,7 @@ class DecisionTransformer(nn.Module):
         super().__init__()
         self.config = config
         C = config.embed_dim
-        self.embed_timestep = nn.Embedding(config.max_episode_len, C)
+        self.embed_timestep = nn.Embedding(config.timestep_table_size, C)
         self.embed_return = nn.Linear(1, C)
         self.embed_state = make_state_encoder(config.observation_shape, C)
         if config.discrete_actions:

@@ -7,12 +7,13 @@ Decision Transformer (decision_transformer.py) wraps it with embeddings and head
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from seqrl.models.kernels import Dropout, attention
 
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "gelu_new": lambda: nn.GELU(approximate="tanh")}
 
@@ -37,63 +38,6 @@ class GPTConfig:
             raise ValueError(f"n_head ({self.n_head}) must divide the embedding size ({self.n_embd})")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got '{self.activation}'")
-
-
-def dropout(x: torch.Tensor, p: float, training: bool = True) -> torch.Tensor:
-    """``F.dropout``, with a cheaper random mask on the CPU.
-
-    torch's CPU ``bernoulli_`` is slow (a fifth of a CPU training step went into it). Here each
-    element gets 16 random bits, four elements per 64-bit draw from torch's generator (so
-    ``torch.manual_seed`` makes it repeatable), and is kept where they are at or above a threshold:
-    the keep probability is ``1 - round(p * 65536) / 65536``, within 2^-17 of ``1 - p``. Kept
-    elements are scaled by ``1 / (1 - p)`` as by ``nn.Dropout``; eval mode is the identity. The
-    mask is made by ``torch.ge(..., out=)`` in ``x``'s dtype: a bool mask would be converted by a
-    slow scalar loop. Other devices use ``F.dropout``.
-    """
-    if not training or p == 0.0:
-        return x
-    if x.device.type != "cpu":
-        return F.dropout(x, p, training=True)
-    n = x.numel()
-    bits = torch.empty((n + 3) // 4, dtype=torch.int64).random_(-(2**63), None).view(torch.int16)[:n]
-    threshold = min(round(p * 65536), 65535) - 32768  # the int16 bits are uniform on [-32768, 32767]
-    keep = torch.empty(x.shape, dtype=x.dtype)
-    torch.ge(bits.view(x.shape), threshold, out=keep)
-    return x * keep * (1.0 / (1.0 - p))
-
-
-class Dropout(nn.Module):
-    """``nn.Dropout`` by the cheaper ``dropout`` above (no parameters: checkpoints are unchanged)."""
-
-    def __init__(self, p: float):
-        super().__init__()
-        self.p = p
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return dropout(x, self.p, self.training)
-
-    def extra_repr(self) -> str:
-        return f"p={self.p}"
-
-
-def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, attn_mask: torch.Tensor | None,
-              dropout_p: float) -> torch.Tensor:
-    """softmax(q k^T / sqrt(d)) v with dropout on the probabilities, written out.
-
-    For CPU training: torch's CPU ``scaled_dot_product_attention`` has no fused kernel with dropout
-    and falls back to a math path (bf16 upcast to fp32, ``bernoulli_`` dropout), and its fused
-    kernel's backward is slower than this. The softmax is taken in fp32. ``attn_mask`` (bool,
-    True = may attend) or None (causal)."""
-    if attn_mask is None:
-        T = k.shape[-2]
-        attn_mask = torch.ones(T, T, dtype=torch.bool, device=q.device).tril()
-    bias = torch.zeros(attn_mask.shape, device=q.device).masked_fill_(~attn_mask, float("-inf"))
-    # q, k, v are strided views of the qkv projection: the CPU bf16 batched matmul is several
-    # times slower on those than on contiguous copies
-    q, k, v = q.contiguous(), k.contiguous(), v.contiguous()
-    att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(q.shape[-1])) + bias  # fp32 (B, nh, P, T)
-    att = dropout(F.softmax(att, dim=-1), dropout_p)
-    return att.to(v.dtype) @ v
 
 
 class CausalSelfAttention(nn.Module):
@@ -124,7 +68,7 @@ class CausalSelfAttention(nn.Module):
         q = q.view(B, P, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, P, hs)
         k = k.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
         v = v.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
-        if self.training and x.device.type == "cpu":
+        if self.training and x.device.type == "cpu":  # seqrl.models.kernels: faster CPU training
             y = attention(q, k, v, attn_mask, self.dropout)
         else:
             y = F.scaled_dot_product_attention(

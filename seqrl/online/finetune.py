@@ -344,7 +344,7 @@ class _OnlineRun:
         return dict(self.setup.model_info.get("env_kwargs") or {})  # Atari: the dataset's frame stacking
 
     def _env_fn(self):
-        return env_factory(self.setup.env_id, max_episode_steps=self.config.eval.max_episode_len, **self._env_kwargs())
+        return env_factory(self.setup.env_id, max_episode_steps=self.config.eval.max_episode_steps, **self._env_kwargs())
 
     def _collect(self, envs) -> None:
         """Roll out the stochastic policy; relabel; add to the buffer (ODT Algorithm 1, lines 4-5)."""
@@ -353,7 +353,7 @@ class _OnlineRun:
         seeds = [oc.exploration_seed + state.round * n + i for i in range(n)]
         targets = np.full(n, self.exploration_return)
         rollouts = run_episodes(self._agent(False, state.generator), self._env_fn(), targets, seeds,
-                                self.config.eval.max_episode_len, record=True, envs=envs)
+                                self.config.eval.max_episode_steps, record=True, envs=envs)
         if oc.add_rollouts:
             state.buffer.add([relabel(t, self.config.data.discount) for t in rollouts.trajectories])
         state.env_steps += int(rollouts.env_steps)

@@ -50,7 +50,7 @@ class TrajectoryReplay:
     Batches have the layout of ``WindowSampler.sample``. States are normalised with the fixed
     ``state_mean``/``state_std`` the model was trained with (None: left as they are, as uint8
     pixels are); returns-to-go are divided by ``config.return_scale``; timesteps are clipped to
-    ``config.max_episode_len - 1``. ``frame_stack``/``stack_padding``: keep single frames and
+    ``config.timestep_limit - 1``. ``frame_stack``/``stack_padding``: keep single frames and
     rebuild stacks of that depth and padding (module doc).
     """
 
@@ -146,7 +146,7 @@ class TrajectoryReplay:
                 "actions": cat["actions"],
                 "rewards": cat["rewards"],
                 "returns_to_go": (cat["returns_to_go"] / self.config.return_scale).astype(np.float32),
-                "timesteps": np.minimum(timesteps, self.config.max_episode_len - 1),
+                "timesteps": np.minimum(timesteps, self.config.timestep_limit - 1),
             }
         return self._flat
 

@@ -98,7 +98,7 @@ def load_model(folder: str | os.PathLike, device: str | torch.device = "cpu") ->
     from seqrl.config import ConfigError, from_dict
 
     try:
-        config = from_dict(DTConfig, meta["model"], str(meta_path), "model.")
+        config = from_dict(DTConfig, meta["model"], str(meta_path), "model.", warn_renamed=False)
     except ConfigError as exc:
         raise CheckpointError(str(exc)) from None
     try:

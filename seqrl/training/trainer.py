@@ -63,6 +63,16 @@ def batch_to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> dict
     return out
 
 
+def check_context_length(batch: dict[str, np.ndarray], model: torch.nn.Module) -> None:
+    """A batch's windows must be the model's K steps long: with no position embedding a model takes
+    shorter windows without complaint, and would train on a K it is never evaluated with."""
+    model_config = getattr(model, "config", None)
+    window = batch["mask"].shape[1]
+    if model_config is not None and window != model_config.context_length:
+        raise ConfigError(f"the batch source gives windows of K = {window} steps, the model's context length is "
+                          f"K = {model_config.context_length} (build the sampler with SamplerConfig.for_model)")
+
+
 class Trainer:
     def __init__(
         self,
@@ -159,7 +169,9 @@ class Trainer:
         bar = self._progress_bar(total)
         window_start, window_steps = time.perf_counter(), 0
         while self.step < total:
-            batch = batch_to_tensors(source.sample(cfg.batch_size), self.device)
+            batch = source.sample(cfg.batch_size)
+            check_context_length(batch, self.model)
+            batch = batch_to_tensors(batch, self.device)
             metrics = self.train_step(batch)
             window_steps += 1
             at_end = self.step == total

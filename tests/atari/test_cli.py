@@ -19,7 +19,7 @@ TINY_CNN_DT = [
     "train.log_every=3",
     "train.num_threads=1",
     "eval.episodes=2",
-    "eval.max_episode_len=12",
+    "eval.max_episode_steps=12",
 ]
 
 
@@ -46,7 +46,7 @@ def test_make_train_eval_on_a_tiny_breakout_dataset(tmp_path, tiny_breakout):
     assert info["return_scale"] == 30.0  # the game's table entry
 
     out = tmp_path / "eval.json"
-    proc = seqrl("eval", run_dir, "--episodes", 2, "--max-episode-len", 10, "--targets", 5, "--output", out,
+    proc = seqrl("eval", run_dir, "--episodes", 2, "--max-episode-steps", 10, "--targets", 5, "--output", out,
                  "--no-progress", env=env)
     assert "| 5 | 2 |" in proc.stdout
     result = json.loads(out.read_text())

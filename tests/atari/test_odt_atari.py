@@ -39,7 +39,7 @@ def frame_trajectory(tag, length, padding):
 
 
 def frame_buffer(padding, K=3, seed=0):
-    config = SamplerConfig(context_length=K, batch_size=8, return_scale=1.0, max_episode_len=100)
+    config = SamplerConfig(context_length=K, batch_size=8, return_scale=1.0, timestep_limit=100)
     return TrajectoryReplay(10, config, None, None, seed=seed, frame_stack=4, stack_padding=padding)
 
 
@@ -97,7 +97,7 @@ def test_recorded_breakout_rollouts_rebuild_to_the_observed_stacks():
                                          context_length=3, action_head="categorical"))
     agent = DTAgent(model, None, None, 30.0, deterministic=False, generator=torch.Generator().manual_seed(0))
     rollouts = run_episodes(agent, atari_env_factory("breakout", max_episode_steps=9), np.array([90.0, 90.0]), [3, 4],
-                            max_episode_len=9, record=True)
+                            max_episode_steps=9, record=True)
     buf = TrajectoryReplay(5, SamplerConfig(context_length=1, batch_size=4, return_scale=30.0), None, None,
                            frame_stack=4, stack_padding="reset")
     buf.add([relabel(t) for t in rollouts.trajectories])
@@ -122,8 +122,8 @@ def tiny_breakout(minari_store):
 
 def test_finetune_on_a_tiny_breakout_dataset(tmp_path, tiny_breakout):
     run = tmp_path / "odt"
-    tiny = [o for o in TINY_CNN_DT if not o.startswith(("train.steps", "eval.max_episode_len"))]
-    proc = seqrl("finetune", CONFIG, "data.dataset=breakout-random-v5", *tiny, "eval.max_episode_len=15",
+    tiny = [o for o in TINY_CNN_DT if not o.startswith(("train.steps", "eval.max_episode_steps"))]
+    proc = seqrl("finetune", CONFIG, "data.dataset=breakout-random-v5", *tiny, "eval.max_episode_steps=15",
                  "online.rounds=2", "online.updates_per_round=2", "online.episodes_per_round=2",
                  "online.pretrain_updates=2", "online.eval_every=1", "--run-dir", run, "--no-progress", env=tiny_breakout)
     assert "Before online finetuning (round 0, 0 online steps)" in proc.stdout and "| 90 | 2 |" in proc.stdout

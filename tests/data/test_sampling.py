@@ -32,7 +32,7 @@ def test_window_indices_left_pad_and_cut_at_episode_end():
 def test_batch_contents_match_a_per_sample_loop():
     """The vectorised sampler against the original code's per-sample construction."""
     dataset = tiny_dataset()
-    cfg = SamplerConfig(context_length=4, batch_size=64, return_scale=10.0, max_episode_len=3)
+    cfg = SamplerConfig(context_length=4, batch_size=64, return_scale=10.0, timestep_limit=3)
     mean = np.zeros(2, np.float32)
     std = np.ones(2, np.float32)
     sampler = WindowSampler(dataset, cfg, mean, std, seed=1)
@@ -50,7 +50,7 @@ def test_batch_contents_match_a_per_sample_loop():
         assert np.all(batch["states"][b, :pad] == 0) and np.all(batch["actions"][b, :pad] == 0)
         assert np.array_equal(batch["actions"][b, pad:], dataset.actions[window])
         assert np.allclose(batch["returns_to_go"][b, pad:, 0], rtg)
-        # timesteps are positions in the episode, clipped to max_episode_len - 1 = 2
+        # timesteps are positions in the episode, clipped to timestep_limit - 1 = 2
         assert batch["timesteps"][b, pad:].tolist() == np.minimum(window - s, 2).tolist()
         assert batch["mask"][b].tolist() == [False] * pad + [True] * len(window)
 

@@ -15,7 +15,7 @@ K, L, OBS, ACT, STEPS = 5, 2, 3, 2, 7
 def test_short_context_equals_the_last_steps_left_padded_to_k():
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(OBS,), act_dim=ACT, embed_dim=16, n_layer=2, n_head=2,
-                                         context_length=K, action_head="tanh_gaussian", max_episode_len=50)).eval()
+                                         context_length=K, action_head="tanh_gaussian", timestep_table_size=50)).eval()
     short, full = DTAgent(model, None, None, 1.0, context_length=L), DTAgent(model, None, None, 1.0)
     rng = np.random.default_rng(0)
     for agent in (short, full):
@@ -74,10 +74,10 @@ def test_eval_takes_the_run_s_context_length_and_refuses_one_longer_than_k(tmp_p
     from seqrl.training.checkpoint import save_model
 
     model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=1, n_head=1,
-                                         context_length=K, action_head="tanh_gaussian", max_episode_len=50))
+                                         context_length=K, action_head="tanh_gaussian", timestep_table_size=50))
     info = {"env_id": "Hopper-v5", "return_scale": 1000.0, "experiment": {"eval": {"context_length": L}}}
     folder = save_model(tmp_path / "model", model, info)
-    args = dict(target_returns=(3600.0,), episodes=1, max_episode_len=5, device="cpu")
+    args = dict(target_returns=(3600.0,), episodes=1, max_episode_steps=5, device="cpu")
     saved, full = evaluate_checkpoint(folder, **args), evaluate_checkpoint(folder, context_length=K, **args)
     override = evaluate_checkpoint(folder, overrides=[f"eval.context_length={K}"], **args)
     returns = [[e["return"] for e in r.episodes] for r in (saved, full, override)]

@@ -41,7 +41,7 @@ def test_kept_tokens_give_the_recomputed_window(token_order, position, head):
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(OBS,), act_dim=ACT, embed_dim=16, n_layer=2, n_head=2,
                                          context_length=K, token_order=token_order, position_embedding=position,
-                                         action_head=head, max_episode_len=50)).eval()
+                                         action_head=head, timestep_table_size=50)).eval()
     with torch.no_grad():  # non-zero begin token and positions, so that forgetting them shows
         for name, p in model.named_parameters():
             if name in ("position", "begin_token"):
@@ -93,7 +93,7 @@ def test_tokens_stand_in_for_the_window_inputs():
 def tiny_cnn_dt():
     torch.manual_seed(0)
     return DecisionTransformer(DTConfig(observation_shape=(4, 84, 84), act_dim=4, embed_dim=16, n_layer=1, n_head=2,
-                                        context_length=K, action_head="categorical", max_episode_len=50)).eval()
+                                        context_length=K, action_head="categorical", timestep_table_size=50)).eval()
 
 
 def recomputed_logits(model, obs, actions, rtg, live, t):

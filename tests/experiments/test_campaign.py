@@ -319,7 +319,7 @@ def test_missing_datasets_seqrl_makes_are_made_first(monkeypatch, tmp_path):
 
 SMOKE = ["train.steps=20", "train.warmup_steps=5", "train.log_every=5", "train.checkpoint_every=10", "train.eval_every=10",
          "model.embed_dim=16", "model.n_layer=1", "model.n_head=2", "model.context_length=5", "train.batch_size=8",
-         "eval.episodes=2", "eval.max_episode_len=50"]
+         "eval.episodes=2", "eval.max_episode_steps=50"]
 
 
 def smoke_specs(folder):

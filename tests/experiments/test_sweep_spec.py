@@ -72,10 +72,10 @@ def test_base_file_is_relative_to_the_spec_and_names_disambiguate(tmp_path):
     (tmp_path / "configs" / "base.yaml").write_text(yaml.safe_dump(BASE))
     path = write_spec(tmp_path / "configs", {
         "base": "base.yaml",
-        "grid": {"data.max_episode_len": [500], "eval.max_episode_len": [500], "model.information_integration": [True]},
+        "grid": {"model.context_length": [10], "eval.context_length": [5], "model.information_integration": [True]},
     }, "s.yaml")
     [plan] = expand(load_spec(path))
-    assert plan.name == "data.max_episode_len=500,eval.max_episode_len=500,information_integration=true/seed=0"
+    assert plan.name == "model.context_length=10,eval.context_length=5,information_integration=true/seed=0"
     assert plan.config["data"]["dataset"] == "hopper-medium-v5"
 
 

@@ -100,7 +100,7 @@ def test_imported_model_predicts_like_transformers(tmp_path, activation, eps, we
     save_hf(hf_model, tmp_path / "hf", weights)
     model, _, _ = model_from_hf(tmp_path / "hf")
     assert model.config.position_embedding == "constant" and model.config.layer_norm_eps == eps
-    assert model.config.max_episode_len == MAX_EP_LEN and model.config.context_length == 20
+    assert model.config.timestep_table_size == MAX_EP_LEN and model.config.context_length == 20
     x = random_inputs()
     assert_same_predictions(seqrl_predictions(model, x), hf_predictions(hf_model, x), x["mask"])
     # the one vector GPT-2 adds to every token matters: without it the predictions change
@@ -200,7 +200,7 @@ def test_import_then_export_loads_in_transformers_with_the_same_predictions(tmp_
 def native_model(**overrides):
     torch.manual_seed(3)
     config = DTConfig(observation_shape=(STATE_DIM,), act_dim=ACT_DIM, embed_dim=16, n_layer=1, n_head=2,
-                      context_length=5, dropout=0.0, max_episode_len=MAX_EP_LEN, activation="gelu", **overrides)
+                      context_length=5, dropout=0.0, timestep_table_size=MAX_EP_LEN, activation="gelu", **overrides)
     model = DecisionTransformer(config).eval()
     with torch.no_grad():
         for p in model.parameters():
@@ -250,7 +250,7 @@ def test_native_checkpoint_round_trip_is_exact(tmp_path, position_embedding):
 )
 def test_unsupported_models_are_refused_on_export(tmp_path, overrides, message):
     config = DTConfig(**{"observation_shape": (STATE_DIM,), "act_dim": ACT_DIM, "embed_dim": 16, "n_layer": 1,
-                         "context_length": 3, "max_episode_len": 10, **overrides})
+                         "context_length": 3, "timestep_table_size": 10, **overrides})
     save_model(tmp_path / "native", DecisionTransformer(config), {"env_id": "Hopper-v5"})
     with pytest.raises(CheckpointError, match=f"cannot export to the transformers format: {message}"):
         export_hf_checkpoint(tmp_path / "native", tmp_path / "hf")
@@ -284,7 +284,7 @@ def test_cli_import_eval_export(tmp_path):
     assert info["return_scale"] == 1000.0
 
     result_file = tmp_path / "eval.json"
-    proc = seqrl("eval", tmp_path / "seqrl", "--episodes", 2, "--max-episode-len", 15, "--output", result_file,
+    proc = seqrl("eval", tmp_path / "seqrl", "--episodes", 2, "--max-episode-steps", 15, "--output", result_file,
                  "--no-progress")
     assert "| 3600 | 2 |" in proc.stdout and "| 1800 | 2 |" in proc.stdout  # Hopper's default targets
     episodes = json.loads(result_file.read_text())["episodes"]

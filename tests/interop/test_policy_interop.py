@@ -29,7 +29,7 @@ def one_thread():
 def native_checkpoint(folder):
     torch.manual_seed(0)
     config = DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=1, n_head=2, context_length=4,
-                      dropout=0.0, max_episode_len=100)
+                      dropout=0.0, timestep_table_size=100)
     model = DecisionTransformer(config)
     with torch.no_grad():
         for p in model.parameters():

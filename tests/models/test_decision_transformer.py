@@ -23,7 +23,7 @@ def make_inputs(B=3, K=6, S=4, A=2, seed=0):
 def model_for(order="RSA", integration=False, **kw):
     torch.manual_seed(0)
     cfg = DTConfig(observation_shape=(4,), act_dim=2, embed_dim=16, n_layer=2, n_head=2, context_length=6,
-                   dropout=0.0, max_episode_len=50, token_order=order, information_integration=integration,
+                   dropout=0.0, timestep_table_size=50, token_order=order, information_integration=integration,
                    predict_state=True, predict_return=True, **kw)
     return DecisionTransformer(cfg).eval()
 
@@ -116,7 +116,7 @@ def test_tanh_bounded_actions_and_discrete_variant():
     out = model(**make_inputs())["action"]
     assert out.abs().max() <= 1.0
     cfg = DTConfig(observation_shape=(4,), act_dim=5, embed_dim=16, n_layer=1, n_head=1, context_length=3,
-                   action_head="categorical", max_episode_len=10)
+                   action_head="categorical", timestep_table_size=10)
     m = DecisionTransformer(cfg)
     x = make_inputs(K=3)
     x["actions"] = torch.randint(0, 5, (3, 3))

@@ -5,7 +5,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from seqrl.models.gpt import GPT, Dropout, GPTConfig, attention, causal_padding_mask, dropout
+from seqrl.models.gpt import GPT, GPTConfig, causal_padding_mask
+from seqrl.models.kernels import Dropout, attention, dropout
 
 
 def test_eval_mode_is_the_identity():

@@ -26,7 +26,7 @@ def inputs(B=3, K=5, S=4, A=2, seed=0, discrete=False):
 def model_for(**kw):
     torch.manual_seed(0)
     cfg = DTConfig(observation_shape=(4,), act_dim=2, embed_dim=16, n_layer=3, n_head=2, context_length=5,
-                   dropout=0.1, max_episode_len=40, **kw)
+                   dropout=0.1, timestep_table_size=40, **kw)
     model = DecisionTransformer(cfg).eval()
     with torch.no_grad():
         for p in model.parameters():
@@ -81,7 +81,7 @@ def test_equals_full_forward_for_other_heads(head):
 def test_single_layer_and_single_step_window():
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(4,), act_dim=2, embed_dim=16, n_layer=1, n_head=1,
-                                         context_length=5, max_episode_len=40)).eval()
+                                         context_length=5, timestep_table_size=40)).eval()
     x = {k: v[:, -1:] for k, v in inputs().items()}  # K = 1: the first step of an episode
     assert_same(model.predict_last_action(**x), last_step(full_last(model, x)))
 

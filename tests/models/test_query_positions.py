@@ -27,7 +27,7 @@ def inputs(B=3, K=5, S=4, A=2, seed=0, padded=False):
 def model_for(order, integration, train):
     torch.manual_seed(0)
     cfg = DTConfig(observation_shape=(4,), act_dim=2, embed_dim=16, n_layer=3, n_head=2, context_length=5,
-                   dropout=0.0, max_episode_len=40, token_order=order, information_integration=integration,
+                   dropout=0.0, timestep_table_size=40, token_order=order, information_integration=integration,
                    predict_state=True, predict_return=True, position_embedding="learned")
     model = DecisionTransformer(cfg).train(train)
     with torch.no_grad():

@@ -21,7 +21,7 @@ from seqrl.training.trainer import Trainer
 from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
 
-TINY_ONLINE = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=30", "online.rounds=2",
+TINY_ONLINE = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_steps=30", "online.rounds=2",
                "online.updates_per_round=3", "online.episodes_per_round=2", "online.pretrain_updates=4",
                "online.eval_every=1"]
 
@@ -65,7 +65,7 @@ def test_finetune_from_scratch_cli(tmp_path, hopper_hdf5):
 def test_finetune_from_an_offline_checkpoint_starts_from_its_policy(tmp_path, hopper_hdf5):
     offline = tmp_path / "dt"
     seqrl("train", f"data.dataset={hopper_hdf5}", "train.steps=10", "train.num_threads=1", *TINY_MODEL,
-          "eval.max_episode_len=30", "--run-dir", offline, "--no-progress")
+          "eval.max_episode_steps=30", "--run-dir", offline, "--no-progress")
     run = tmp_path / "odt"
     # no dataset given: the checkpoint's; no pretraining: round 0 evaluates the offline policy itself
     seqrl("finetune", "--from", offline / "model", *TINY_ONLINE, "online.pretrain_updates=0", "--run-dir", run,

@@ -20,7 +20,7 @@ def trajectory(rewards, obs_dim=2, act_dim=1, tag=0.0):
 
 
 def buffer(capacity=3, K=3, scale=1.0, seed=0):
-    config = SamplerConfig(context_length=K, batch_size=4, return_scale=scale, max_episode_len=1000)
+    config = SamplerConfig(context_length=K, batch_size=4, return_scale=scale, timestep_limit=1000)
     return TrajectoryReplay(capacity, config, np.zeros(2, np.float32), np.ones(2, np.float32), seed=seed)
 
 

@@ -19,7 +19,7 @@ from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
 
-TINY = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=30", "eval.episodes=2", "eval.target_returns=[3600]",
+TINY = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_steps=30", "eval.episodes=2", "eval.target_returns=[3600]",
         "online.rounds=3", "online.updates_per_round=2", "online.episodes_per_round=2", "online.pretrain_updates=2",
         "online.eval_every=3", "online.buffer_size=1000"]
 
@@ -81,7 +81,7 @@ def test_policy_stats_by_hand_and_without_touching_training_randomness():
 
 
 def replay_of(reward_lists, capacity=3):
-    config = SamplerConfig(context_length=3, batch_size=4, return_scale=1.0, max_episode_len=1000)
+    config = SamplerConfig(context_length=3, batch_size=4, return_scale=1.0, timestep_limit=1000)
     buf = TrajectoryReplay(capacity, config, np.zeros(2, np.float32), np.ones(2, np.float32))
     buf.add([relabel({"observations": np.zeros((len(r), 2), np.float32), "actions": np.zeros((len(r), 1), np.float32),
                       "rewards": np.asarray(r, np.float32)}) for r in reward_lists])
@@ -115,7 +115,7 @@ def test_buffer_after_a_scripted_round():
     agent = DTAgent(model, np.zeros(2, np.float32), np.ones(2, np.float32), 1.0, deterministic=False,
                     generator=torch.Generator().manual_seed(0))
     Scripted.received = []
-    rollouts = run_episodes(agent, Scripted, np.array([100.0]), [0], max_episode_len=10, record=True)
+    rollouts = run_episodes(agent, Scripted, np.array([100.0]), [0], max_episode_steps=10, record=True)
     buf.add([relabel(t) for t in rollouts.trajectories])
     assert buf.returns().tolist() == [4.0, 6.0, 6.0]  # 2 went; the episode's rewards 1 + 2 + 3
     online = buf.trajectories[-1]

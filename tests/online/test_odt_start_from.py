@@ -12,7 +12,7 @@ from seqrl.utils.logger import read_jsonl
 from tests.conftest import TINY_MODEL
 from tests.reliability.resume_checks import TIMING_KEYS
 
-TINY = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_len=20", "eval.episodes=2", "eval.target_returns=[3600]",
+TINY = [*TINY_MODEL, "train.num_threads=1", "eval.max_episode_steps=20", "eval.episodes=2", "eval.target_returns=[3600]",
         "online.updates_per_round=3", "online.episodes_per_round=1", "online.pretrain_updates=4", "online.eval_every=2"]
 
 

@@ -139,7 +139,7 @@ def test_malformed_bookkeeping_files_are_named(capsys, run_copy, tamper, message
 def test_eval_options_that_cannot_work_are_named(capsys, finished_run, tmp_path, args, message):
     _, run_dir = finished_run
     output = tmp_path / "out.json"
-    assert_user_error(capsys, ["eval", run_dir, "--max-episode-len", 5, "--output", output, *args], message)
+    assert_user_error(capsys, ["eval", run_dir, "--max-episode-steps", 5, "--output", output, *args], message)
     assert not output.exists()
 
 

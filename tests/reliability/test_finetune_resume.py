@@ -32,7 +32,7 @@ FINETUNE_ARGS = [
     f"online.eval_every={EVAL_EVERY}",
     "online.checkpoint_every=1",
     "eval.episodes=1",
-    "eval.max_episode_len=20",  # also the length of the exploration episodes
+    "eval.max_episode_steps=20",  # also the length of the exploration episodes
     "eval.target_returns=[3600]",
 ]
 UPDATES = PRETRAIN + ROUNDS * UPDATES_PER_ROUND

@@ -20,7 +20,7 @@ from seqrl import cli
 from tests.conftest import TINY_MODEL, write_d4rl_file
 
 RUN_ARGS = [*TINY_MODEL, "train.steps=4", "train.num_threads=1", "train.checkpoint_every=2", "eval.episodes=1",
-            "eval.max_episode_len=10", "eval.target_returns=[3600]"]
+            "eval.max_episode_steps=10", "eval.target_returns=[3600]"]
 
 
 def seqrl(capsys, *args) -> tuple[int, str]:
@@ -167,8 +167,8 @@ def test_dataset_actions_that_do_not_fit_the_environment(capsys, tmp_path, hoppe
     ("train.weight_decay=-0.1", "train.weight_decay must be >= 0"),
     ("train.num_threads=0", "train.num_threads must be >= 1"),
     ("train.device=tpu", "train.device must be 'auto', 'cpu', 'cuda' or 'cuda:N'"),
-    ("data.max_episode_len=0", "data.max_episode_len must be >= 1"),
-    ("eval.max_episode_len=0", "eval.max_episode_len must be >= 1"),
+    ("data.timestep_limit=0", "data.timestep_limit must be >= 1"),
+    ("eval.max_episode_steps=0", "eval.max_episode_steps must be >= 1"),
 ])
 def test_impossible_config_values_are_named(capsys, finished_run, override, message):
     dataset, run_dir = finished_run
@@ -243,7 +243,7 @@ def test_tampered_model_folders_are_named_and_nothing_is_overwritten(capsys, run
     tamper(run_dir / "model")
     output = tmp_path / "eval.json"
     output.write_text('{"kept": true}\n')
-    assert_user_error(capsys, ["eval", run_dir, "--episodes", 1, "--max-episode-len", 5, "--output", output],
+    assert_user_error(capsys, ["eval", run_dir, "--episodes", 1, "--max-episode-steps", 5, "--output", output],
                       *fragments)
     assert output.read_text() == '{"kept": true}\n'
 

@@ -27,7 +27,7 @@ TRAIN_ARGS = [
     "train.checkpoint_every=3",
     "train.eval_every=30",
     "eval.episodes=1",
-    "eval.max_episode_len=30",
+    "eval.max_episode_steps=30",
     "eval.target_returns=[3600]",
 ]
 
@@ -115,7 +115,7 @@ def tiny_config(dataset: Path):
     from seqrl.config import load_config
 
     overrides = [f"data.dataset={dataset}", *TINY_MODEL, "train.steps=6", "train.num_threads=1", "train.log_every=1",
-                 "train.checkpoint_every=2", "eval.episodes=1", "eval.max_episode_len=20", "eval.target_returns=[3600]"]
+                 "train.checkpoint_every=2", "eval.episodes=1", "eval.max_episode_steps=20", "eval.target_returns=[3600]"]
     return load_config(None, overrides)
 
 

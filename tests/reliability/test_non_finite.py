@@ -125,7 +125,7 @@ def write_nan_weight(path):
 def test_corrupt_or_non_finite_weights_are_refused(capsys, run_copy, tamper, message):
     _, run_dir = run_copy
     tamper(run_dir / "model" / "model.safetensors")
-    assert_user_error(capsys, ["eval", run_dir, "--episodes", 1, "--max-episode-len", 5], message)
+    assert_user_error(capsys, ["eval", run_dir, "--episodes", 1, "--max-episode-steps", 5], message)
 
 
 def test_corrupt_trainer_state_is_refused_on_resume(capsys, run_copy):

@@ -30,7 +30,7 @@ from tests.reliability.resume_checks import assert_same_run, final_checkpoint, k
 
 STEPS, EVAL_EVERY = 24, 12
 RUN_ARGS = [*TINY_MODEL, f"train.steps={STEPS}", "train.num_threads=1", "train.log_every=1",
-            "train.checkpoint_every=3", "eval.episodes=1", "eval.max_episode_len=20"]
+            "train.checkpoint_every=3", "eval.episodes=1", "eval.max_episode_steps=20"]
 ROWS = STEPS + STEPS // EVAL_EVERY  # of one run: a train row per step, an eval row per evaluation (one target)
 FIRST, SECOND = "context_length=4/seed=0", "context_length=5/seed=0"
 KILL_AT = random.Random(8).randrange(1, ROWS)  # rows of the second run; fixed so every test run is the same

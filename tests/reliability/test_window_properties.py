@@ -77,7 +77,7 @@ def check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, ret
 @given(dataset=datasets(), K=st.integers(1, 10), max_episode_len=st.integers(1, 12),
        discount=st.sampled_from([1.0, 0.9]), seed=st.integers(0, 2**16))
 def test_windows_stay_in_one_episode_and_match_brute_force(dataset, K, max_episode_len, discount, seed):
-    cfg = SamplerConfig(context_length=K, batch_size=16, return_scale=2.0, max_episode_len=max_episode_len,
+    cfg = SamplerConfig(context_length=K, batch_size=16, return_scale=2.0, timestep_limit=max_episode_len,
                         discount=discount)
     sampler = WindowSampler(dataset, cfg, np.zeros(2, np.float32), np.ones(2, np.float32), seed=seed)
     # every possible window start ...

@@ -10,7 +10,7 @@ name: dt-atari
 data:
   dataset: breakout-dqn-replay-v5
   return_scale: null  # the game's (seqrl.envs.atari.GAMES): raw returns / scale
-  max_episode_len: 2655
+  timestep_limit: 2655
 model:
   embed_dim: 128
   n_layer: 6
@@ -38,4 +38,4 @@ train:
 eval:
   episodes: 10  # the DT code plays 10 episodes per evaluation
   deterministic: false  # the DT code samples actions from the softmax (temperature 1)
-  max_episode_len: 27000  # ALE's 108k-frame cap at frame skip 4
+  max_episode_steps: 27000  # ALE's 108k-frame cap at frame skip 4

@@ -3,6 +3,6 @@ base: base.yaml
 name: dt-qbert
 data:
   dataset: qbert-dqn-replay-v5
-  max_episode_len: 3902  # largest timestep 3901 (seed-002 report, Table 3)
+  timestep_limit: 3902  # largest timestep 3901 (seed-002 report, Table 3)
 eval:
   target_returns: [14000]

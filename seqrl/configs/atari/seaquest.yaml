@@ -3,6 +3,6 @@ base: base.yaml
 name: dt-seaquest
 data:
   dataset: seaquest-dqn-replay-v5
-  max_episode_len: 5000  # not given in the sources at hand: a round number above the others
+  timestep_limit: 5000  # not given in the sources at hand: a round number above the others
 eval:
   target_returns: [1150]

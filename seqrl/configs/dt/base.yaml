@@ -5,7 +5,7 @@
 name: dt
 data:
   return_scale: 1000.0
-  max_episode_len: 1000
+  timestep_limit: 1000
 model:
   embed_dim: 128
   n_layer: 3
@@ -25,4 +25,4 @@ train:
   checkpoint_every: 10000
 eval:
   episodes: 100
-  max_episode_len: 1000
+  max_episode_steps: 1000

@@ -17,7 +17,7 @@ name: odt-atari-breakout
 data:
   dataset: breakout-dqn-replay-v5
   return_scale: null  # the game's (seqrl.envs.atari.GAMES): 30 for Breakout
-  max_episode_len: 2655  # the DT code's timestep table for Breakout (report Table 3)
+  timestep_limit: 2655  # the DT code's timestep table for Breakout (report Table 3)
   top_fraction: 0.002  # pretraining data: the top 0.2 % of trajectories by return (report 3.3)
 model:
   action_head: categorical
@@ -41,7 +41,7 @@ eval:
   # sampled from the softmax, as the DT Atari code evaluates (an argmax policy can stall in
   # Breakout, never pressing FIRE after losing a life, until the step limit)
   deterministic: false
-  max_episode_len: 27000  # ALE's 108k-frame cap at frame skip 4
+  max_episode_steps: 27000  # ALE's 108k-frame cap at frame skip 4
 online:
   pretrain_updates: 25000
   rounds: 100

@@ -5,7 +5,7 @@ base: atari-breakout.yaml
 name: odt-atari-pong
 data:
   dataset: pong-dqn-replay-v5
-  max_episode_len: 4702  # largest timestep 4701 (report Table 3)
+  timestep_limit: 4702  # largest timestep 4701 (report Table 3)
 eval:
   target_returns: [20]
 online:

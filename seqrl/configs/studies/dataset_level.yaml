@@ -32,7 +32,7 @@ base:
     log_every: 100
     checkpoint_every: 10000
   eval:
-    max_episode_len: 1000
+    max_episode_steps: 1000
 evaluation:
   every: 10000
   episodes: 100

@@ -1,0 +1,77 @@
+"""Renamed settings: configs written with the old names still load, with a one-line warning."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from seqrl.config import ConfigError, load_config
+from seqrl.data.dataset import TrajectoryDataset
+from seqrl.data.sampling import SamplerConfig, WindowSampler
+from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+from seqrl.training.checkpoint import load_model, save_model
+from seqrl.training.trainer import Trainer
+from seqrl.config import TrainConfig
+
+OLD_CONFIG = """\
+data:
+  max_episode_len: 500
+model:
+  max_episode_len: 600
+eval:
+  max_episode_len: 700
+"""
+
+
+def test_old_key_names_load_under_the_new_ones_with_a_warning(tmp_path, capsys):
+    path = tmp_path / "old.yaml"
+    path.write_text(OLD_CONFIG)
+    config = load_config(path)
+    assert (config.data.timestep_limit, config.model.timestep_table_size, config.eval.max_episode_steps) == (500, 600, 700)
+    warnings = capsys.readouterr().err.strip().splitlines()
+    assert warnings == [f"seqrl: warning: {path}: 'data.max_episode_len' is deprecated, it is now 'data.timestep_limit'",
+                        f"seqrl: warning: {path}: 'model.max_episode_len' is deprecated, it is now 'model.timestep_table_size'",
+                        f"seqrl: warning: {path}: 'eval.max_episode_len' is deprecated, it is now 'eval.max_episode_steps'"]
+
+
+def test_an_old_override_on_a_new_config_and_a_new_override_on_an_old_one(tmp_path):
+    assert load_config("dt/hopper-medium", ["eval.max_episode_len=20"]).eval.max_episode_steps == 20
+    path = tmp_path / "old.yaml"
+    path.write_text(OLD_CONFIG)
+    assert load_config(path, ["eval.max_episode_steps=20"]).eval.max_episode_steps == 20
+
+
+def test_both_names_in_one_file_are_refused(tmp_path):
+    path = tmp_path / "both.yaml"
+    path.write_text("eval:\n  max_episode_len: 5\n  max_episode_steps: 6\n")
+    with pytest.raises(ConfigError, match="'eval.max_episode_len' is the old name of 'eval.max_episode_steps'"):
+        load_config(path)
+
+
+def test_a_checkpoint_written_with_the_old_name_loads_silently(tmp_path, capsys):
+    save_model(tmp_path / "model", DecisionTransformer(DTConfig(embed_dim=16, n_layer=1, timestep_table_size=77)),
+               {"env_id": "Hopper-v5", "return_scale": 1000.0})
+    meta_path = tmp_path / "model" / "model.json"
+    meta = json.loads(meta_path.read_text())
+    meta["model"]["max_episode_len"] = meta["model"].pop("timestep_table_size")
+    meta_path.write_text(json.dumps(meta))
+    model, _ = load_model(tmp_path / "model")
+    assert model.config.timestep_table_size == 77 and capsys.readouterr().err == ""
+
+
+def test_the_sampler_takes_k_from_the_model_and_a_mismatch_is_an_error():
+    rng = np.random.default_rng(0)
+    n = 40
+    dataset = TrajectoryDataset(observations=rng.normal(size=(n, 11)).astype(np.float32),
+                                actions=rng.uniform(-1, 1, (n, 3)).astype(np.float32),
+                                rewards=np.ones(n, np.float32), terminals=np.eye(1, n, n - 1, dtype=bool)[0],
+                                timeouts=np.zeros(n, bool))
+    model_config = DTConfig(embed_dim=16, n_layer=1, context_length=4)
+    assert SamplerConfig.for_model(model_config, batch_size=8).context_length == 4
+    config = TrainConfig(steps=1, batch_size=8, warmup_steps=0, device="cpu")
+    trainer = Trainer(DecisionTransformer(model_config), config, progress=False)
+    trainer.fit(WindowSampler(dataset, SamplerConfig.for_model(model_config, batch_size=8)))
+    other = WindowSampler(dataset, SamplerConfig.for_model(dataclasses.replace(model_config, context_length=3)))
+    with pytest.raises(ConfigError, match="windows of K = 3 steps, the model's context length is K = 4"):
+        Trainer(DecisionTransformer(model_config), config, progress=False).fit(other)
