@@ -236,7 +236,7 @@ def _train_short(size: str, tmp: str):
 
 def real_batched(model, info, s, vector_env: str, precision: str = "fp32", every_copy: bool = False):
     """seqrl's evaluator on the real workload; ``every_copy``: one Gymnasium vector env of every
-    episode, all stepped to the end (the evaluator before issue 22)."""
+    episode, all stepped to the end (the evaluator before it refilled the slots of finished episodes)."""
     from seqrl.api import make_agent
     from seqrl.envs.make import env_factory, make_vector_env
     from seqrl.evaluation.rollout import run_episodes

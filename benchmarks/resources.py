@@ -121,7 +121,7 @@ def memory(size: str, threads: int) -> Result:
         f"Atari: frames LZ4-compressed in memory ({figures['dataset_nbytes_per_step']:.0f} bytes a step; raw 7082); "
         f"peak after loading the dataset {figures['dataset_peak_gib']:.2f} GiB, so the rest of the peak is the "
         f"training step itself ({figures['batch_size']} × {figures['context_length']} stacks through the CNN, fp32)")
-    # issue 5: training on a 500k-step pixel dataset stays under 4 GiB
+    # the goal: training on a 500k-step pixel dataset stays under 4 GiB (the DT paper's Atari sample size)
     result.goals.append(Goal(f"peak RSS, training on a {figures['dataset_steps']}-step Atari dataset", "< 4 GiB",
                              f"{peak / GIB:.2f} GiB", peak < 4 * GIB if figures["dataset_steps"] >= 500_000 else None))
     return result

@@ -1,7 +1,7 @@
 #!/bin/bash
-# Issue 21: which difference from the ODT code makes online finetuning lower the mean-action
+# Which difference from the ODT code makes online finetuning lower the mean-action
 # return (docs/results.md, "ODT on hopper-medium-v5"). One pretraining per optimiser and seed
-# (the seed-002 report's 25000 updates), then arms that each change one setting against the
+# (25000 updates, as odt/report002.yaml sets), then arms that each change one setting against the
 # "before" run (AdamW, evaluation on the whole K), all continuing that pretraining bit for bit
 # (online.start_from) and all evaluated with mean and sampled actions on the same 100 seeds.
 #

@@ -302,7 +302,7 @@ def cmd_sac_train(args) -> int:
 
 
 def cmd_sac_pack(args) -> int:
-    from seqrl.collection.sac import pack_run
+    from seqrl.collection.sac_pack import pack_run
 
     print(f"packed {pack_run(args.run_dir, args.out)}")
     return 0

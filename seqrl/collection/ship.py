@@ -18,12 +18,13 @@ import numpy as np
 import torch
 
 from seqrl.collection.policies import compress_actor_file, load_behaviour_policy, shipped_policy_dir
-from seqrl.collection.sac import SACConfig, plot_training_curve, read_metrics
+from seqrl.collection.sac_config import SACConfig
+from seqrl.collection.sac_plots import plot_training_curve, read_metrics
 from seqrl.config import ConfigError
 from seqrl.envs import scores
 from seqrl.utils.io import atomic_write_json, replace_dir
 
-# D4RL v2 dataset means (Table 2 of the seed-001 report): what the made datasets aim at
+# D4RL v2 dataset means (docs/datasets.md tabulates them): what the made datasets aim at
 D4RL_MEDIUM_MEAN = {"hopper": 1422.1, "halfcheetah": 4770.3, "walker2d": 2852.1}
 D4RL_EXPERT_MEAN = {"hopper": 3511.4, "halfcheetah": 10656.4, "walker2d": 4920.5}
 

@@ -100,7 +100,7 @@ class TrajectoryDataset:
         )
 
     def statistics(self) -> dict[str, float]:
-        """The figures of Table 2 of the seed-001 report, plus episode lengths."""
+        """The figures docs/datasets.md tabulates per dataset (returns, sizes), plus episode lengths."""
         returns = self.episode_returns()
         lengths = self.episode_lengths
         return {

@@ -12,8 +12,9 @@ Predictions are read from hidden states so that no target is ever visible to its
   order starts with the action, a learned begin-of-sequence token is prepended so that a_0 has a
   token before it;
 * the next state s_{t+1} and return-to-go R_{t+1} from the last token of timestep t (a_t for
-  "RSA", as in the original), or, with ``information_integration`` (seed-001 report, sections 4.4
-  and 5.3), from the sum of the state and action tokens of timestep t.
+  "RSA", as in the original), or, with ``information_integration``, from the sum of the state and
+  action tokens of timestep t (so that the state token's information reaches the prediction
+  directly, not only through the action token's attention).
 """
 
 from __future__ import annotations

@@ -15,13 +15,13 @@ head), ``Trainer.fit`` (the one training loop, called once per round), ``DTAgent
 ``eval_table.md``, ``pretrained/`` and ``model/``, and ``checkpoints/`` from which ``resume``
 continues bit for bit (the round counter, the buffer and the exploration RNG are in them).
 
-Atari (the seed-002 report's extension of ODT): a model with the categorical head is already a
+Atari (beyond the ODT paper, which finetunes on MuJoCo and AntMaze): a model with the categorical head is already a
 stochastic policy; it explores by sampling from its softmax and is trained with
 ``CategoricalODTObjective``. Frame datasets keep single frames in the replay buffer too (a
 round's rollouts are held as the environment's 4-frame stacks, 28 kB a step, only until they are
 added), and the environment is made with the dataset's stacking (``env_kwargs`` in the model info).
 
-Choices the ODT code makes differently are options (issue 21): ``train.optimizer`` (the ODT code
+Choices the ODT code (facebookresearch/online-dt) makes differently are options: ``train.optimizer`` (the ODT code
 trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
 ``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
 K = 20 steps; default the whole K); the report002 and odt-paper configs take the ODT code's.
@@ -77,11 +77,11 @@ class OnlineConfig:
     # replaces the model section; None: a fresh model as the model section says
     pretrain_updates: int = 0  # offline updates with the ODT objective first (ODT code: 5000)
     rounds: int = 1500  # ODT code: 1500
-    updates_per_round: int = 300  # ODT code and the seed-002 report: 300
+    updates_per_round: int = 300  # ODT code: 300
     episodes_per_round: int = 1  # rollouts per round, batched in one vector env (ODT code: 1)
     exploration_return: float | None = None  # g_online; None: twice the largest evaluation target
     eval_every: int = 10  # rounds (ODT code: 10); 0: before the first round and after the last only
-    buffer_size: int = 1000  # trajectories (ODT code and the seed-002 report: 1000)
+    buffer_size: int = 1000  # trajectories (ODT code: 1000)
     init_temperature: float = 0.1  # ODT code: 0.1
     target_entropy: float | None = None  # beta; None: -dim(A) as in ODT, 0.5 log|A| for discrete actions
     temperature_lr: float = 1e-4  # the temperature's own Adam (ODT code: 1e-4)

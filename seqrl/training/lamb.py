@@ -12,7 +12,7 @@ averaged gradients, no trust-ratio clipping. Per parameter ``p`` with gradient `
 The trust ratio r makes every tensor move by lr times its own norm per step, whatever its
 gradient's scale; Adam moves every element by up to about lr (less when gradients are noisy). For
 weights of std 0.02 that makes Adam's step up to 50x LAMB's at the same lr; on the report002
-model at batch 8 the measured ratio is 10x (docs/results.md, issue 21).
+model at batch 8 the measured ratio is 10x (docs/results.md, the ODT finetuning ablation).
 The ODT code's LAMB also rescales the global gradient norm to at most 1.0; it runs after the
 0.25 norm clip of its trainer, so it never acts, and this implementation leaves it out (the
 trainer's ``train.grad_clip`` is the only clip).

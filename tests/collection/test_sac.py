@@ -23,7 +23,9 @@ def run(run_dir, total):
 
 
 def test_pack_keeps_the_record_not_the_learner(tmp_path):
-    from seqrl.collection.sac import SACConfig, SACRun, pack_run, read_metrics
+    from seqrl.collection.sac import SACConfig, SACRun
+    from seqrl.collection.sac_pack import pack_run
+    from seqrl.collection.sac_plots import read_metrics
     from seqrl.config import ConfigError
 
     run(tmp_path / "run", 600)

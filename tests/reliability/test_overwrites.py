@@ -27,7 +27,8 @@ def test_data_make_does_not_replace_an_hdf5_file_without_overwrite(capsys, tmp_p
 @pytest.fixture
 def weak_sac_run(tmp_path):
     """A SAC run folder whose snapshots are untrained actors (returns far below Hopper's medium level)."""
-    from seqrl.collection.sac import SACConfig, save_actor
+    from seqrl.collection.sac import SACConfig
+    from seqrl.collection.sac_learner import save_actor
 
     run_dir = tmp_path / "sac"
     (run_dir / "snapshots").mkdir(parents=True)

@@ -17,7 +17,7 @@ model:
   n_head: 8
   context_length: 30  # K
   dropout: 0.1  # minGPT's embd/resid/attn dropout
-  activation: gelu  # minGPT's MLP (the seed-002 report's table says ReLU: that is the gym code)
+  activation: gelu  # minGPT's MLP (atari/mingpt/model_atari.py; the DT gym code's is ReLU)
   action_head: categorical  # logits over the minimal action set, cross-entropy loss
   position_embedding: learned  # minGPT's per-token pos_emb, on top of the timestep embedding
 train:

@@ -3,7 +3,7 @@ base: base.yaml
 name: dt-pong
 data:
   dataset: pong-dqn-replay-v5
-  timestep_limit: 4702  # largest timestep 4701 (seed-002 report, Table 3)
+  timestep_limit: 4702  # largest timestep 4701: the DT code sizes its table by the sample's (atari/run_dt_atari.py)
 model:
   context_length: 50
 train:

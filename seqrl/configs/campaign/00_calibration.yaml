@@ -1,4 +1,4 @@
-# Results campaign, step 0: budget calibration (issue 20). The DT paper's gym config
+# Results campaign, step 0: budget calibration. The DT paper's gym config
 # (configs/dt/base.yaml) on hopper-medium-v5 and halfcheetah-medium-v5 to 60k steps, evaluated
 # every 5k steps with 20 episodes per target return, with the fastest validated settings (bf16
 # autocast, one torch thread per run). The campaign's step budget (train.steps of

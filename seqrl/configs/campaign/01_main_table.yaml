@@ -1,4 +1,4 @@
-# Results campaign, step 1: the main table (issue 20). The DT paper's gym config
+# Results campaign, step 1: the main table. The DT paper's gym config
 # (configs/dt/base.yaml) on all 20 v5 datasets seqrl makes (hopper, halfcheetah, walker2d, ant x
 # random, medium, medium-replay, medium-expert, expert), seed 0, bf16 autocast, one torch thread
 # per run; evaluated at the end with 100 episodes per target return (each environment's DT-paper

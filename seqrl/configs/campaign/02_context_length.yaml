@@ -1,5 +1,4 @@
-# Results campaign, step 2: context length (issue 20; seed-002 report, section 4.3, Figures 7-9,
-# Table 12). Offline DT with K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), three
+# Results campaign, step 2: context length (docs/experiments.md lists the study it repeats). Offline DT with K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), three
 # seeds, with the report's training settings (its Table 2: 3 layers, 1 head, embedding 128, ReLU,
 # lr 1e-4, batch 8, "5 epochs" read as the DT code's 5 x 10k updates; the rest is the DT gym
 # code's, configs/dt/base.yaml), bf16 autocast and one torch thread per run; evaluated at the end
@@ -9,7 +8,7 @@
 name: context_length
 description: >-
   DT with context length K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), 3 seeds,
-  the seed-002 report's batch 8 and 50k updates; 100 episodes per target return at the end.
+  batch 8 and 50k updates, as studies/context_length_dt.yaml; 100 episodes per target return at the end.
 budget: >-
   27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8 (about 15-25 minutes) and
   2 x 100 evaluation episodes (2-10 minutes): about 6 hours with two runs at once.

@@ -1,4 +1,4 @@
-# Results campaign, step 4a: tokenization (issue 20; seed-001 report, section 5.3, Figures 10-11).
+# Results campaign, step 4a: tokenization (docs/experiments.md lists the study it repeats).
 # The DT paper's gym config (configs/dt/base.yaml) on halfcheetah-medium-v5 with the six stacking
 # orders of return-to-go (R), state (S) and action (A) tokens (RSA is the original; orders starting
 # with A get a learned begin token), and information integration off/on (both arms train the state

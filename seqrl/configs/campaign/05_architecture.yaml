@@ -1,4 +1,4 @@
-# Results campaign, step 4b: architecture (issue 20; seed-001 report, section 5.2, Figures 6-9).
+# Results campaign, step 4b: architecture (docs/experiments.md lists the study it repeats).
 # The DT paper's gym config (configs/dt/base.yaml: embedding 128, 3 layers, 1 head, batch 64) on
 # halfcheetah-medium-v5, one value changed at a time: hidden size 32-512, layers 1-6, heads 1-8,
 # batch size 16-256. One seed, bf16 autocast, one torch thread per run, 100 episodes per target

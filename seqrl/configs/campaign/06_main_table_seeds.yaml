@@ -1,4 +1,4 @@
-# Results campaign, step 5: seeds 1 and 2 of the main table's medium and expert rows (issue 20),
+# Results campaign, step 5: seeds 1 and 2 of the main table's medium and expert rows,
 # with everything else as 01_main_table.yaml (same setting names, so the main table joins them).
 #
 #   seqrl campaign run --only 06_main_table_seeds

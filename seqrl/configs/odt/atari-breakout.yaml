@@ -1,4 +1,4 @@
-# ODT on Atari Breakout, the seed-002 report's setting (section 3.3, Tables 8 and 9): 6 layers,
+# ODT on Atari Breakout, the report002 setting (docs/results.md) (section 3.3, Tables 8 and 9): 6 layers,
 # 8 heads, embedding 128, K = 20, ReLU, lr 1e-4, batch 8, 300 updates between rollouts;
 # evaluation RTG 90 and exploration RTG 180; pretraining on the trajectories with the top
 # 0.2 % of returns. Values the report does not give are those of report002.yaml (the ODT code's:
@@ -17,7 +17,7 @@ name: odt-atari-breakout
 data:
   dataset: breakout-dqn-replay-v5
   return_scale: null  # the game's (seqrl.envs.atari.GAMES): 30 for Breakout
-  timestep_limit: 2655  # the DT code's timestep table for Breakout (report Table 3)
+  timestep_limit: 2655  # the DT code's timestep table for Breakout (as atari/breakout.yaml)
   top_fraction: 0.002  # pretraining data: the top 0.2 % of trajectories by return (report 3.3)
 model:
   action_head: categorical

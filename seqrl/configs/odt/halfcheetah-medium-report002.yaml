@@ -1,4 +1,4 @@
-# The seed-002 report's ODT setting (report002.yaml) on halfcheetah medium: evaluation RTG 6000,
+# The ODT setting of report002.yaml on halfcheetah medium: evaluation RTG 6000,
 # exploration RTG 12000 (the report's Tables 5 and 6).
 base: report002.yaml
 data:

@@ -1,5 +1,5 @@
 # ODT on HalfCheetah medium: evaluation RTG 6000, online (exploration) RTG 12000, the ODT settings
-# the seed-002 report lists in its Tables 5 and 6. Other values: odt-paper.yaml.
+# of report002.yaml. Other values: odt-paper.yaml.
 base: odt-paper.yaml
 data:
   dataset: halfcheetah-medium-v5

@@ -1,4 +1,4 @@
-# The seed-002 report's ODT setting (report002.yaml) on hopper medium: evaluation RTG 3600,
+# The ODT setting of report002.yaml on hopper medium: evaluation RTG 3600,
 # exploration RTG 7200 (the report's Tables 5 and 6).
 base: report002.yaml
 data:

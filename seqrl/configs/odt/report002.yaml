@@ -1,4 +1,4 @@
-# The ODT setting of the seed-002 report (section 3.2.2, Tables 5 and 6): the original DT's
+# The ODT setting docs/results.md calls report002: the original DT's
 # architecture for both phases (3 layers, 1 head, embedding 128, K = 20, ReLU, lr 1e-4, batch 8),
 # 300 updates between rollouts, a replay buffer of 1000 trajectories, target entropy -dim(A),
 # "5 training epochs" of pretraining (read as the ODT code's pretraining iterations of 5000
@@ -6,7 +6,7 @@
 # hopper/walker2d/halfcheetah files beside this one. 100 evaluation episodes, as the report's
 # variance study uses. Values the report does not give (warm-up, weight decay, clip, temperature)
 # are the ODT code's (odt-paper.yaml). The report ran the ODT code itself, so the optimiser is its
-# LAMB and evaluation (and exploration) condition on the last 5 steps, as there. Issue 21: the
+# LAMB and evaluation (and exploration) condition on the last 5 steps, as there. The first
 # run in docs/results.md used AdamW (about 10x larger steps at this lr) and the full K; its
 # setting is train.optimizer=adamw eval.context_length=null (scripts/odt_finetune_ablation.sh).
 name: odt-report002

@@ -1,4 +1,4 @@
-# The seed-002 report's ODT setting (report002.yaml) on walker2d medium: evaluation RTG 5000,
+# The ODT setting of report002.yaml on walker2d medium: evaluation RTG 5000,
 # exploration RTG 10000 (the report's Tables 5 and 6).
 base: report002.yaml
 data:

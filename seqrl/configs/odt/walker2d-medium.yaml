@@ -1,5 +1,5 @@
-# ODT on Walker2d medium: evaluation RTG 5000, online (exploration) RTG 10000, the ODT settings the
-# seed-002 report lists in its Tables 5 and 6. Other values: odt-paper.yaml.
+# ODT on Walker2d medium: evaluation RTG 5000, online (exploration) RTG 10000, the ODT settings of
+# report002.yaml. Other values: odt-paper.yaml.
 base: odt-paper.yaml
 data:
   dataset: walker2d-medium-v5

@@ -2,14 +2,13 @@
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
 # 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
-# 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
+# 3 seeds and the DT code's 100 evaluation episodes per target.
 #
 #   seqrl sweep studies/batch_size [--workers N] [--backend ray]
 #   seqrl report sweeps/batch_size
 name: batch_size
 description: >-
-  DT on HalfCheetah medium with batch size 16, 32, 64 (default), 128, 256 (seed-001 report, Figure
-  9). Every setting takes the same number of updates, so larger batches see more data.
+  DT on HalfCheetah medium with batch size 16, 32, 64 (default), 128, 256 (docs/experiments.md lists the study it repeats). Every setting takes the same number of updates, so larger batches see more data.
 budget: >-
   5 settings x 3 seeds = 15 runs; each 100k updates and 10 evaluations x 2 targets x 100 episodes
   (up to 2M environment steps); batch 256 costs about 4x the compute of batch 64 per update.

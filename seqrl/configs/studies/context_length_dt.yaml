@@ -10,7 +10,7 @@
 name: context_length_dt
 description: >-
   Offline DT with context length K = 10, 20, 30 on Hopper, Walker2d and HalfCheetah medium, two
-  target returns each (seed-002 report, section 4.3, Figures 7-9, Table 12).
+  target returns each (docs/experiments.md lists the study it repeats).
 budget: >-
   3 environments x 3 context lengths x 3 seeds = 27 runs; each 50k updates at batch 8 and 5
   evaluations x 2 targets x 100 episodes (up to 1M environment steps).

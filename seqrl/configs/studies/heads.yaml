@@ -2,13 +2,13 @@
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
 # 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
-# 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
+# 3 seeds and the DT code's 100 evaluation episodes per target.
 #
 #   seqrl sweep studies/heads [--workers N] [--backend ray]
 #   seqrl report sweeps/heads
 name: heads
 description: >-
-  DT on HalfCheetah medium with 1 (default), 2, 4, 8 attention heads (seed-001 report, Figure 8).
+  DT on HalfCheetah medium with 1 (default), 2, 4, 8 attention heads (docs/experiments.md lists the study it repeats).
 budget: >-
   4 settings x 3 seeds = 12 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x
   100 episodes (up to 2M environment steps).

@@ -2,7 +2,7 @@
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
 # 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
-# 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
+# 3 seeds and the DT code's 100 evaluation episodes per target.
 #
 #   seqrl sweep studies/hidden_size [--workers N] [--backend ray]
 #   seqrl report sweeps/hidden_size

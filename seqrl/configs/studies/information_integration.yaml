@@ -2,15 +2,14 @@
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
 # 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
-# 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
+# 3 seeds and the DT code's 100 evaluation episodes per target.
 #
 #   seqrl sweep studies/information_integration [--workers N] [--backend ray]
 #   seqrl report sweeps/information_integration
 name: information_integration
 description: >-
   DT on HalfCheetah medium predicting the next state and return-to-go from the action token alone
-  (off, the original) or from the sum of the state and action tokens (on) (seed-001 report,
-  sections 4.4 and 5.3, Figure 11). Both arms train the state and return heads (loss weight 1
+  (off, the original) or from the sum of the state and action tokens (on) (docs/experiments.md lists the study it repeats). Both arms train the state and return heads (loss weight 1
   each), without which the variant changes nothing; actions are predicted from the state token in
   both.
 budget: >-

@@ -2,14 +2,14 @@
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
 # 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
-# 3 seeds (as the seed-002 report) and the DT code's 100 evaluation episodes per target.
+# 3 seeds and the DT code's 100 evaluation episodes per target.
 #
 #   seqrl sweep studies/token_order [--workers N] [--backend ray]
 #   seqrl report sweeps/token_order
 name: token_order
 description: >-
   DT on HalfCheetah medium with the six stacking orders of return-to-go (R), state (S) and action
-  (A) tokens per timestep; RSA is the original (seed-001 report, section 5.3, Figure 10). Orders
+  (A) tokens per timestep; RSA is the original (docs/experiments.md lists the study it repeats). Orders
   starting with A get a learned begin token so that a_0 has a token before it.
 budget: >-
   6 settings x 3 seeds = 18 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x

@@ -1,0 +1,54 @@
+"""A SAC run's training curve, from its ``metrics.jsonl``: ``eval_return.png`` in the run folder,
+and the curves shipped with the behaviour policies."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from seqrl.collection.sac_config import SACConfig
+from seqrl.utils.io import atomic_path
+
+
+def plot_training_curve(rows: list[dict[str, Any]], out_path: Path, cfg: SACConfig,
+                        marks: dict[str, int] | None = None) -> Path | None:
+    """The evaluation return (mean ± std) against environment steps, each evaluation a point (a
+    run with one evaluation shows it), with a vertical line at each of ``marks`` ({"medium":
+    step}); None when nothing was evaluated yet."""
+    evals = [r for r in rows if r["kind"] == "eval"]
+    if not evals:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["step"] for r in evals])
+    mean = np.array([r["return_mean"] for r in evals])
+    std = np.array([r["return_std"] for r in evals])
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    ax.plot(steps, mean, marker="o", markersize=3, label=f"SAC seed {cfg.seed}")
+    ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+    for (name, step), color in zip((marks or {}).items(), ("tab:orange", "tab:green", "tab:red")):
+        ax.axvline(step, color=color, linestyle="--", label=f"{name} (step {step:,})")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(f"evaluation return ({cfg.eval_episodes} episodes)")
+    ax.set_title(cfg.env_id)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_path(out_path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out_path
+
+
+def read_metrics(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
