@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from seqrl.data.sampling import SamplerConfig
 from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
 from seqrl.evaluation import EVAL_PRECISIONS
 from seqrl.models.decision_transformer import DTConfig
@@ -40,8 +41,9 @@ def check_finite_fields(section: Any, name: str) -> None:
 class DataConfig:
     dataset: str = "hopper-medium-v5"  # D4RL HDF5 path, Minari folder, or Minari id
     return_scale: float | None = None  # None: the environment's default (1000 for MuJoCo)
-    discount: float = 1.0  # returns-to-go discount (the DT uses undiscounted returns)
-    timestep_limit: int = 1000  # timesteps are clipped to timestep_limit - 1 (and the model's table holds them)
+    discount: float = SamplerConfig.discount  # returns-to-go discount (the DT uses undiscounted returns)
+    # timesteps are clipped to timestep_limit - 1 (and the model's timestep table holds them)
+    timestep_limit: int = SamplerConfig.timestep_limit
     top_fraction: float = 1.0  # keep only the best fraction of episodes by return (%BC); 1.0 keeps all
 
     def __post_init__(self):
