@@ -8,7 +8,7 @@
 name: context_length
 description: >-
   DT with context length K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), 3 seeds,
-  batch 8 and 50k updates, as studies/context_length_dt.yaml; 100 episodes per target return at the end.
+  the seed-002 report's batch 8 and 50k updates; 100 episodes per target return at the end.
 budget: >-
   27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8 (about 15-25 minutes) and
   2 x 100 evaluation episodes (2-10 minutes): about 6 hours with two runs at once.
