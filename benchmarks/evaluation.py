@@ -226,7 +226,7 @@ def _train_short(size: str, tmp: str):
 
     s = REAL_SIZES[size]
     overrides = [f"train.steps={s['steps']}", f"train.warmup_steps={max(1, s['steps'] // 6)}", "train.num_threads=1",
-                 "train.device=cpu", f"train.checkpoint_every={s['steps']}", "eval.episodes=1", "eval.max_episode_len=5",
+                 "train.device=cpu", f"train.checkpoint_every={s['steps']}", "eval.episodes=1", "eval.max_episode_steps=5",
                  "data.dataset=unused"]
     if s["tiny"]:
         overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]
@@ -236,7 +236,7 @@ def _train_short(size: str, tmp: str):
 
 def real_batched(model, info, s, vector_env: str, precision: str = "fp32", every_copy: bool = False):
     """seqrl's evaluator on the real workload; ``every_copy``: one Gymnasium vector env of every
-    episode, all stepped to the end (the evaluator before issue 22)."""
+    episode, all stepped to the end (the evaluator before it refilled the slots of finished episodes)."""
     from seqrl.api import make_agent
     from seqrl.envs.make import env_factory, make_vector_env
     from seqrl.evaluation.rollout import run_episodes

@@ -98,7 +98,7 @@ def memory(size: str, threads: int) -> Result:
         path = write_d4rl_hdf5(synthetic_hopper(s["transitions"]), Path(tmp) / "hopper-synthetic.hdf5")
         command = [sys.executable, "-m", "seqrl.cli", "train", f"data.dataset={path}", "eval.env_id=Hopper-v5",
                    f"train.steps={s['steps']}", f"train.checkpoint_every={s['steps']}", f"train.num_threads={threads}",
-                   "train.device=cpu", "eval.episodes=1", "eval.max_episode_len=10", "eval.target_returns=[3600]",
+                   "train.device=cpu", "eval.episodes=1", "eval.max_episode_steps=10", "eval.target_returns=[3600]",
                    "--run-dir", f"{tmp}/run", "--no-progress"]
         if s["tiny"]:
             command += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]
@@ -121,7 +121,7 @@ def memory(size: str, threads: int) -> Result:
         f"Atari: frames LZ4-compressed in memory ({figures['dataset_nbytes_per_step']:.0f} bytes a step; raw 7082); "
         f"peak after loading the dataset {figures['dataset_peak_gib']:.2f} GiB, so the rest of the peak is the "
         f"training step itself ({figures['batch_size']} × {figures['context_length']} stacks through the CNN, fp32)")
-    # issue 5: training on a 500k-step pixel dataset stays under 4 GiB
+    # the goal: training on a 500k-step pixel dataset stays under 4 GiB (the DT paper's Atari sample size)
     result.goals.append(Goal(f"peak RSS, training on a {figures['dataset_steps']}-step Atari dataset", "< 4 GiB",
                              f"{peak / GIB:.2f} GiB", peak < 4 * GIB if figures["dataset_steps"] >= 500_000 else None))
     return result

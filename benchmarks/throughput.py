@@ -33,7 +33,7 @@ def _run(seed: int, threads: int, size: str, dataset: str, run_dir: str) -> floa
     overrides = [f"train.seed={seed}", f"train.steps={s['steps']}", f"train.warmup_steps={max(1, s['steps'] // 10)}",
                  f"train.num_threads={threads}", "train.device=cpu", "train.precision=bf16",
                  f"train.checkpoint_every={s['steps']}", f"eval.episodes={s['episodes']}",
-                 f"eval.max_episode_len={s['max_len']}", "data.dataset=unused"]
+                 f"eval.max_episode_steps={s['max_len']}", "data.dataset=unused"]
     if s["tiny"]:
         overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]
     start = time.perf_counter()

@@ -105,7 +105,7 @@ def cmd_eval(args) -> int:
         env_id=args.env,
         target_returns=tuple(args.targets) if args.targets else None,
         episodes=args.episodes,
-        max_episode_len=args.max_episode_len,
+        max_episode_steps=args.max_episode_steps,
         seed=args.seed,
         vector_env=args.vector_env,
         device=args.device,
@@ -161,7 +161,7 @@ def format_stats_table(rows: list[tuple[str, dict]]) -> str:
 
 
 def cmd_data_stats(args) -> int:
-    from seqrl.data.formats import load_dataset
+    from seqrl.setup import load_dataset
 
     rows = []
     for spec in args.datasets:
@@ -207,7 +207,8 @@ def cmd_data_make(args) -> int:
 
 
 def cmd_data_export(args) -> int:
-    from seqrl.data.formats import load_dataset, unterminated_tail, write_d4rl_hdf5
+    from seqrl.data.formats import unterminated_tail, write_d4rl_hdf5
+    from seqrl.setup import load_dataset
 
     dataset = load_dataset(args.dataset)
     out = write_d4rl_hdf5(dataset, args.output, tail_timeout=args.tail_timeout)
@@ -238,8 +239,8 @@ def cmd_import_hf(args) -> int:
     if args.state_stats:
         state_mean, state_std = hf.load_state_stats(args.state_stats, hf.read_hf_config(Path(args.hf_dir))["state_dim"])
     elif args.dataset:
-        from seqrl.data.formats import load_dataset
         from seqrl.data.transforms import state_statistics
+        from seqrl.setup import load_dataset
 
         state_mean, state_std = state_statistics(load_dataset(args.dataset).observations)
     out = hf.import_hf_checkpoint(args.hf_dir, args.out_dir, env_id=args.env, state_mean=state_mean, state_std=state_std,
@@ -301,7 +302,7 @@ def cmd_sac_train(args) -> int:
 
 
 def cmd_sac_pack(args) -> int:
-    from seqrl.collection.sac import pack_run
+    from seqrl.collection.sac_pack import pack_run
 
     print(f"packed {pack_run(args.run_dir, args.out)}")
     return 0
@@ -490,7 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", help="environment id (eval.env_id; default: the one the checkpoint was trained for)")
     p.add_argument("--targets", type=float, nargs="+", help="target returns (eval.target_returns; default: the checkpoint's)")
     p.add_argument("--episodes", type=int, help="episodes per target return (eval.episodes; default: the run's)")
-    p.add_argument("--max-episode-len", type=int, help="eval.max_episode_len (default: the run's)")
+    p.add_argument("--max-episode-steps", "--max-episode-len", dest="max_episode_steps", type=int,
+                   help="eval.max_episode_steps (default: the run's; --max-episode-len: its old name)")
     p.add_argument("--seed", type=int, help="eval.seed (default: the run's)")
     p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, help=VECTOR_ENV_HELP)
     p.add_argument("--device", default="auto")

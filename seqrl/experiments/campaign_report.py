@@ -21,7 +21,7 @@ import numpy as np
 
 from seqrl.experiments.campaign import EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
-from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
+from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec, ran_as_planned
 from seqrl.experiments.docblocks import current_block, replace_block
 from seqrl.utils.io import atomic_write_text
 
@@ -88,7 +88,7 @@ def _run_result(plan: RunPlan, folder: Path, progress: dict[str, Any] | None) ->
         return RunResult(plan, "pending")
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
-    state = "done" if done.get("config_sha256") == plan.config_sha256 else "stale"
+    state = "done" if ran_as_planned(run_dir, done, plan) else "stale"
     return RunResult(plan, state, record=record, extra=extra)
 
 

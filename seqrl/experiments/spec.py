@@ -3,7 +3,7 @@
 A spec names a base config, the settings to compare, the seeds and the evaluation schedule::
 
     name: hidden_size
-    kind: dt                                # dt (seqrl.api.train) or odt (seqrl.online)
+    kind: dt                                # dt (seqrl.offline.train) or odt (seqrl.online.finetune)
     base: ../dt/halfcheetah-medium.yaml     # a config file (relative to the spec) or a mapping
     overrides: {train.steps: 100000}        # for every run; also a list of "section.key=value"
     grid:                                   # every combination of these values ...
@@ -25,24 +25,19 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
-import importlib.util
 import itertools
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
-                          read_yaml_mapping, resolve_config)
+                          read_yaml_mapping, resolve_config, upgrade_keys)
+from seqrl.utils.io import json_ready
 
-# kind -> (config class, training entry point), as "module:attribute". The entry point is called as
-# ``entry(config, run_dir=..., resume=True, progress=False)``.
-KINDS = {
-    "dt": ("seqrl.config:ExperimentConfig", "seqrl.api:train"),
-    "odt": ("seqrl.online:FinetuneConfig", "seqrl.online:finetune"),
-}
+KINDS = ("dt", "odt")  # the run kinds; ``kind(name)`` gives each one's config class and training function
 # config values a kind implies, under everything a spec says (as seqrl.online.load_finetune_config
 # does: a model section of an ODT config gets ODT's stochastic head unless it names another)
 KIND_DEFAULTS = {
@@ -56,8 +51,24 @@ EVALUATION_KEYS = {"every": "train.eval_every", "target_returns": "eval.target_r
 ALSO_EVALUATE_KEYS = ("env_version", "episodes")  # episodes: default the run's eval.episodes
 
 
-class KindUnavailable(ConfigError):
-    """The run's kind needs a part of seqrl this installation lacks (e.g. ``seqrl.online``)."""
+@dataclass(frozen=True)
+class Kind:
+    config_class: type
+    run: Callable[..., Any]  # called as run(config, run_dir=..., resume=True, progress=False)
+
+
+def kind(name: str) -> Kind:
+    """The config class and the training function of run kind ``name`` (imported here, when a
+    sweep needs them, so that reading a spec does not load torch)."""
+    if name == "dt":
+        from seqrl.offline import train
+
+        return Kind(ExperimentConfig, train)
+    if name == "odt":
+        from seqrl.online.finetune import FinetuneConfig, finetune
+
+        return Kind(FinetuneConfig, finetune)
+    raise ConfigError(f"'kind' must be one of {', '.join(KINDS)}, got {name!r}")
 
 
 @dataclass(frozen=True)
@@ -196,7 +207,7 @@ def nest(dotted: dict[str, Any]) -> dict[str, Any]:
         for part in parts[:-1]:
             node = node.setdefault(part, {})
         node[parts[-1]] = value
-    return nested
+    return upgrade_keys(nested, "sweep spec")
 
 
 def _settings(raw: dict[str, Any], where: str) -> tuple[Setting, ...]:
@@ -345,43 +356,26 @@ def expand(spec: SweepSpec) -> list[RunPlan]:
     return plans
 
 
-def validate(kind: str, data: dict[str, Any], where: str) -> dict[str, Any]:
-    """The run's config, checked and completed with defaults, as plain data.
-
-    Where the kind's config class is not installed (``odt`` without ``seqrl.online``), the
-    sections ``seqrl.config`` knows are still checked; the run itself then fails with a clear error.
-    """
-    try:
-        cls = config_class(kind, where)
-    except KindUnavailable:
-        known = {f.name for f in dataclasses.fields(ExperimentConfig)}
-        from_dict(ExperimentConfig, {k: v for k, v in data.items() if k in known}, where)
-        return data
-    config = from_dict(cls, data, where)
+def validate(kind_name: str, data: dict[str, Any], where: str, warn_renamed: bool = True) -> dict[str, Any]:
+    """The run's config, checked and completed with defaults, as plain data."""
+    config = from_dict(kind(kind_name).config_class, data, where, warn_renamed=warn_renamed)
     return config.to_dict() if hasattr(config, "to_dict") else json.loads(json.dumps(dataclasses.asdict(config)))
 
 
-def resolve(target: str, where: str = "sweep"):
-    """``"package.module:attribute"`` -> the attribute; ``KindUnavailable`` where it is not installed.
-
-    A module that exists but fails to import raises its own error: that is a bug, not a missing part.
-    """
-    module_name, attribute = target.split(":")
-    if importlib.util.find_spec(module_name) is None:
-        raise KindUnavailable(f"{where}: needs {module_name}.{attribute}, and this installation of seqrl has no {module_name}")
-    module = importlib.import_module(module_name)
-    if not hasattr(module, attribute):
-        raise KindUnavailable(f"{where}: needs {module_name}.{attribute}, which {module_name} does not define")
-    return getattr(module, attribute)
-
-
-def config_class(kind: str, where: str = "sweep"):
-    return resolve(KINDS[kind][0], f"{where}: kind '{kind}'")
+def ran_as_planned(run_dir: str | Path, done: dict[str, Any], plan: RunPlan) -> bool:
+    """Whether a finished run (its ``done.json`` is ``done``) ran ``plan``'s config: the hash it
+    recorded is the plan's, or the ``config.yaml`` it wrote is the plan's config once renamed
+    settings take their new names (a run made before a rename is not a different run; a setting
+    it does not name at all makes it one, as a new setting may change what runs)."""
+    if done.get("config_sha256") == plan.config_sha256:
+        return True
+    path = Path(run_dir) / "config.yaml"
+    try:
+        written = upgrade_keys(read_yaml_mapping(path), str(path), warn=False)
+    except (OSError, ConfigError):
+        return False
+    return json_ready(written) == plan.config
 
 
-def entry_point(kind: str, where: str = "run"):
-    return resolve(KINDS[kind][1], f"{where}: kind '{kind}'")
-
-
-def config_from_dict(kind: str, data: dict[str, Any]):
-    return from_dict(config_class(kind), data, "run config")
+def config_from_dict(kind_name: str, data: dict[str, Any]):
+    return from_dict(kind(kind_name).config_class, data, "run config")

@@ -13,7 +13,7 @@ the last step's return-to-go is its own reward (``relabel``).
 
 Atari: a buffer made with ``frame_stack`` holds single uint8 frames (the newest frame of each
 stack: stacks (T, S, H, W) given to ``add`` are cut down to it) and rebuilds the stacks when a
-batch is drawn, as ``seqrl.data.atari.FrameDataset`` does. Memory: every held step once (7 kB a
+batch is drawn, as ``seqrl.data.frame_dataset.FrameDataset`` does. Memory: every held step once (7 kB a
 step for 84x84 frames: 1000 trajectories of 1000 steps are 7 GB), and for a moment twice, while
 the sampling arrays are rebuilt after ``add``.
 """
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.data import transforms
-from seqrl.data.atari import frames_from_stacks, stack_frames
+from seqrl.data.frame_dataset import frames_from_stacks, stack_frames
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.sampling import SamplerConfig, window_indices
 
@@ -50,7 +50,7 @@ class TrajectoryReplay:
     Batches have the layout of ``WindowSampler.sample``. States are normalised with the fixed
     ``state_mean``/``state_std`` the model was trained with (None: left as they are, as uint8
     pixels are); returns-to-go are divided by ``config.return_scale``; timesteps are clipped to
-    ``config.max_episode_len - 1``. ``frame_stack``/``stack_padding``: keep single frames and
+    ``config.timestep_limit - 1``. ``frame_stack``/``stack_padding``: keep single frames and
     rebuild stacks of that depth and padding (module doc).
     """
 
@@ -146,7 +146,7 @@ class TrajectoryReplay:
                 "actions": cat["actions"],
                 "rewards": cat["rewards"],
                 "returns_to_go": (cat["returns_to_go"] / self.config.return_scale).astype(np.float32),
-                "timesteps": np.minimum(timesteps, self.config.max_episode_len - 1),
+                "timesteps": np.minimum(timesteps, self.config.timestep_limit - 1),
             }
         return self._flat
 

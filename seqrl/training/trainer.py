@@ -8,7 +8,6 @@ resumes exactly (model, optimiser, objective state, batch-source RNG and torch R
 
 from __future__ import annotations
 
-import contextlib
 import time
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -17,6 +16,7 @@ import numpy as np
 import torch
 
 from seqrl.config import ConfigError, TrainConfig
+from seqrl.models.precision import autocast
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.losses import DTObjective, Objective
 from seqrl.training.optim import learning_rate_at, make_optimizer, set_learning_rate
@@ -63,6 +63,16 @@ def batch_to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> dict
     return out
 
 
+def check_context_length(batch: dict[str, np.ndarray], model: torch.nn.Module) -> None:
+    """A batch's windows must be the model's K steps long: with no position embedding a model takes
+    shorter windows without complaint, and would train on a K it is never evaluated with."""
+    model_config = getattr(model, "config", None)
+    window = batch["mask"].shape[1]
+    if model_config is not None and window != model_config.context_length:
+        raise ConfigError(f"the batch source gives windows of K = {window} steps, the model's context length is "
+                          f"K = {model_config.context_length} (build the sampler with SamplerConfig.for_model)")
+
+
 class Trainer:
     def __init__(
         self,
@@ -91,15 +101,10 @@ class Trainer:
         self._forward_model = torch.compile(self.model) if config.compile else self.model
 
     # -- one update ---------------------------------------------------------------------------
-    def _autocast(self):
-        if self.config.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
-
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         self.model.train()
         set_learning_rate(self.optimizer, learning_rate_at(self.step, self.config))
-        with self._autocast():
+        with autocast(self.config.precision, self.device):
             loss, metrics = self.objective(self._forward_model, batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -164,7 +169,9 @@ class Trainer:
         bar = self._progress_bar(total)
         window_start, window_steps = time.perf_counter(), 0
         while self.step < total:
-            batch = batch_to_tensors(source.sample(cfg.batch_size), self.device)
+            batch = source.sample(cfg.batch_size)
+            check_context_length(batch, self.model)
+            batch = batch_to_tensors(batch, self.device)
             metrics = self.train_step(batch)
             window_steps += 1
             at_end = self.step == total

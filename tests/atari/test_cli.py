@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from seqrl.envs.atari import gamer_normalized_score
+from seqrl.envs.scores import normalized_score
 from tests.test_cli import seqrl
 
 CONFIG = "atari/breakout"
@@ -19,7 +19,7 @@ TINY_CNN_DT = [
     "train.log_every=3",
     "train.num_threads=1",
     "eval.episodes=2",
-    "eval.max_episode_len=12",
+    "eval.max_episode_steps=12",
 ]
 
 
@@ -46,13 +46,13 @@ def test_make_train_eval_on_a_tiny_breakout_dataset(tmp_path, tiny_breakout):
     assert info["return_scale"] == 30.0  # the game's table entry
 
     out = tmp_path / "eval.json"
-    proc = seqrl("eval", run_dir, "--episodes", 2, "--max-episode-len", 10, "--targets", 5, "--output", out,
+    proc = seqrl("eval", run_dir, "--episodes", 2, "--max-episode-steps", 10, "--targets", 5, "--output", out,
                  "--no-progress", env=env)
     assert "| 5 | 2 |" in proc.stdout
     result = json.loads(out.read_text())
     assert [e["length"] for e in result["episodes"]] == [10, 10]
     for episode in result["episodes"]:
-        assert episode["normalized_score"] == pytest.approx(gamer_normalized_score("breakout", episode["return"]))
+        assert episode["normalized_score"] == pytest.approx(normalized_score("breakout", episode["return"]))
 
 
 def test_continuous_head_on_atari_data_is_a_config_error():

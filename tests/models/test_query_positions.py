@@ -27,7 +27,7 @@ def inputs(B=3, K=5, S=4, A=2, seed=0, padded=False):
 def model_for(order, integration, train):
     torch.manual_seed(0)
     cfg = DTConfig(observation_shape=(4,), act_dim=2, embed_dim=16, n_layer=3, n_head=2, context_length=5,
-                   dropout=0.0, max_episode_len=40, token_order=order, information_integration=integration,
+                   dropout=0.0, timestep_table_size=40, token_order=order, information_integration=integration,
                    predict_state=True, predict_return=True, position_embedding="learned")
     model = DecisionTransformer(cfg).train(train)
     with torch.no_grad():
@@ -90,7 +90,8 @@ def test_last_block_runs_only_where_heads_read(order, integration):
 def test_every_token_is_the_plain_full_forward():
     model = model_for("RSA", True, train=False)
     x = inputs(padded=True)
-    h = model.hidden_states(x["states"], x["actions"], x["returns_to_go"], x["timesteps"], x["mask"])
+    embedded = model._embed(x["states"], x["actions"], x["returns_to_go"], x["timesteps"])
+    h = model.gpt(embedded, model._token_mask(x["mask"]))  # (B, T, C): every token's hidden state
     pos = model._positions(5, "cpu")
     out = model(**x, heads=("action", "state"), every_token=True)
     torch.testing.assert_close(out["action"], model.action_head(h[:, pos["action"]]), atol=0, rtol=0)

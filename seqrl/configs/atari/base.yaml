@@ -10,14 +10,14 @@ name: dt-atari
 data:
   dataset: breakout-dqn-replay-v5
   return_scale: null  # the game's (seqrl.envs.atari.GAMES): raw returns / scale
-  max_episode_len: 2655
+  timestep_limit: 2655
 model:
   embed_dim: 128
   n_layer: 6
   n_head: 8
   context_length: 30  # K
   dropout: 0.1  # minGPT's embd/resid/attn dropout
-  activation: gelu  # minGPT's MLP (the seed-002 report's table says ReLU: that is the gym code)
+  activation: gelu  # minGPT's MLP (atari/mingpt/model_atari.py; the DT gym code's is ReLU)
   action_head: categorical  # logits over the minimal action set, cross-entropy loss
   position_embedding: learned  # minGPT's per-token pos_emb, on top of the timestep embedding
 train:
@@ -38,4 +38,4 @@ train:
 eval:
   episodes: 10  # the DT code plays 10 episodes per evaluation
   deterministic: false  # the DT code samples actions from the softmax (temperature 1)
-  max_episode_len: 27000  # ALE's 108k-frame cap at frame skip 4
+  max_episode_steps: 27000  # ALE's 108k-frame cap at frame skip 4

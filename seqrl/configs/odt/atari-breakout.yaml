@@ -1,4 +1,4 @@
-# ODT on Atari Breakout, the seed-002 report's setting (section 3.3, Tables 8 and 9): 6 layers,
+# ODT on Atari Breakout, the report002 setting (docs/results.md) (section 3.3, Tables 8 and 9): 6 layers,
 # 8 heads, embedding 128, K = 20, ReLU, lr 1e-4, batch 8, 300 updates between rollouts;
 # evaluation RTG 90 and exploration RTG 180; pretraining on the trajectories with the top
 # 0.2 % of returns. Values the report does not give are those of report002.yaml (the ODT code's:
@@ -7,7 +7,7 @@
 # Discrete actions: the categorical head (a softmax policy, so exploration samples from it) with
 # CategoricalODTObjective. The report's target entropy -dim(A) cannot bind for a categorical
 # (its entropy is >= 0), so online.target_entropy: null means 0.5 * log|A| (0.69 nats for
-# Breakout's 4 actions; the choice is explained in seqrl/online/objective.py).
+# Breakout's 4 actions; the choice is explained in seqrl/training/odt_objective.py).
 #
 # Data: a dataset seqrl made (`seqrl data make breakout-dqn-replay-v5 --transitions 50000`) or a
 # DQN Replay folder (data.dataset=/path/to/Breakout/1/replay_logs). The replay buffer keeps single
@@ -17,7 +17,7 @@ name: odt-atari-breakout
 data:
   dataset: breakout-dqn-replay-v5
   return_scale: null  # the game's (seqrl.envs.atari.GAMES): 30 for Breakout
-  max_episode_len: 2655  # the DT code's timestep table for Breakout (report Table 3)
+  timestep_limit: 2655  # the DT code's timestep table for Breakout (as atari/breakout.yaml)
   top_fraction: 0.002  # pretraining data: the top 0.2 % of trajectories by return (report 3.3)
 model:
   action_head: categorical
@@ -41,7 +41,7 @@ eval:
   # sampled from the softmax, as the DT Atari code evaluates (an argmax policy can stall in
   # Breakout, never pressing FIRE after losing a life, until the step limit)
   deterministic: false
-  max_episode_len: 27000  # ALE's 108k-frame cap at frame skip 4
+  max_episode_steps: 27000  # ALE's 108k-frame cap at frame skip 4
 online:
   pretrain_updates: 25000
   rounds: 100
