@@ -60,3 +60,40 @@ def test_every_parameter_is_mapped_once():
         ours, theirs = mine.get_parameter(name).shape, reference.get_parameter(theirs_name).shape
         rows = theirs[0] - K if name == "embed_timestep.weight" else theirs[0]  # right padding runs K steps on
         assert (rows, *theirs[1:]) == tuple(ours), name
+
+
+def test_the_trainers_updates_are_the_reference_loops():
+    """seqrl's Trainer (fused AdamW with weight decay on matrices, warm-up, clipping at 0.25, the
+    last-block fast path) and the reference arms' loop (AdamW on every parameter, LambdaLR warm-up,
+    every token through every block) move the same weights the same way on the same batches
+    (dropout off, so no random stream differs). Decay on the other parameters changes them by
+    lr * wd = 1e-7 a step, inside the tolerance."""
+    import copy
+
+    from seqrl.config import TrainConfig
+    from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+    from seqrl.training.trainer import Trainer
+
+    torch.manual_seed(0)
+    ours = DecisionTransformer(DTConfig(observation_shape=(S,), act_dim=A, embed_dim=32, n_layer=2, n_head=2,
+                                        context_length=K, dropout=0.0))
+    theirs, initial = copy.deepcopy(ours), copy.deepcopy(ours)
+    steps, warmup = 12, 4
+    trainer = Trainer(ours, TrainConfig(steps=steps, warmup_steps=warmup, learning_rate=1e-3, weight_decay=1e-4,
+                                        grad_clip=0.25, device="cpu"), progress=False)
+    optimizer = torch.optim.AdamW(theirs.parameters(), lr=1e-3, weight_decay=1e-4, betas=(0.9, 0.999))
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
+    generator = torch.Generator().manual_seed(2)
+    for _ in range(steps):
+        states, actions, rtg, timesteps, mask = _windows([K, 7, 1, 20, 13], right_padded=False, generator=generator)
+        trainer.train_step({"states": states, "actions": actions, "returns_to_go": rtg, "timesteps": timesteps, "mask": mask})
+        theirs.train()
+        loss = masked_mse(theirs(states, actions, rtg, timesteps, mask, every_token=True)["action"], actions, mask)
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(theirs.parameters(), 0.25)
+        optimizer.step()
+        schedule.step()
+    for (name, p), q in zip(ours.named_parameters(), theirs.parameters()):
+        torch.testing.assert_close(p, q, rtol=0, atol=2e-6, msg=name)
+    assert max((p - p0).abs().max().item() for p, p0 in zip(ours.parameters(), initial.parameters())) > 1e-3  # they moved
