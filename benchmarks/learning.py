@@ -39,9 +39,20 @@ TARGETS = (3600.0, 1800.0)
 # CORL's DT on this data and budget, mean normalized score of seeds 0 and 1 at each target, as the
 # DT learning-gap issue reports them (not reproduced by CORL's code run here: orientation only)
 CORL_ISSUE_LEVEL = {3600.0: 72.3, 1800.0: 64.3}
-# single runs at this budget spread by about ±17 normalized points across seeds (every program:
-# docs/results/learning-gap/), so three seeds resolve about 10 points of mean difference
+# single runs at this budget spread by 8 to 19 normalized points across seeds (docs/results/
+# learning-gap/): the default may fall short of the reference's mean by two standard errors of the
+# difference of the two means (about 24 points with three seeds each), and by at least TOLERANCE,
+# so that the goal fails for a real slowdown (the issue's was about 30 points), not for seed luck
 TOLERANCE = 10.0
+
+
+def allowed_shortfall(default_scores: list[float], reference_scores: list[float]) -> float:
+    """How far the default's mean may fall below the reference's: two standard errors of the
+    difference of the means (sample std of each arm's seeds), at least ``TOLERANCE``."""
+    def variance_of_mean(scores):
+        return float(np.var(scores, ddof=1)) / len(scores) if len(scores) > 1 else 0.0
+
+    return max(TOLERANCE, 2.0 * float(np.sqrt(variance_of_mean(default_scores) + variance_of_mean(reference_scores))))
 
 
 def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) -> dict:
@@ -161,26 +172,29 @@ def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result
                        for job in jobs}
             runs = {job: f.result() for job, f in futures.items()}
     result.settings["workers"] = workers
-    mean_score = {}  # (arm, target) -> mean normalized score over the arm's seeds
+    seed_scores = {}  # (arm, target) -> each seed's mean normalized score
     for arm, seeds in s["arms"].items():
         for target in TARGETS:
-            means = [runs[(arm, seed)]["scores"][target][0] for seed in seeds]
-            mean_score[(arm, target)] = float(np.mean(means))
+            means = seed_scores[(arm, target)] = [runs[(arm, seed)]["scores"][target][0] for seed in seeds]
             per_seed = ", ".join(f"seed {seed}: {m:.1f}" for seed, m in zip(seeds, means))
             spread = f"std across seeds {np.std(means):.1f}; " if len(means) > 1 else ""
             result.rows.append(Row(f"{arm}, target {target:g}: normalized score, mean of {len(seeds)} seed(s)",
-                                   mean_score[(arm, target)], "score", None, spread + per_seed))
+                                   float(np.mean(means)), "score", None, spread + per_seed))
         losses = [runs[(arm, seed)]["loss"] for seed in seeds]
         result.rows.append(Row(f"{arm}: action loss, last 500 updates", float(np.mean(losses)), "MSE", None,
                                ", ".join(f"seed {seed}: {v:.4f}" for seed, v in zip(seeds, losses))))
     for (arm, seed), run in runs.items():
         result.notes.append(f"{arm}, seed {seed}: {run['seconds']:.0f} s ({workers} runs side by side, one thread each)")
     for target in TARGETS:
-        mean, reference = mean_score[("default", target)], mean_score.get((REFERENCE_ARM, target))
-        bar = (f"≥ the reference DT's {reference:.1f} (this run) − {TOLERANCE:g}" if reference is not None
-               else "≥ the reference DT's level")
+        ours, theirs = seed_scores[("default", target)], seed_scores.get((REFERENCE_ARM, target))
+        mean = float(np.mean(ours))
+        if theirs is None:
+            bar, met = "≥ the reference DT's level", None
+        else:
+            reference, shortfall = float(np.mean(theirs)), allowed_shortfall(ours, theirs)
+            bar = f"≥ the reference DT's {reference:.1f} (this run) − {shortfall:.1f} (two standard errors, at least {TOLERANCE:g})"
+            met = bool(mean >= reference - shortfall) if size == "full" else None
         result.goals.append(Goal(f"DT normalized score after {s['steps']} updates, target {target:g}",
                                  f"{bar}; CORL's figure in the issue: {CORL_ISSUE_LEVEL[target]}",
-                                 f"{mean:.1f} (mean of {len(s['arms']['default'])} seeds)",
-                                 bool(mean >= reference - TOLERANCE) if size == "full" and reference is not None else None))
+                                 f"{mean:.1f} (mean of {len(s['arms']['default'])} seeds)", met))
     return result

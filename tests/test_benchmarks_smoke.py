@@ -256,3 +256,12 @@ def test_campaign_throughput_times_both_ways(tmp_path):
     serial, side = (row["value"] for row in result["rows"])
     assert serial > 0 and side > 0 and result["rows"][1]["ratio"] == pytest.approx(side / serial)
     assert result["goals"][0]["measured"].startswith(("side by side", "one at a time"))
+
+
+def test_learning_goal_allows_two_standard_errors_of_the_difference():
+    from benchmarks.learning import TOLERANCE, allowed_shortfall
+
+    # variances of the means: 200 / 2 and 800 / 2, so 2 * sqrt(500)
+    assert allowed_shortfall([0.0, 20.0], [10.0, 50.0]) == pytest.approx(2 * np.sqrt(500.0))
+    assert allowed_shortfall([40.0, 41.0], [50.0, 51.0]) == TOLERANCE  # seeds that agree: the floor
+    assert allowed_shortfall([40.0], [30.0, 50.0]) == pytest.approx(2 * np.sqrt(200.0 / 2))  # one seed: its own spread unknown
