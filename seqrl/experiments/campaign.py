@@ -260,12 +260,21 @@ def copy_results(run_dir: Path, out_dir: Path) -> list[Path]:
 
 
 def run_progress(run_dir: Path) -> dict[str, Any] | None:
-    """An unfinished run's state (started or failed) and the last step it logged; None if not started."""
+    """An unfinished run's state (started or failed), the last step it logged and its evaluations
+    so far (step -> target -> mean normalized score, where the env has reference scores), so that
+    a curve survives the loss of a run folder; None if not started."""
     if not (run_dir / "metrics.jsonl").exists() and not (run_dir / FAILED).exists():
         return None
-    steps = [row.get("step") for row in read_jsonl(run_dir / "metrics.jsonl")]
-    return {"state": "failed" if (run_dir / FAILED).exists() else "started",
-            "step": max((s for s in steps if isinstance(s, int)), default=0)}
+    rows = read_jsonl(run_dir / "metrics.jsonl")
+    steps = [row.get("step") for row in rows]
+    progress = {"state": "failed" if (run_dir / FAILED).exists() else "started",
+                "step": max((s for s in steps if isinstance(s, int)), default=0)}
+    scores = {str(row["step"]): {key.split("/")[0].removeprefix("target_"): value for key, value in row.items()
+                                 if key.endswith("/normalized_mean") and value is not None}
+              for row in rows if row.get("kind") == "eval" and isinstance(row.get("step"), int)}
+    if any(scores.values()):
+        progress["normalized"] = scores
+    return progress
 
 
 def write_progress(path: Path, progress: dict[str, Any]) -> list[Path]:

@@ -51,6 +51,7 @@ class RunResult:
     plan: RunPlan
     state: str  # done | stale (finished with another config than the spec's now) | started | failed | pending
     step: int | None = None  # started/failed: the last step logged when collected
+    normalized: dict[str, dict[str, float]] = field(default_factory=dict)  # started: step -> target -> score so far
     record: RunRecord | None = None
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)  # env id -> eval_envs/<env id>.json
 
@@ -84,7 +85,7 @@ def _run_result(plan: RunPlan, folder: Path, progress: dict[str, Any] | None) ->
     done = _read_json(run_dir / "done.json")
     if not done:
         if progress:
-            return RunResult(plan, progress["state"], progress.get("step"))
+            return RunResult(plan, progress["state"], progress.get("step"), normalized=progress.get("normalized", {}))
         return RunResult(plan, "pending")
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
@@ -132,7 +133,8 @@ def status_section(specs: list[SpecResults]) -> list[str]:
         counts = {state: [r for r in s.runs if r.state == state] for state in ("done", "stale", "started", "failed", "pending")}
         parts = [f"{len(counts['done'])} done"]
         if counts["started"]:
-            steps = ", ".join(f"{r.plan.name} at step {r.step} of {r.plan.config['train']['steps']}" for r in counts["started"])
+            steps = ", ".join(f"{r.plan.name} at step {r.step} of {r.plan.config['train']['steps']}{_so_far(r)}"
+                              for r in counts["started"])
             parts.append(f"{len(counts['started'])} in progress ({steps})")
         if counts["failed"]:
             parts.append(f"{len(counts['failed'])} failed ({', '.join(r.plan.name for r in counts['failed'])})")
@@ -142,6 +144,16 @@ def status_section(specs: list[SpecResults]) -> list[str]:
         parts.append(f"{len(counts['pending'])} pending")
         out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}")
     return out + [""]
+
+
+def _so_far(run: RunResult) -> str:
+    """A started run's evaluations so far, first target: '; normalized at target 3600: 24.8 at 5000, ...'."""
+    if not run.normalized:
+        return ""
+    steps = sorted(run.normalized, key=int)
+    target = next((t for s in steps for t in run.normalized[s]), None)
+    points = ", ".join(f"{run.normalized[s][target]:.1f} at {s}" for s in steps if target in run.normalized[s])
+    return f"; normalized score so far at target {target}: {points}"
 
 
 def calibration_section(s: SpecResults, image: str | None) -> list[str]:

@@ -371,3 +371,23 @@ def test_a_dataset_that_cannot_be_made_is_logged_and_the_campaign_goes_on(monkey
     lines = []
     campaign.make_missing_datasets(expand(load_spec({"name": "s", "base": {"data": {"dataset": "walker2d-expert-v5"}}})), lines.append)
     assert lines[-1] == "could not make walker2d-expert-v5: DatasetError: walker2d-expert-v5: no shipped policy"
+
+
+def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):
+    """A run folder outside the repository may be lost: its evaluations so far go to progress.json."""
+    from seqrl.experiments.campaign_report import RunResult, _so_far
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    rows = [{"kind": "train", "step": 100, "loss": 0.1},
+            {"kind": "eval", "step": 5000, "target_3600/normalized_mean": 24.8, "target_1800/normalized_mean": 23.3},
+            {"kind": "eval", "step": 10000, "target_3600/normalized_mean": 37.3, "target_1800/normalized_mean": 30.1},
+            {"kind": "train", "step": 10100, "loss": 0.05}]
+    (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    progress = campaign.run_progress(run_dir)
+    assert progress == {"state": "started", "step": 10100,
+                        "normalized": {"5000": {"3600": 24.8, "1800": 23.3}, "10000": {"3600": 37.3, "1800": 30.1}}}
+    [plan] = expand(load_spec({"name": "s", "settings": [{"name": "a"}], "seeds": [0]}))
+    run = RunResult(plan, "started", progress["step"], normalized=progress["normalized"])
+    assert _so_far(run) == "; normalized score so far at target 3600: 24.8 at 5000, 37.3 at 10000"
+    assert campaign.run_progress(tmp_path / "never started") is None
