@@ -147,13 +147,14 @@ def status_section(specs: list[SpecResults]) -> list[str]:
 
 
 def _so_far(run: RunResult) -> str:
-    """A started run's evaluations so far, first target: '; normalized at target 3600: 24.8 at 5000, ...'."""
+    """A started run's evaluations so far: '; normalized score so far, target 3600: 24.8 at 5000, ...'."""
     if not run.normalized:
         return ""
     steps = sorted(run.normalized, key=int)
-    target = next((t for s in steps for t in run.normalized[s]), None)
-    points = ", ".join(f"{run.normalized[s][target]:.1f} at {s}" for s in steps if target in run.normalized[s])
-    return f"; normalized score so far at target {target}: {points}"
+    targets = sorted({t for s in steps for t in run.normalized[s]}, key=float, reverse=True)
+    curves = ["target " + t + ": " + ", ".join(f"{run.normalized[s][t]:.1f} at {s}" for s in steps if t in run.normalized[s])
+              for t in targets]
+    return "; normalized score so far, " + "; ".join(curves)
 
 
 def calibration_section(s: SpecResults, image: str | None) -> list[str]:

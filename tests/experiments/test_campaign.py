@@ -389,5 +389,5 @@ def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):
                         "normalized": {"5000": {"3600": 24.8, "1800": 23.3}, "10000": {"3600": 37.3, "1800": 30.1}}}
     [plan] = expand(load_spec({"name": "s", "settings": [{"name": "a"}], "seeds": [0]}))
     run = RunResult(plan, "started", progress["step"], normalized=progress["normalized"])
-    assert _so_far(run) == "; normalized score so far at target 3600: 24.8 at 5000, 37.3 at 10000"
+    assert _so_far(run) == "; normalized score so far, target 3600: 24.8 at 5000, 37.3 at 10000; target 1800: 23.3 at 5000, 30.1 at 10000"
     assert campaign.run_progress(tmp_path / "never started") is None
