@@ -87,13 +87,6 @@ def load_records(folder: str | Path) -> dict[str, dict[str, Any]]:
 # The table
 
 
-def _level_of(name: str) -> tuple[str, str, str]:
-    """'hopper-medium-replay-v5' -> ('hopper', 'medium-replay', 'v5')."""
-    family, rest = name.split("-", 1)
-    level, version = rest.rsplit("-", 1)
-    return family, level, version
-
-
 def versus_d4rl(family: str, level: str, mean: float) -> str:
     """seqrl's mean return as a share of D4RL's, and whether the level's target is met."""
     d4rl = D4RL_RETURNS.get(f"{family}-{level}")
@@ -119,19 +112,26 @@ def _row(label: str, episodes: Any, transitions: Any, returns: tuple, versus: st
     return f"| {label} | {episodes} | {transitions} | {numbers} | {versus} | {made} |"
 
 
+def _order(record: dict[str, Any]) -> tuple[int, int, int]:
+    """Family, then level in D4RL's order, then the newer simulator version first."""
+    from seqrl.collection.datasets import LEVELS, parse_name
+
+    family, level, env_id = parse_name(record["name"])
+    return FAMILIES.index(family), LEVELS.index(level), -int(env_id.rsplit("-v", 1)[1])
+
+
 def render(records: dict[str, dict[str, Any]]) -> str:
-    from seqrl.collection.datasets import LEVELS
+    from seqrl.collection.datasets import parse_name
 
     lines = ["| dataset | episodes | transitions | return min | return max | return mean | return std | vs D4RL mean | made with |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
-    ordered = sorted(records.values(), key=lambda r: (FAMILIES.index(_level_of(r["name"])[0]),
-                                                      LEVELS.index(_level_of(r["name"])[1]), -int(_level_of(r["name"])[2][1:])))
     shown = set()
-    for record in ordered:
-        family, level, _ = _level_of(record["name"])
-        if f"{family}-{level}" in D4RL_RETURNS and f"{family}-{level}" not in shown:
-            shown.add(f"{family}-{level}")
-            lines.append(_row(f"D4RL {family}-{level}-v2", "", 1000000, D4RL_RETURNS[f"{family}-{level}"], "", ""))
+    for record in sorted(records.values(), key=_order):
+        family, level, _ = parse_name(record["name"])
+        d4rl = f"{family}-{level}"
+        if d4rl in D4RL_RETURNS and d4rl not in shown:
+            shown.add(d4rl)
+            lines.append(_row(f"D4RL {d4rl}-v2", "", 1000000, D4RL_RETURNS[d4rl], "", ""))
         s = record["statistics"]
         lines.append(_row(f"seqrl {record['name']}", s["episodes"], s["transitions"],
                           (s["return_min"], s["return_max"], s["return_mean"], s["return_std"]),
