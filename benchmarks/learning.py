@@ -56,7 +56,8 @@ def allowed_shortfall(default_scores: list[float], reference_scores: list[float]
 
 
 def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) -> dict:
-    """One run (in its own process): train, evaluate; normalized scores by target and the last loss."""
+    """One run (in its own process): train, evaluate; a record entry per target (return, normalized
+    score, length), the last loss and the seconds it took."""
     if arm == REFERENCE_ARM:
         return _train_reference(seed, size, dataset_path)
     import json
@@ -79,8 +80,7 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
     rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
     losses = [r["action_loss"] for r in rows if r.get("kind") == "train" and "action_loss" in r]
     summaries = {float(sm["target_return"]): sm for sm in trained.final.summaries}
-    return {"scores": {t: (sm["normalized_mean"], sm["normalized_std"]) for t, sm in summaries.items()},
-            "targets": {t: {"return_mean": sm["return_mean"], "return_std": sm["return_std"],
+    return {"targets": {t: {"return_mean": sm["return_mean"], "return_std": sm["return_std"],
                             "normalized": sm["normalized_mean"], "length": sm["length_mean"]} for t, sm in summaries.items()},
             "loss": float(np.mean(losses[-5:])) if losses else float("nan"), "seconds": time.perf_counter() - start}
 
@@ -98,19 +98,15 @@ def _train_reference(seed: int, size: str, dataset_path: str) -> dict:
     windows = Windows(load_dataset(dataset_path))
     _, model, loss = train_arm(Arm("reference", "reference", "gelu", qkv_init="xavier"), seed, windows, (), [],
                                steps=s["steps"], warmup=s["warmup"])
-    targets = {target: evaluate_reference(model, windows, target, s["episodes"], s["max_len"], details=True)
-               for target in TARGETS}
-    # the record's std is of returns; the benchmark's rows only read the normalized mean
-    return {"scores": {t: (r["normalized"], None) for t, r in targets.items()}, "targets": targets, "loss": loss,
-            "seconds": time.perf_counter() - start}
+    targets = {target: evaluate_reference(model, windows, target, s["episodes"], s["max_len"]) for target in TARGETS}
+    return {"targets": targets, "loss": loss, "seconds": time.perf_counter() - start}
 
 
-def evaluate_reference(model, windows, target: float, episodes: int, max_len: int, seed: int = 1_000_000,
-                       details: bool = False):
-    """Normalized score (mean, std) of ``episodes`` episodes, all stepped as one batch: episode i
+def evaluate_reference(model, windows, target: float, episodes: int, max_len: int, seed: int = 1_000_000):
+    """The return and normalized score of ``episodes`` episodes, all stepped as one batch: episode i
     resets with ``seed + i`` (as seqrl's evaluator), the action is read after the last state of the
     window of the last K steps (no padding before step K, as in CORL's evaluation loop).
-    ``details``: a run record's target entry instead (return mean and std, normalized mean, length)."""
+    Returns a run record's target entry: return mean and std, normalized mean, mean length."""
     import gymnasium as gym
     import torch
 
@@ -145,8 +141,6 @@ def evaluate_reference(model, windows, target: float, episodes: int, max_len: in
         if not running.any():
             break
     scores = np.array([normalized_score(env_id, r) for r in returns], dtype=float)
-    if not details:
-        return float(scores.mean()), float(scores.std())
     return {"return_mean": float(returns.mean()), "return_std": float(returns.std()),
             "normalized": float(scores.mean()), "length": float(lengths.mean())}
 
@@ -175,7 +169,7 @@ def learning(size: str, threads: int, dataset_spec: str | None = None) -> Result
     seed_scores = {}  # (arm, target) -> each seed's mean normalized score
     for arm, seeds in s["arms"].items():
         for target in TARGETS:
-            means = seed_scores[(arm, target)] = [runs[(arm, seed)]["scores"][target][0] for seed in seeds]
+            means = seed_scores[(arm, target)] = [runs[(arm, seed)]["targets"][target]["normalized"] for seed in seeds]
             per_seed = ", ".join(f"seed {seed}: {m:.1f}" for seed, m in zip(seeds, means))
             spread = f"std across seeds {np.std(means):.1f}; " if len(means) > 1 else ""
             result.rows.append(Row(f"{arm}, target {target:g}: normalized score, mean of {len(seeds)} seed(s)",
