@@ -356,9 +356,9 @@ def expand(spec: SweepSpec) -> list[RunPlan]:
     return plans
 
 
-def validate(kind_name: str, data: dict[str, Any], where: str, warn_renamed: bool = True) -> dict[str, Any]:
+def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]:
     """The run's config, checked and completed with defaults, as plain data."""
-    config = from_dict(kind(kind_name).config_class, data, where, warn_renamed=warn_renamed)
+    config = from_dict(kind(kind_name).config_class, data, where)
     return config.to_dict() if hasattr(config, "to_dict") else json.loads(json.dumps(dataclasses.asdict(config)))
 
 
