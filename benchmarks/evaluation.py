@@ -255,6 +255,19 @@ def real_batched(model, info, s, vector_env: str, precision: str = "fp32", every
     return out, time.perf_counter() - start
 
 
+def real_alone(model, info, s, precision: str):
+    """seqrl's evaluator on each of the first ``serial`` episodes of each target played alone:
+    (returns, lengths), in the order of ``real_batched``'s first episodes of each target."""
+    from seqrl.api import make_agent
+    from seqrl.envs.make import env_factory
+    from seqrl.evaluation.rollout import run_episodes
+
+    env_fn = env_factory(ENV_ID, max_episode_steps=s["max_len"])
+    runs = [run_episodes(make_agent(model, info, "cpu", precision=precision), env_fn, [t], [SEED + i], s["max_len"], "sync")
+            for t in TARGETS for i in range(s["serial"])]
+    return np.array([r.returns[0] for r in runs]), np.array([r.lengths[0] for r in runs])
+
+
 def real_serial(model, info, s):
     """The serial evaluator on the first ``serial`` episodes of each target."""
     from seqrl.envs.make import env_factory
@@ -293,7 +306,8 @@ def eval_real(size: str, threads: int) -> Result:
         ("seqrl: sync, bf16 autocast", dict(vector_env="sync", precision="bf16")),
         ("seqrl: pipelined, bf16 autocast", dict(vector_env="pipelined", precision="bf16")),
     ]
-    counted = {}
+    counted, alone, identical = {}, {}, []
+    first = np.concatenate([np.arange(s["serial"]) + k * s["per_target"] for k in range(len(TARGETS))])
     for label, kwargs in variants:
         out, seconds = real_batched(model, info, s, **kwargs)
         rate = out.env_steps / seconds
@@ -301,8 +315,15 @@ def eval_real(size: str, threads: int) -> Result:
                                f"{out.env_steps} env steps, mean length {out.lengths.mean():.0f}"))
         if kwargs.get("precision", "fp32") == "fp32" or quality:
             counted[label] = rate
+        if label.startswith("seqrl"):  # each of the first episodes as it plays alone, bit for bit
+            precision = kwargs.get("precision", "fp32")
+            if precision not in alone:
+                alone[precision] = real_alone(model, info, s, precision)
+            same = int(np.sum((out.returns[first] == alone[precision][0]) & (out.lengths[first] == alone[precision][1])))
+            identical.append(same == first.size)
+            result.notes.append(f"{label}: {same} of {first.size} episodes identical to the same episode played alone "
+                                "(return and length, bit for bit)")
         if label.startswith("seqrl: only live"):
-            first = np.concatenate([np.arange(s["serial"]) + k * s["per_target"] for k in range(len(TARGETS))])
             diff = float(np.max(np.abs(out.returns[first] - [e["return"] for e in serial_out])))
             same = bool(np.array_equal(out.lengths[first], [e["length"] for e in serial_out]))
             result.notes.append(f"serial and seqrl (sync, fp32) on the same {first.size} episodes: returns differ by at most "
@@ -311,6 +332,8 @@ def eval_real(size: str, threads: int) -> Result:
     speedup = counted[best] / serial_rate
     result.goals.append(Goal(f"evaluation env-steps/s, trained hopper-medium-v5 model, {2 * s['per_target']} episodes that end early",
                              "≥ 6× serial evaluation", f"{speedup:.1f}× ({best})", speedup >= 6 if size == "full" else None))
+    result.goals.append(Goal("evaluation episodes, batched against each played alone", "identical, episode for episode",
+                             "identical" if all(identical) else "NOT identical", all(identical) if size == "full" else None))
     result.notes.append(f"eval.vector_env=auto picks '{auto}' here ({threads} torch threads); bf16 rows "
                         + ("count (bf16-quality passed)" if quality else "do not count (no full-size bf16-quality pass)"))
     return result

@@ -5,10 +5,10 @@ window length. Each row keeps its own timestep, so an evaluator may start a new 
 whose episode ended while the others play on (``start``). Rows whose windows have the same length
 (every row past its first K - 1 steps has the full K) share one forward pass; the window of the
 last K timesteps is recomputed exactly at every step, with no padding at all, so what a row
-computes does not depend on which other rows are in the batch, except through float rounding
-(a matrix product's result for one row depends on the number of rows: see
-``seqrl.evaluation.rollout.run_episodes``). Left padding plus an attention mask, as the original
-code does, gives the same real-token outputs.
+computes does not depend on which other rows are in the batch, bit for bit: every forward pass
+runs on at least ``MIN_ROWS`` rows (see there), so an episode gives the same actions beside any
+other episodes as alone. Left padding plus an attention mask, as the original code does, gives
+the same real-token outputs.
 
 What it keeps from step to step (a ring buffer of K timesteps per row, so memory does not grow
 with the episode length) is each timestep's three tokens as the model embeds them
@@ -30,6 +30,20 @@ import torch
 
 from seqrl.models.decision_transformer import DecisionTransformer
 from seqrl.models.precision import autocast
+
+# A CPU matrix product gives one row the same bits however many rows it has from 12 rows on; with
+# fewer, torch takes other kernels (a matrix-vector product for one row, other work splits between
+# two threads up to 11 rows) whose last bits differ, which a falling Hopper amplifies into another
+# episode. Every forward pass of the agent runs on at least this many rows (the first repeated, its
+# copies' outputs dropped); tests/evaluation/test_refill.py checks the result bit for bit.
+MIN_ROWS = 12
+
+
+def at_least_min_rows(x: torch.Tensor) -> torch.Tensor:
+    """``x`` with its first row repeated up to ``MIN_ROWS`` rows (itself if it has that many)."""
+    if x.shape[0] >= MIN_ROWS:
+        return x
+    return torch.cat([x, x[:1].expand(MIN_ROWS - x.shape[0], *x.shape[1:])])
 
 
 def resolve_precision(precision: str, device: torch.device, observation_shape: tuple[int, ...]) -> str:
@@ -137,8 +151,8 @@ class DTAgent:
             # this step's return-to-go and state tokens; its action token (read by no prediction
             # of this step: it comes after the query) once the action is chosen
             returns = torch.from_numpy(self.current_return_to_go[live].astype(np.float32)).to(self.device)[:, None, None]
-            self._store(rows, slot, "R", self.model.embed_tokens("R", returns, now))
-            self._store(rows, slot, "S", self.model.embed_tokens("S", self._states(obs), now))
+            self._store(rows, slot, "R", self._embed("R", returns, now))
+            self._store(rows, slot, "S", self._embed("S", self._states(obs), now))
             lengths = np.minimum(t + 1, self.window)
             order = np.argsort(-lengths, kind="stable")  # one forward pass per window length
             parts = [self._predict(live[sel], t[sel], int(lengths[sel[0]]))
@@ -147,15 +161,21 @@ class DTAgent:
             if len(parts) > 1:
                 action = action.new_empty((len(live), *action.shape[1:]))
                 action[torch.as_tensor(order, device=self.device)] = torch.cat(parts)
-            self._store(rows, slot, "A", self.model.embed_tokens("A", action[:, None], now))
+            self._store(rows, slot, "A", self._embed("A", action[:, None], now))
         return action.float().cpu().numpy() if action.is_floating_point() else action.cpu().numpy()
 
     def _predict(self, rows: np.ndarray, t: np.ndarray, length: int) -> torch.Tensor:
         """The actions of ``rows``, whose windows all hold ``length`` timesteps (oldest .. newest)."""
         ring = (t[:, None] + np.arange(1 - length, 1)) % self.K
         window = self.tokens[torch.as_tensor(rows[:, None], device=self.device), torch.as_tensor(ring, device=self.device)]
-        params = self.model.predict_last_action(None, None, None, None, tokens=window)  # window: (L, length, 3, C)
+        params = self.model.predict_last_action(None, None, None, None, tokens=at_least_min_rows(window))
+        n = len(rows)  # window: (n, length, 3, C); the padding rows' outputs go before any sampling
+        params = tuple(p[:n] for p in params) if isinstance(params, tuple) else params[:n]
         return self.model.act(params, deterministic=self.deterministic, generator=self.generator)
+
+    def _embed(self, modality: str, values: torch.Tensor, now: torch.Tensor) -> torch.Tensor:
+        """``embed_tokens`` of the live rows' new values (L, 1, ...) at their timesteps ``now`` (L, 1)."""
+        return self.model.embed_tokens(modality, at_least_min_rows(values), at_least_min_rows(now))[: len(values)]
 
     def _states(self, obs: np.ndarray) -> torch.Tensor:
         """The new observations as the state embedding takes them: (L, 1, *obs_shape)."""

@@ -57,16 +57,13 @@ def run_episodes(
     episodes step. New episodes start in cohorts (when every live episode's window is full), so that
     a step has at most two window lengths, two forward passes.
 
-    Each episode keeps its own seed, timestep and window, so it plays as it would alone up to float
-    rounding, not bitwise: a batched matrix product's result for one row depends on how many rows
-    the batch holds (CPU kernels block and vectorise by size), so its actions differ from the lone
-    episode's in the last bits (about 2e-7 relative in fp32), and the simulator can amplify that
-    over a long episode (a trained hopper-medium model, 1000-step episodes: one in eight ended at
-    another step than alone, returns up to 2.3% apart; short episodes agree to 1e-6,
-    ``tests/evaluation/test_refill.py``). That is for mean actions: sampled ones
-    (``deterministic=False``) draw from one generator for the whole batch, so an episode's noise
-    depends on the others. The same arguments, precision and torch threads on the same machine
-    give bitwise the same results.
+    Each episode keeps its own seed, timestep and window, so it plays bit for bit as it would alone,
+    whatever the slots, the mode and the other episodes: the agent runs every forward pass on at
+    least ``seqrl.evaluation.agent.MIN_ROWS`` rows, from which on a CPU matrix product gives each
+    row the same bits however many rows share it (``tests/evaluation/test_refill.py``; before,
+    one trained hopper-medium episode in eight ended at another step than alone). That is for mean
+    actions: sampled ones (``deterministic=False``) draw from one generator for the whole batch, so
+    an episode's noise depends on the others.
 
     ``vector_env``: "sync" (every slot in this process), "async" (Gymnasium's AsyncVectorEnv, one
     process per slot) or "pipelined": the slots split into two groups, each with its own copy
@@ -131,9 +128,8 @@ def resolve_vector_env(vector_env: str) -> str:
     ``OMP_NUM_THREADS``, else torch's default: one per core), since the workers take one of them and
     on one core pipelining is slower; else "sync". Any other mode as it is.
 
-    Only that setting decides, never a timing or the machine's load: sync and pipelined batch the
-    episodes differently, which changes the rounding of the model's outputs and so the episodes
-    (see ``run_episodes``); one evaluation on one machine always picks the same mode."""
+    Only that setting decides, never a timing or the machine's load: one evaluation on one machine
+    always runs the same way (both modes give the same episodes, ``run_episodes``)."""
     if vector_env != "auto":
         return vector_env
     return "pipelined" if torch.get_num_threads() >= 2 else "sync"

@@ -68,8 +68,8 @@ class CausalSelfAttention(nn.Module):
         q = q.view(B, P, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, P, hs)
         k = k.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
         v = v.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
-        if self.training and x.device.type == "cpu":  # seqrl.models.kernels: faster CPU training
-            y = attention(q, k, v, attn_mask, self.dropout)
+        if x.device.type == "cpu":  # seqrl.models.kernels: faster CPU training, batch-invariant inference
+            y = attention(q, k, v, attn_mask, self.dropout if self.training else 0.0)
         else:
             y = F.scaled_dot_product_attention(
                 q, k, v, attn_mask=attn_mask, dropout_p=self.dropout if self.training else 0.0, is_causal=attn_mask is None

@@ -1,6 +1,6 @@
-"""CPU training kernels the GPT backbone (``gpt.py``) uses in place of torch's, for speed: a
-dropout whose random mask is cheaper than torch's CPU ``bernoulli_``, and attention written out
-for CPU training. They compute what torch's do (the dropout's keep probability is within 2^-17
+"""CPU kernels the GPT backbone (``gpt.py``) uses in place of torch's: a dropout whose random mask
+is cheaper than torch's CPU ``bernoulli_``, and attention written out, for CPU training speed and
+for inference whose result for one sequence does not depend on the rest of the batch. They compute what torch's do (the dropout's keep probability is within 2^-17
 of 1 - p; ``benchmarks/learning_ablation.py`` trains with and without them); on other devices
 torch's own kernels run.
 """
@@ -55,9 +55,12 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, attn_mask: torc
               dropout_p: float) -> torch.Tensor:
     """softmax(q k^T / sqrt(d)) v with dropout on the probabilities, written out.
 
-    For CPU training: torch's CPU ``scaled_dot_product_attention`` has no fused kernel with dropout
-    and falls back to a math path (bf16 upcast to fp32, ``bernoulli_`` dropout), and its fused
-    kernel's backward is slower than this. The softmax is taken in fp32. ``attn_mask`` (bool,
+    For the CPU: in training, torch's CPU ``scaled_dot_product_attention`` has no fused kernel with
+    dropout and falls back to a math path (bf16 upcast to fp32, ``bernoulli_`` dropout), and its
+    fused kernel's backward is slower than this; in inference, its fused kernel's result for one
+    sequence depends, in the last bits, on the other sequences of the batch when two threads share
+    the work, while these batched products give every sequence the same bits whatever the batch
+    (``seqrl.evaluation.agent.MIN_ROWS``). The softmax is taken in fp32. ``attn_mask`` (bool,
     True = may attend) or None (causal)."""
     if attn_mask is None:
         T = k.shape[-2]

@@ -1,15 +1,8 @@
 """Keeping the batch full: with fewer slots than episodes, each episode that ends makes room for
-the next, which starts with its own seed and window.
-
-What holds, exactly: each episode gives what it gives when played alone up to float rounding,
-not bitwise. Its length and termination are the same and its actions, observations and return
-agree to about 1e-6 relative here (40-step episodes), because a batched fp32 matrix product's
-result for one row depends on the number of rows in the batch (MKL's result for one row of
-``linear`` differs between 1 and 2 rows, and for 128 -> 384 between 2 and 7 rows), not on which
-episodes share the batch or when they started. Over long episodes the simulator amplifies those
-last-bit differences (a trained hopper-medium model over 1000 steps: about one episode in eight
-ends at another step; ``run_episodes``' docstring). What holds bitwise: the same episodes,
-slots, mode, precision and thread count give the same results every time."""
+the next, which starts with its own seed and window, and plays bit for bit as it does alone: the
+same actions, observations, return and length, whatever the slots, the mode (sync or pipelined)
+and the number of torch threads. (A batched matrix product gives a row other last bits with 1 to
+11 rows than with more; DTAgent runs every forward pass on at least MIN_ROWS rows.)"""
 
 import numpy as np
 import pytest
@@ -43,18 +36,19 @@ def alone():
 
 
 def assert_each_as_alone(rollouts, alone):
-    np.testing.assert_allclose(rollouts.returns, [a.returns[0] for a in alone], rtol=1e-6, atol=0)
+    np.testing.assert_array_equal(rollouts.returns, [a.returns[0] for a in alone])
     np.testing.assert_array_equal(rollouts.lengths, [a.lengths[0] for a in alone])
     np.testing.assert_array_equal(rollouts.terminated, [a.terminated[0] for a in alone])
     assert rollouts.env_steps == sum(a.env_steps for a in alone) and rollouts.seeds == SEEDS
     for got, want in zip(rollouts.trajectories, [a.trajectories[0] for a in alone]):
         for key in want:
-            np.testing.assert_allclose(got[key], want[key], rtol=1e-5, atol=1e-6, err_msg=key)
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
 
 
-@pytest.mark.parametrize("vector_env,slots", [("sync", 3), ("sync", None), ("pipelined", 4)])
-def test_refilled_episodes_equal_each_episode_played_alone(alone, vector_env, slots):
-    torch.set_num_threads(1)
+@pytest.mark.parametrize("vector_env,slots,threads", [("sync", 3, 1), ("sync", None, 1), ("pipelined", 4, 1),
+                                                     ("sync", None, 2), ("pipelined", None, 2)])
+def test_refilled_episodes_equal_each_episode_played_alone(alone, vector_env, slots, threads):
+    torch.set_num_threads(threads)
     env_fn = env_factory("Hopper-v5", max_episode_steps=MAX_LEN)
     rollouts = run_episodes(agent(), env_fn, TARGETS, SEEDS, MAX_LEN, vector_env=vector_env, record=True, slots=slots)
     assert_each_as_alone(rollouts, alone)
@@ -97,7 +91,7 @@ def test_a_row_started_later_acts_as_a_row_started_first():
         if step >= 2:
             want = b.act(obs[step - 2][None], np.array([0]))
             b.observe(np.ones(1), np.array([0]))
-            np.testing.assert_allclose(got[1], want[0], rtol=1e-6, atol=1e-7)
+            np.testing.assert_array_equal(got[1], want[0])
 
 
 def test_an_evaluation_is_bitwise_repeatable():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from seqrl.evaluation.agent import DTAgent
+from seqrl.evaluation.agent import MIN_ROWS, DTAgent
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 
 K, N, STEPS, SCALE, OBS, ACT = 3, 3, 8, 10.0, 4, 2
@@ -62,7 +62,7 @@ def test_kept_tokens_give_the_recomputed_window(token_order, position, head):
         rtg.append({i: current[i] for i in live})
         embedded.clear()
         action = agent.act(obs, live)
-        assert embedded == [len(live)]  # only this step's states were embedded
+        assert embedded == [max(len(live), MIN_ROWS)]  # only this step's states (padded to MIN_ROWS rows)
         actions.append(dict(zip(live, action)))
 
         expected = model.predict_last_action(*window_inputs(states, actions, rtg, live, t))
@@ -121,7 +121,7 @@ def test_frame_stacks_are_encoded_once_and_give_the_recomputed_actions():
         rtg.append({i: current[i] for i in live})
         encoded.clear()
         action = agent.act(np.stack([obs[t][i] for i in live]), live)
-        assert encoded == [len(live)]  # only this step's observations went through the CNN
+        assert encoded == [max(len(live), MIN_ROWS)]  # only this step's observations went through the CNN
         actions.append(dict(zip(live, action)))
 
         expected = recomputed_logits(model, obs, actions, rtg, live, t)
