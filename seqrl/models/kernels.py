@@ -1,8 +1,9 @@
 """CPU kernels the GPT backbone (``gpt.py``) uses in place of torch's: a dropout whose random mask
 is cheaper than torch's CPU ``bernoulli_``, and attention written out, for CPU training speed and
-for inference whose result for one sequence does not depend on the rest of the batch. They compute what torch's do (the dropout's keep probability is within 2^-17
-of 1 - p; ``benchmarks/learning_ablation.py`` trains with and without them); on other devices
-torch's own kernels run.
+for inference whose result for one sequence does not depend on the rest of the batch. They
+compute what torch's do (the dropout's keep probability is within 2^-17 of 1 - p;
+``benchmarks/learning_ablation.py`` trains with and without them); on other devices torch's own
+kernels run.
 """
 
 from __future__ import annotations
