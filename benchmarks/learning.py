@@ -76,13 +76,25 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
     if s["tiny"]:
         overrides += ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5"]
     start = time.perf_counter()
-    trained = api.train(load_config(None, overrides), run_dir=run_dir, progress=False, dataset=load_dataset(dataset_path))
+    api.train(load_config(None, overrides), run_dir=run_dir, progress=False, dataset=load_dataset(dataset_path))
+    return dict(run_record(run_dir, s["steps"]), seconds=time.perf_counter() - start)
+
+
+def run_record(run_dir, steps: int) -> dict:
+    """A record entry per target (return, normalized score, length) of a seqrl run folder's
+    evaluation at ``steps``, and its last training loss (the mean of the last five logged)."""
+    import json
+    from pathlib import Path
+
+    from seqrl.evaluation.rollout import load_eval_result
+
     rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
     losses = [r["action_loss"] for r in rows if r.get("kind") == "train" and "action_loss" in r]
-    summaries = {float(sm["target_return"]): sm for sm in trained.final.summaries}
+    final = load_eval_result(Path(run_dir) / "eval" / f"step_{steps:08d}.json")
+    summaries = {float(sm["target_return"]): sm for sm in final.summaries}
     return {"targets": {t: {"return_mean": sm["return_mean"], "return_std": sm["return_std"],
                             "normalized": sm["normalized_mean"], "length": sm["length_mean"]} for t, sm in summaries.items()},
-            "loss": float(np.mean(losses[-5:])) if losses else float("nan"), "seconds": time.perf_counter() - start}
+            "loss": float(np.mean(losses[-5:])) if losses else float("nan")}
 
 
 def _train_reference(seed: int, size: str, dataset_path: str) -> dict:

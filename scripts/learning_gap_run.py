@@ -8,6 +8,12 @@ seeds for every run):
 
     python scripts/learning_gap_run.py seqrl-default 5      # seqrl's DT as `seqrl train` runs it
     python scripts/learning_gap_run.py reference 3          # the reference DT written to CORL's description
+    python scripts/learning_gap_run.py seqrl-default 0 --machine amd --from-run runs/lg-check/s0
+                                                            # the record of a seqrl run made already
+
+``--machine`` labels runs made on another machine than the first records' (a seed's result is
+not the same on another CPU: its float rounding, amplified over 6000 updates, gives another run),
+so that they form their own group of the table.
 """
 
 from __future__ import annotations
@@ -38,14 +44,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dataset", default="hopper-medium-v5", help="a seqrl dataset name or file")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "learning-gap")
     parser.add_argument("--run-dir", type=Path, help="where seqrl's run folder is kept (default: runs/learning-gap/<record name>)")
+    parser.add_argument("--machine", help="a label for the machine, when not the first records' (e.g. amd)")
+    parser.add_argument("--from-run", type=Path, help="a finished seqrl run folder of this arm and seed: record it, train nothing")
     args = parser.parse_args(argv)
     arm, program, label, prefix = ARMS[args.arm]
+    if args.machine:
+        label, prefix = f"{label}, {args.machine} machine", f"{prefix}-{args.machine}"
     path = args.out / f"{prefix}-s{args.seed}.json"
     if path.exists():
         print(f"{path}: exists; remove it to run seed {args.seed} again", file=sys.stderr)
         return 2
     run_dir = args.run_dir or ROOT / "runs" / "learning-gap" / path.stem
-    if arm == learning.REFERENCE_ARM:  # trained in memory by the benchmark: no run folder
+    if args.from_run:
+        if arm == learning.REFERENCE_ARM:
+            print("--from-run: the reference arm keeps no run folder", file=sys.stderr)
+            return 2
+        run = learning.run_record(args.from_run, learning.LEARNING_SIZES["full"]["steps"])
+    elif arm == learning.REFERENCE_ARM:  # trained in memory by the benchmark: no run folder
         with tempfile.TemporaryDirectory(prefix="seqrl-learning-gap-") as scratch:
             run = learning._train_one(arm, args.seed, "full", args.dataset, scratch)
     elif run_dir.exists():
@@ -55,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
         run = learning._train_one(arm, args.seed, "full", args.dataset, str(run_dir))
     record = {"program": program, "arm": label, "seed": args.seed, "updates": learning.LEARNING_SIZES["full"]["steps"],
               "loss": run["loss"], "loss_note": "mean of the last training losses logged",
-              "source": f"python scripts/learning_gap_run.py {args.arm} {args.seed}",
-              "seconds": round(run["seconds"]),
+              "source": "python scripts/learning_gap_run.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "seconds": round(run["seconds"]) if run.get("seconds") is not None else None,
               "targets": {f"{t:g}": entry for t, entry in run["targets"].items()}}
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=1) + "\n")

@@ -54,9 +54,11 @@ class CausalSelfAttention(nn.Module):
         x: torch.Tensor,
         attn_mask: torch.Tensor | None = None,
         query_positions: torch.Tensor | None = None,
+        written_out: bool = False,
     ) -> torch.Tensor:
         """Outputs (B, T, C), or (B, P, C) for the queries at ``query_positions`` (P,) only, which
-        then need an explicit ``attn_mask`` (B or 1, 1, P, T)."""
+        then need an explicit ``attn_mask`` (B or 1, 1, P, T). ``written_out``: attention by
+        ``seqrl.models.kernels.attention`` instead of torch's fused kernel."""
         B, T, C = x.shape
         if query_positions is None:
             q, k, v = self.qkv(x).split(C, dim=2)
@@ -68,7 +70,7 @@ class CausalSelfAttention(nn.Module):
         q = q.view(B, P, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, P, hs)
         k = k.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
         v = v.view(B, T, self.n_head, C // self.n_head).transpose(1, 2)  # (B, nh, T, hs)
-        if x.device.type == "cpu":  # seqrl.models.kernels: faster CPU training, batch-invariant inference
+        if written_out:
             y = attention(q, k, v, attn_mask, self.dropout if self.training else 0.0)
         else:
             y = F.scaled_dot_product_attention(
@@ -103,9 +105,10 @@ class Block(nn.Module):
         x: torch.Tensor,
         attn_mask: torch.Tensor | None = None,
         query_positions: torch.Tensor | None = None,
+        written_out: bool = False,
     ) -> torch.Tensor:
         residual = x if query_positions is None else x[:, query_positions]
-        x = residual + self.attn(self.ln_1(x), attn_mask, query_positions)
+        x = residual + self.attn(self.ln_1(x), attn_mask, query_positions, written_out)
         x = x + self.mlp(self.ln_2(x))
         return x
 
@@ -135,13 +138,18 @@ class GPT(nn.Module):
         them); the result equals the full forward's at those positions.
         """
         x = self.drop(x)
+        # on the CPU, attention written out (seqrl.models.kernels) in training, where it is faster
+        # than torch's, and for reads of chosen tokens (the evaluator's), where a sequence's result
+        # is then the same bits whatever the rest of the batch (torch's fused kernel differs with
+        # two threads) and, in bf16 at evaluation batch sizes, faster too
+        written_out = x.device.type == "cpu" and (self.training or query_positions is not None)
         attn_mask = None if key_mask is None else causal_padding_mask(key_mask)
         blocks = self.blocks if query_positions is None else self.blocks[:-1]
         for block in blocks:
-            x = block(x, attn_mask)
+            x = block(x, attn_mask, written_out=written_out)
         if query_positions is not None:
             last_mask = causal_padding_mask(key_mask, query_positions, x.shape[1])
-            x = self.blocks[-1](x, last_mask, query_positions)
+            x = self.blocks[-1](x, last_mask, query_positions, written_out)
         return self.ln_f(x)
 
 

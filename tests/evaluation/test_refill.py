@@ -20,7 +20,7 @@ SEEDS = [11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
 
 def agent(context_length=None):
     torch.manual_seed(0)
-    model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=1, context_length=4,
+    model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=2, context_length=4,
                                          dropout=0.0)).eval()
     with torch.no_grad():
         for p in model.parameters():
