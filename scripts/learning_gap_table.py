@@ -9,9 +9,13 @@ loss, and per target the return mean and std, normalized score and episode lengt
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import math
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from seqrl.experiments.docblocks import replace_block
 
@@ -21,6 +25,11 @@ DOC = ROOT / "docs" / "results.md"
 BEGIN, END = "<!-- learning-gap:begin (made by `python scripts/learning_gap_table.py`: do not edit by hand) -->", \
     "<!-- learning-gap:end -->"
 TARGETS = ("3600", "1800")
+# the comparison below the table: seqrl's default DT (on any machine) against the reference
+# programs (CORL's own code and the reference DT written to its description)
+SEQRL_DEFAULT = ("seqrl DT", "default (N(0, 0.02))")
+REFERENCE_PROGRAMS = ("CORL's dt.py", "reference DT")
+FAILED_BELOW = 30.0  # normalized: the uniform early fall (every episode down after 200-250 steps) scores 21-26
 
 
 def load_records(folder: Path = RECORDS) -> list[dict]:
@@ -59,8 +68,68 @@ def table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def permutation_p(a: list[float], b: list[float]) -> float:
+    """Two-sided exact permutation test of the difference of the means: the fraction of the ways
+    to split the pooled scores into groups of these sizes whose difference is at least as large.
+
+    >>> permutation_p([1.0, 2.0], [3.0, 4.0])  # 2 of the 6 splits are as far apart
+    0.3333333333333333
+    """
+    pooled, n = np.asarray(a + b), len(a)
+    observed = abs(np.mean(a) - np.mean(b)) - 1e-12
+    total = pooled.sum()
+    hits = count = 0
+    for chosen in itertools.combinations(range(len(pooled)), n):
+        first = pooled[list(chosen)].sum()
+        hits += int(abs(first / n - (total - first) / (len(pooled) - n)) >= observed)
+        count += 1
+    return hits / count
+
+
+def fisher_p(failed_a: int, n_a: int, failed_b: int, n_b: int) -> float:
+    """Two-sided Fisher's exact test of two failure counts (a 2 x 2 table with fixed margins).
+
+    >>> round(fisher_p(3, 3, 0, 3), 3)  # 1 table in 20 is as extreme, twice over
+    0.1
+    """
+    failed, n = failed_a + failed_b, n_a + n_b
+
+    def probability(k: int) -> float:
+        return math.comb(n_a, k) * math.comb(n_b, failed - k) / math.comb(n, failed)
+
+    observed = probability(failed_a)
+    return sum(probability(k) for k in range(max(0, failed - n_b), min(failed, n_a) + 1)
+               if probability(k) <= observed * (1 + 1e-9))
+
+
+def comparison(records: list[dict]) -> str:
+    """seqrl's default against the reference programs, per target: mean and std across runs, the
+    runs below FAILED_BELOW, and the two exact tests."""
+    ours = [r for r in records if r["program"] == SEQRL_DEFAULT[0] and r["arm"].startswith(SEQRL_DEFAULT[1])
+            and "=" not in r["arm"]]  # not the default with an override, such as model.activation=gelu
+    theirs = [r for r in records if r["program"].startswith(REFERENCE_PROGRAMS)]
+    if len(ours) < 2 or len(theirs) < 2:
+        return ""
+    lines = []
+    for target in TARGETS:
+        a = [r["targets"][target]["normalized"] for r in ours]
+        b = [r["targets"][target]["normalized"] for r in theirs]
+        failed_a, failed_b = sum(x < FAILED_BELOW for x in a), sum(x < FAILED_BELOW for x in b)
+        lines.append(f"- target {target}: seqrl's default {np.mean(a):.1f} (std {np.std(a, ddof=1):.1f} across "
+                     f"{len(a)} runs, {failed_a} below {FAILED_BELOW:g}), the reference programs {np.mean(b):.1f} "
+                     f"(std {np.std(b, ddof=1):.1f} across {len(b)} runs, {failed_b} below {FAILED_BELOW:g}); "
+                     f"difference of the means: exact permutation test p = {permutation_p(a, b):.2f}; runs below "
+                     f"{FAILED_BELOW:g}: Fisher's exact test p = {fisher_p(failed_a, len(a), failed_b, len(b)):.2f}")
+    return "\n".join(lines)
+
+
 def refresh(text: str, records: list[dict]) -> str:
-    return replace_block(text, table(records) + "\n", BEGIN, END, str(DOC))
+    block = table(records) + "\n"
+    summary = comparison(records)
+    if summary:
+        block += ("\nseqrl's default (every machine) against CORL's code and the reference DT together, "
+                  "per target:\n\n" + summary + "\n")
+    return replace_block(text, block, BEGIN, END, str(DOC))
 
 
 def main(argv: list[str] | None = None) -> int:

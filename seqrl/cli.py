@@ -448,8 +448,7 @@ def add_campaign_parser(sub) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
-VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is pipelined when torch runs on two or more threads "
-                   "(one per core unless OMP_NUM_THREADS says otherwise), else sync; "
+VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is sync (measured the fastest: BENCHMARKS.md, eval-real); "
                    "sync steps every episode in this process; pipelined steps "
                    "half the episodes in a worker while the model acts for the other half, which pays only with a "
                    "spare core (on one core it is slower than sync); async: a process per copy")

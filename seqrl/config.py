@@ -127,9 +127,9 @@ class EvalConfig:
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
     max_episode_steps: int = 1000  # an evaluation episode ends after this many steps
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
-    # "sync", "async" (a process per copy), "pipelined" (seqrl.evaluation.rollout: faster than sync
-    # only with a spare core for its env workers; on one core it is slower) or "auto": pipelined
-    # when torch runs on two or more threads, else sync (a fixed setting decides, never the load)
+    # "sync", "async" (a process per copy), "pipelined" (seqrl.evaluation.rollout: env workers step
+    # half the episodes while the model acts for the other half) or "auto": sync, measured the
+    # fastest on the real workload (BENCHMARKS.md, eval-real; a fixed rule, never the load)
     vector_env: str = "auto"
     slots: int | None = None  # episodes in flight (a new one starts as one ends); None: every episode at once
     # inference "fp32", "bf16" (autocast) or "auto": bf16 for a bf16-trained model, and where it was

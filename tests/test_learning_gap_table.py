@@ -26,3 +26,25 @@ def test_rows_per_run_and_a_mean_row_per_arm_of_several_seeds():
 
 def test_docs_table_is_in_step_with_the_committed_records():
     assert table_script.main(["--check"]) == 0, "run `python scripts/learning_gap_table.py` and commit"
+
+
+def test_exact_tests_on_hand_counted_cases():
+    # {1, 2} against {3, 4}: of the 6 ways to split {1, 2, 3, 4} in two pairs, 2 are 2 apart
+    assert table_script.permutation_p([1.0, 2.0], [3.0, 4.0]) == 2 / 6
+    assert table_script.permutation_p([1.0, 4.0], [2.0, 3.0]) == 1.0  # no difference at all
+    # 3 of 3 failed against 0 of 3: P = 1/20 for that table and for its mirror image
+    assert abs(table_script.fisher_p(3, 3, 0, 3) - 0.1) < 1e-12
+    assert abs(table_script.fisher_p(1, 3, 1, 3) - 1.0) < 1e-12
+
+
+def test_comparison_takes_the_default_on_every_machine_and_both_reference_programs():
+    runs = [dict(record("seqrl DT", 0, 20.0, 20.0), arm="default (N(0, 0.02))"),
+            dict(record("seqrl DT", 0, 60.0, 40.0), arm="default (N(0, 0.02)), amd machine"),
+            dict(record("seqrl DT", 1, 99.0, 99.0), arm="default (N(0, 0.02)) with model.activation=gelu"),
+            dict(record("CORL's dt.py, as published", 0, 50.0, 40.0)),
+            dict(record("reference DT", 0, 54.0, 44.0))]
+    lines = table_script.comparison(runs).splitlines()
+    assert lines[0].startswith("- target 3600: seqrl's default 40.0 (std 28.3 across 2 runs, 1 below 30), "
+                               "the reference programs 52.0 (std 2.8 across 2 runs, 0 below 30)")
+    assert "permutation test p = 1.00" in lines[0]  # every split of {20, 60, 50, 54} in pairs is 12 or more apart
+    assert "Fisher's exact test p = 1.00" in lines[0]

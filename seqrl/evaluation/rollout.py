@@ -124,15 +124,16 @@ def run_episodes(
 
 
 def resolve_vector_env(vector_env: str) -> str:
-    """"auto": "pipelined" when this process runs torch on two or more threads (``train.num_threads``,
-    ``OMP_NUM_THREADS``, else torch's default: one per core), since the workers take one of them and
-    on one core pipelining is slower; else "sync". Any other mode as it is.
+    """"auto": "sync". Any other mode as it is.
 
-    Only that setting decides, never a timing or the machine's load: one evaluation on one machine
-    always runs the same way (both modes give the same episodes, ``run_episodes``)."""
+    The pipelined workers were slower than sync on the workload users run (BENCHMARKS.md,
+    eval-real: a trained hopper-medium-v5 model, 200 episodes that end early, two cores: 0.72x sync
+    in bf16, 0.82x in fp32), because sync gives the model both threads and the workers leave it one;
+    they stay a choice. "auto" names the default that measurements pick, a fixed rule, never a
+    timing or the machine's load (both modes give the same episodes, ``run_episodes``)."""
     if vector_env != "auto":
         return vector_env
-    return "pipelined" if torch.get_num_threads() >= 2 else "sync"
+    return "sync"
 
 
 def _slots(env_fn, width: int, vector_env: str, envs):

@@ -23,12 +23,13 @@ def threads():
 
 
 @pytest.mark.parametrize("load", [0.0, 50.0])
-def test_auto_vector_env_follows_the_thread_count_whatever_the_load(monkeypatch, threads, load):
+def test_auto_vector_env_is_sync_whatever_the_thread_count_and_the_load(monkeypatch, threads, load):
     monkeypatch.setattr(os, "getloadavg", lambda: (load, load, load))
     threads(1)
     assert resolve_vector_env("auto") == "sync"
     threads(2)
-    assert resolve_vector_env("auto") == "pipelined"
+    assert resolve_vector_env("auto") == "sync"
+    assert resolve_vector_env("pipelined") == "pipelined"
     assert resolve_vector_env("sync") == "sync" and resolve_vector_env("async") == "async"
 
 
