@@ -386,10 +386,16 @@ def load_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None, cls=ExperimentConfig):
     """``path``: a YAML file or a shipped config's name (``dt/hopper-medium``); then the overrides."""
+    return from_dict(cls, *config_data(path, overrides))
+
+
+def config_data(path: str | Path | None, overrides: list[str] | None) -> tuple[dict[str, Any], str]:
+    """The settings of a YAML file or shipped config's name with the overrides merged in, and
+    where they come from (for error messages)."""
     path = resolve_config(path) if path else None
     data = load_yaml(path) if path else {}
     where = str(path) if path else "config"
     if overrides:
         data = deep_merge(data, parse_overrides(overrides))
         where = f"{where} (with overrides)"
-    return from_dict(cls, data, where)
+    return data, where

@@ -47,8 +47,8 @@ import numpy as np
 import torch
 
 from seqrl import setup as run_setup
-from seqrl.config import (ConfigError, ExperimentConfig, check_finite_fields, check_seed, deep_merge, from_dict,
-                          load_yaml, parse_overrides, resolve_config)
+from seqrl.config import (ConfigError, ExperimentConfig, check_finite_fields, check_seed, config_data, deep_merge,
+                          from_dict)
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.sampling import WindowSampler
 from seqrl.envs.make import env_factory, make_vector_env
@@ -129,12 +129,7 @@ def load_finetune_config(path: str | Path | None = None, overrides: list[str] | 
                          init_from: str | Path | None = None) -> FinetuneConfig:
     """Like ``seqrl.config.load_config``, plus ``init_from``: when it is given and the config names
     no dataset, the dataset is the one the checkpoint was trained on."""
-    path = resolve_config(path) if path else None
-    data = load_yaml(path) if path else {}
-    where = str(path) if path else "config"
-    if overrides:
-        data = deep_merge(data, parse_overrides(overrides))
-        where = f"{where} (with overrides)"
+    data, where = config_data(path, overrides)
     if init_from is not None:
         data = deep_merge(data, {"online": {"init_from": str(init_from)}})
     if isinstance(data.get("model"), dict):
