@@ -5,11 +5,13 @@
 ``make_dataset`` recorded beside it, seed, policy files and library versions); ``render`` puts
 them beside D4RL's v2 figures; ``seqrl campaign collect`` and ``seqrl campaign report`` call these.
 A record is rewritten only when its content changes, so collecting on another machine with the
-same datasets changes nothing.
+same datasets changes nothing; a record carries the fingerprint of the files it was made from
+(``files_fingerprint``), and a dataset whose files still have it is not loaded again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -45,18 +47,35 @@ MEDIUM_TOLERANCE, EXPERT_FRACTION = 0.20, 0.90
 # Records
 
 
-def dataset_record(name: str) -> dict[str, Any] | None:
-    """The record of seqrl dataset ``name`` (e.g. ``hopper-medium-v5``) in the local Minari
-    store, or None if the store lacks it."""
-    from seqrl.collection.datasets import read_provenance
-    from seqrl.data.formats import load_dataset, minari_store_root, resolve_minari_id
+def dataset_folder(name: str) -> tuple[str, Path]:
+    """The Minari id of seqrl dataset ``name`` (e.g. ``hopper-medium-v5``) and its folder in the local store."""
+    from seqrl.data.formats import minari_store_root, resolve_minari_id
 
     dataset_id = resolve_minari_id(name)
-    folder = minari_store_root() / dataset_id
+    return dataset_id, minari_store_root() / dataset_id
+
+
+def files_fingerprint(folder: Path) -> str:
+    """A digest of a stored dataset's files: its Minari metadata and provenance in full, and the
+    size of each data file (a remade dataset changes at least one of them)."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        digest.update(str(path.relative_to(folder)).encode())
+        digest.update(path.read_bytes() if path.suffix == ".json" else str(path.stat().st_size).encode())
+    return digest.hexdigest()
+
+
+def dataset_record(name: str) -> dict[str, Any] | None:
+    """The record of seqrl dataset ``name`` in the local Minari store, or None if the store lacks it."""
+    from seqrl.collection.datasets import read_provenance
+    from seqrl.data.formats import load_dataset
+
+    dataset_id, folder = dataset_folder(name)
     if not (folder / "data").is_dir():
         return None
     statistics = load_dataset(name).statistics()
-    return {"name": name, "minari_id": dataset_id, "statistics": statistics, "provenance": read_provenance(folder)}
+    return {"name": name, "minari_id": dataset_id, "statistics": statistics, "provenance": read_provenance(folder),
+            "files_fingerprint": files_fingerprint(folder)}
 
 
 def collect_datasets(dest: str | Path) -> list[Path]:
@@ -66,10 +85,14 @@ def collect_datasets(dest: str | Path) -> list[Path]:
 
     written = []
     for name in makeable():
+        path = Path(dest) / f"{name}.json"
+        _, folder = dataset_folder(name)
+        if path.exists() and (folder / "data").is_dir() and \
+                json.loads(path.read_text()).get("files_fingerprint") == files_fingerprint(folder):
+            continue  # recorded from these very files
         record = dataset_record(name)
         if record is None:
             continue
-        path = Path(dest) / f"{name}.json"
         text = json.dumps(record, indent=1, sort_keys=True) + "\n"
         if path.exists() and path.read_text() == text:
             continue

@@ -42,6 +42,16 @@ def test_collect_records_the_stores_datasets_and_the_report_round_trips(tmp_path
     assert record["provenance"]["seed"] == 4 and record["provenance"]["policy_files"] == []
     assert report.collect_datasets(dest) == []  # unchanged: not rewritten
 
+    def no_loading(*args, **kwargs):
+        raise AssertionError("a dataset whose files match its record was loaded again")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("seqrl.data.formats.load_dataset", no_loading)
+        assert report.collect_datasets(dest) == []
+    make_dataset("hopper-random-v5", seed=5, transitions=400, num_envs=2, progress=False, overwrite=True)
+    [again] = report.collect_datasets(dest)  # remade: its files changed, so it is read again
+    assert json.loads(again.read_text())["statistics"]["transitions"] == 400
+
     doc = tmp_path / "datasets.md"
     doc.write_text(PAGE)
     assert not report.check_report(dest, doc)
