@@ -60,8 +60,6 @@ def _train_one(arm: str, seed: int, size: str, dataset_path: str, run_dir: str) 
     score, length), the last loss and the seconds it took."""
     if arm == REFERENCE_ARM:
         return _train_reference(seed, size, dataset_path)
-    import json
-    from pathlib import Path
 
     from seqrl import api
     from seqrl.config import load_config

@@ -58,7 +58,7 @@ def test_collect_records_the_stores_datasets_and_the_report_round_trips(tmp_path
     report.write_report(dest, doc)
     text = doc.read_text()
     assert text.startswith("# Datasets\n\nprose\n\n") and text.endswith(f"{report.END}\n\nmore prose\n")
-    assert "| seqrl hopper-random-v5 | " in text and "| seed 4, MuJoCo" in text
+    assert "| seqrl hopper-random-v5 | " in text and "| seed 5, MuJoCo" in text  # the remade one
     assert report.check_report(dest, doc)
 
 
