@@ -215,7 +215,7 @@ def without_fast_paths():
     """torch's own dropout and fused attention in place of seqrl's CPU training kernels."""
     from seqrl.models import gpt, kernels
 
-    def plain_attention(self, x, attn_mask=None, query_positions=None):
+    def plain_attention(self, x, attn_mask=None, query_positions=None, written_out=False):  # torch's kernel whatever
         B, T, C = x.shape
         q, k, v = (t.view(B, T, self.n_head, C // self.n_head).transpose(1, 2) for t in self.qkv(x).split(C, dim=2))
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask, is_causal=attn_mask is None,
