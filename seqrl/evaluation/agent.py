@@ -34,7 +34,8 @@ from seqrl.models.precision import autocast
 # A CPU matrix product gives one row the same bits however many rows it has from 12 rows on; with
 # fewer, torch takes other kernels (a matrix-vector product for one row, other work splits between
 # two threads up to 11 rows) whose last bits differ, which a falling Hopper amplifies into another
-# episode. Every forward pass of the agent runs on at least this many rows (the first repeated, its
+# episode (measured with torch 2.13's CPU kernels, fp32 and bf16, one and two threads; the
+# attention's part of the same problem is handled in seqrl.models.gpt). Every forward pass of the agent runs on at least this many rows (the first repeated, its
 # copies' outputs dropped); tests/evaluation/test_refill.py checks the result bit for bit.
 MIN_ROWS = 12
 
