@@ -35,8 +35,9 @@ from seqrl.models.precision import autocast
 # fewer, torch takes other kernels (a matrix-vector product for one row, other work splits between
 # two threads up to 11 rows) whose last bits differ, which a falling Hopper amplifies into another
 # episode (measured with torch 2.13's CPU kernels, fp32 and bf16, one and two threads; the
-# attention's part of the same problem is handled in seqrl.models.gpt). Every forward pass of the agent runs on at least this many rows (the first repeated, its
-# copies' outputs dropped); tests/evaluation/test_refill.py checks the result bit for bit.
+# attention's part of the same problem is handled in seqrl.models.gpt). Every forward pass of the
+# agent runs on at least this many rows (the first repeated, its copies' outputs dropped);
+# tests/evaluation/test_refill.py checks the result bit for bit.
 MIN_ROWS = 12
 
 
