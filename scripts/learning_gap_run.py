@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     arm, program, label, prefix = ARMS[args.arm]
     if args.machine:
-        label, prefix = f"{label}, {args.machine} machine", f"{prefix}-{args.machine}"
+        prefix = f"{prefix}-{args.machine}"
     path = args.out / f"{prefix}-s{args.seed}.json"
     if path.exists():
         print(f"{path}: exists; remove it to run seed {args.seed} again", file=sys.stderr)
@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     else:
         run = learning._train_one(arm, args.seed, "full", args.dataset, str(run_dir))
-    record = {"program": program, "arm": label, "seed": args.seed, "updates": learning.LEARNING_SIZES["full"]["steps"],
+    record = {"program": program, "arm": label, **({"machine": args.machine} if args.machine else {}),
+              "seed": args.seed, "updates": learning.LEARNING_SIZES["full"]["steps"],
               "loss": run["loss"], "loss_note": "mean of the last training losses logged",
               "source": "python scripts/learning_gap_run.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "seconds": round(run["seconds"]) if run.get("seconds") is not None else None,

@@ -52,12 +52,18 @@ def _mean_row(program: str, arm: str, runs: list[dict]) -> str:
     return f"| **{program}, {arm}: mean of {len(runs)}** | | **{means[0]:.1f}** | **{means[1]:.1f}** | |"
 
 
+def arm_label(record: dict) -> str:
+    """The arm, and the machine where it is not the first records' (runs of another CPU form
+    their own group: a seed's result differs between CPUs)."""
+    return record["arm"] + (f", {record['machine']} machine" if record.get("machine") else "")
+
+
 def table(records: list[dict]) -> str:
     lines = ["| program, arm | seed | target 3600: return (normalized), length | target 1800 | loss near the end |",
              "| --- | ---: | ---: | ---: | ---: |"]
     groups: dict[tuple[str, str], list[dict]] = {}
     for record in records:
-        groups.setdefault((record["program"], record["arm"]), []).append(record)
+        groups.setdefault((record["program"], arm_label(record)), []).append(record)
     for (program, arm), runs in groups.items():
         for run in sorted(runs, key=lambda r: r["seed"]):
             loss = f"{run['loss']:.4f}" if run.get("loss") is not None else ""
@@ -105,8 +111,7 @@ def fisher_p(failed_a: int, n_a: int, failed_b: int, n_b: int) -> float:
 def comparison(records: list[dict]) -> str:
     """seqrl's default against the reference programs, per target: mean and std across runs, the
     runs below FAILED_BELOW, and the two exact tests."""
-    ours = [r for r in records if r["program"] == SEQRL_DEFAULT[0] and r["arm"].startswith(SEQRL_DEFAULT[1])
-            and "=" not in r["arm"]]  # not the default with an override, such as model.activation=gelu
+    ours = [r for r in records if (r["program"], r["arm"]) == SEQRL_DEFAULT]
     theirs = [r for r in records if r["program"].startswith(REFERENCE_PROGRAMS)]
     if len(ours) < 2 or len(theirs) < 2:
         return ""

@@ -22,6 +22,8 @@ def test_rows_per_run_and_a_mean_row_per_arm_of_several_seeds():
     assert lines[4] == "| **A, an arm: mean of 2** | | **40.0** | **30.0** | |"
     assert lines[5] == "| B, an arm | 0 | 330 ± 12 (10.0), 100 steps | 330 ± 12 (5.0), 100 steps | 0.0500 |"
     assert len(lines) == 6  # no mean row for a single seed
+    machine = table_script.table([dict(record("A", 0, 1.0, 1.0), machine="amd")]).splitlines()[2]
+    assert machine.startswith("| A, an arm, amd machine | 0 |")  # another machine's runs: their own group
 
 
 def test_docs_table_is_in_step_with_the_committed_records():
@@ -39,7 +41,7 @@ def test_exact_tests_on_hand_counted_cases():
 
 def test_comparison_takes_the_default_on_every_machine_and_both_reference_programs():
     runs = [dict(record("seqrl DT", 0, 20.0, 20.0), arm="default (N(0, 0.02))"),
-            dict(record("seqrl DT", 0, 60.0, 40.0), arm="default (N(0, 0.02)), amd machine"),
+            dict(record("seqrl DT", 0, 60.0, 40.0), arm="default (N(0, 0.02))", machine="amd"),
             dict(record("seqrl DT", 1, 99.0, 99.0), arm="default (N(0, 0.02)) with model.activation=gelu"),
             dict(record("CORL's dt.py, as published", 0, 50.0, 40.0)),
             dict(record("reference DT", 0, 54.0, 44.0))]
