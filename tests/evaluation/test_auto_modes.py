@@ -1,7 +1,7 @@
-"""eval.vector_env=auto and eval.precision=auto are decided from fixed facts (torch's thread count,
-the device, the CPU's instruction set, the observations' shape, the training precision), never
-from the machine's load: the modes give different numerics, and an evaluation's results must not
-depend on how busy the machine is."""
+"""eval.vector_env=auto and eval.precision=auto are decided from fixed facts (the device, the CPU's
+instruction set, the observations' shape, the training precision; auto vector env is always sync),
+never from the machine's load: bf16 and fp32 give different numerics, and an evaluation's results
+must not depend on how busy the machine is."""
 
 import os
 
