@@ -48,6 +48,8 @@ finetune() {  # RUN_DIR OVERRIDES...
   local run=$1; shift
   [ -f "$run/model/model.json" ] && { echo "done: $run"; return; }
   local resume=(); [ -f "$run/checkpoints/latest.json" ] && resume=(--resume)
+  # a run stopped before its first checkpoint has nothing to resume: start it again
+  [ ${#resume[@]} = 0 ] && [ -d "$run" ] && { echo "no checkpoint yet, starting over: $run"; rm -rf "$run"; }
   local cmd=(python -m seqrl.cli finetune "$CONFIG" "${COMMON[@]}" "$@" --run-dir "$run" --no-progress "${resume[@]}")
   echo "${cmd[*]}"
   [ "${DRY:-0}" = 1 ] || (cd "$REPO" && /usr/bin/time -f "%e s wall: $run" "${cmd[@]}")

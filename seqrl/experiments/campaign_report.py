@@ -121,6 +121,30 @@ def _se(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std() / np.sqrt(len(values)):.1f}"
 
 
+def plateau_step(steps: list[int], scores: list[float]) -> tuple[int, float, float] | None:
+    """The first checkpoint within noise of the curve's later level: (step, level, noise).
+
+    The later level of checkpoint i is the mean score of the checkpoints after it, and the noise
+    the standard deviation across those checkpoints (one run's score swings from checkpoint to
+    checkpoint far more than the standard error of one evaluation says). Checkpoint i qualifies
+    when ``|score_i - level| <= noise``; at least two later checkpoints are needed. None if no
+    checkpoint qualifies.
+    """
+    for i in range(len(steps) - 2):
+        later = np.asarray(scores[i + 1:], dtype=float)
+        level, noise = later.mean(), later.std()
+        if abs(scores[i] - level) <= noise:
+            return steps[i], float(level), float(noise)
+    return None
+
+
+def curve(run: RunResult, target: float) -> tuple[list[int], list[float]]:
+    """A run's mean normalized score per evaluation step, at one target return."""
+    points = [(int(e["step"]), g["normalized"].mean()) for e in run.record.evaluations
+              if (g := by_target(e).get(target)) is not None and g["normalized"] is not None]
+    return [p[0] for p in points], [float(p[1]) for p in points]
+
+
 # ----------------------------------------------------------------------------------------------
 # Sections
 
@@ -157,7 +181,7 @@ def _so_far(run: RunResult) -> str:
     return "; normalized score so far, " + "; ".join(curves)
 
 
-def calibration_section(s: SpecResults, image: str | None) -> list[str]:
+def calibration_section(s: SpecResults, image: str | None, specs: list[SpecResults]) -> list[str]:
     out = [f"### Budget calibration (`{s.path.name}`)", ""]
     runs = s.finished()
     if not runs:
@@ -176,7 +200,32 @@ def calibration_section(s: SpecResults, image: str | None) -> list[str]:
     out += ["", "D4RL-normalized score, mean ± standard error over the evaluation's episodes (seed 0)."]
     if image:
         out += ["", f"![Calibration: normalized score vs. training step]({image})"]
-    return out + [""]
+    out += ["", "Where each curve reaches its later level: the first step whose score lies within one standard "
+            "deviation of the mean of the later evaluations, that deviation taken across those evaluations "
+            "(`plateau_step`):", ""]
+    found = [plateau_step(*curve(r, target)) for r, target in columns]
+    for (r, target), f in zip(columns, found, strict=True):
+        where = "none yet" if f is None else f"{f[0]} (later level {f[1]:.1f} ± {f[2]:.1f})"
+        out.append(f"- {r.plan.setting}, target {target:g}: {where}")
+    return out + ["", *budget_lines(s, found, specs)]
+
+
+def budget_lines(calibration: SpecResults, found: list[tuple[int, float, float] | None],
+                 specs: list[SpecResults]) -> list[str]:
+    """Each other spec's step budget, against the calibration's latest plateau."""
+    if len(calibration.finished()) < len(calibration.runs) or any(f is None for f in found):
+        return ["The campaign's budget is set once every calibration run has finished and reached its plateau.", ""]
+    latest = max(f[0] for f in found)
+    budgets = []
+    for s in specs:
+        if s is calibration:
+            continue
+        steps = sorted({int(p.config["train"]["steps"]) for p in (r.plan for r in s.runs)})
+        flag = " (below the latest plateau)" if steps[0] < latest else ""
+        budgets.append(f"`{s.path.name}` {' / '.join(str(n) for n in steps)}{flag}")
+    return [f"Latest plateau: step {latest}. The calibration covers two of the twenty datasets, and others "
+            "(medium-replay, expert, Walker2d, Ant) may take longer, so the campaign trains for about twice that. "
+            "Steps per run: " + ", ".join(budgets) + ".", ""]
 
 
 def main_table_section(main: SpecResults, seeds: SpecResults | None) -> list[str]:
@@ -258,7 +307,7 @@ def render(specs: list[SpecResults], calibration_image: str | None) -> str:
     out += status_section(specs)
     for s in specs:
         if s.spec.name == CALIBRATION:
-            out += calibration_section(s, calibration_image)
+            out += calibration_section(s, calibration_image, specs)
         elif s.spec.name == MAIN:
             out += main_table_section(s, by_name.get(MAIN_SEEDS))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:

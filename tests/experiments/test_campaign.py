@@ -96,6 +96,15 @@ def test_other_version():
     assert campaign.other_version("HalfCheetah-v5", 4) == "HalfCheetah-v4"
 
 
+def test_plateau_step_is_the_first_checkpoint_within_noise_of_the_later_ones():
+    # checkpoint 2 (score 10): later mean 14, std sqrt(8/3) = 1.63, off by 4; checkpoint 3 (score 14):
+    # later [12, 16] mean 14, std 2, off by 0
+    assert report.plateau_step([1, 2, 3, 4, 5], [0, 10, 14, 12, 16]) == (3, 14.0, 2.0)
+    # 20 is 6 above the later [12, 16] (std 2); the last two have too few later checkpoints
+    assert report.plateau_step([1, 2, 3, 4, 5], [0, 10, 20, 12, 16]) is None
+    assert report.plateau_step([1, 2], [5, 5]) is None
+
+
 # ----------------------------------------------------------------------------------------------
 # Fake results: what a finished run leaves, with known episode returns
 
@@ -134,7 +143,7 @@ def tiny_specs(folder):
     common = {"base": {"train": {"steps": 20}}, "evaluation": {"episodes": 3}}
     specs = {
         "00_calibration": {"name": "calibration", "settings": [{"name": "hopper-medium", "data.dataset": "hopper-medium-v5"}],
-                           **common, "evaluation": {"every": 10, "episodes": 3}},
+                           **common, "base": {"train": {"steps": 50}}, "evaluation": {"every": 10, "episodes": 3}},
         "01_main_table": {"name": "main_table", "also_evaluate": [{"env_version": 4}],
                           "settings": [{"name": n, "data.dataset": f"{n}-v5"} for n in ("hopper-medium", "ant-medium")], **common},
         "04_tokenization": {"name": "tokenization", "description": "Token orders.", "grid": {"model.token_order": ["RSA", "SAR"]},
@@ -156,7 +165,9 @@ def fake_campaign_root(root, specs_dir):
     calibration = plans["calibration"][0]
     write_run(root / "calibration/runs/hopper-medium/seed=0", calibration,
               [evaluation("Hopper-v5", {3600: [500.0, 700.0], 1800: [400.0]}, 10),
-               evaluation("Hopper-v5", {3600: [900.0, 1100.0], 1800: [800.0]}, 20)])
+               evaluation("Hopper-v5", {3600: [900.0, 1100.0], 1800: [800.0]}, 20),
+               *(evaluation("Hopper-v5", {3600: [r3600], 1800: [r1800]}, step)
+                 for step, r3600, r1800 in ((30, 1400.0, 800.0), (40, 1200.0, 700.0), (50, 1600.0, 900.0)))])
     hopper, ant = plans["main_table"]
     write_run(root / "main_table/runs/hopper-medium/seed=0", hopper,
               [evaluation("Hopper-v5", {3600: RETURNS["hopper-medium/seed=0"]}, 20)],
@@ -256,6 +267,14 @@ def test_report_of_collected_results(collected, tmp_path):
     first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
     assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
     assert "![Calibration: normalized score vs. training step](images/campaign/calibration.png)" in text
+    # plateaus (normalizing is affine, so the returns decide): target 3600's means 600, 1000, 1400, 1200,
+    # 1600 reach theirs at 30 (the later 1200 and 1600: mean 1400, std 200), target 1800's 400, 800, 800,
+    # 700, 900 at 20 (the later 800, 700, 900: mean 800); the main table's 20 steps are below 30
+    level = normalized_score("Hopper-v5", 1400.0)
+    noise = normalized_score("Hopper-v5", 1400.0) - normalized_score("Hopper-v5", 1200.0)
+    assert f"- hopper-medium, target 3600: 30 (later level {level:.1f} ± {noise:.1f})" in text
+    assert "- hopper-medium, target 1800: 20 (" in text
+    assert "Latest plateau: step 30." in text and "`01_main_table.yaml` 20 (below the latest plateau)" in text
     assert plots == [images / "calibration.png"] and plots[0].read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     # a spec without a finished run says so; seeds spec has no section of its own
     assert "### Tokenization (`04_tokenization.yaml`)\n\nToken orders.\n\nNo finished runs committed yet." in text

@@ -2,8 +2,10 @@
 # (configs/dt/base.yaml) on hopper-medium-v5 and halfcheetah-medium-v5 to 50k steps, evaluated
 # every 5k steps with 20 episodes per target return, with the fastest validated settings (bf16
 # autocast, one torch thread per run). The campaign's step budget (train.steps of
-# 01_main_table.yaml, 04_tokenization.yaml, 05_architecture.yaml, 06_main_table_seeds.yaml) is
-# the step where these curves are within noise of their later level (docs/results.md plots them).
+# 01_main_table.yaml, 04_tokenization.yaml, 05_architecture.yaml, 06_main_table_seeds.yaml)
+# follows the step where these curves are within noise of their later level (`plateau_step` in
+# seqrl/experiments/campaign_report.py; docs/results.md plots the curves and lists the steps):
+# hopper-medium's at 10k, so 20k, twice over, since the other datasets were not calibrated.
 #
 #   seqrl campaign run --only 00_calibration        (or: seqrl sweep configs/campaign/00_calibration.yaml)
 name: calibration

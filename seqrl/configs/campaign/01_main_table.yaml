@@ -11,12 +11,12 @@ name: main_table
 description: >-
   DT (paper config) on the 20 v5 datasets, seed 0; 100 episodes per target return in v5 and in v4.
 budget: >-
-  20 runs; each 30k steps (about 30 minutes at 0.06 s per step) and 100 episodes per target in v5
-  and in v4 (2-10 minutes per environment version; HalfCheetah's episodes always run 1000 steps):
-  about 7 hours with two runs at once.
+  20 runs; each 20k steps (about 55 minutes at 0.16 s per step, two runs side by side: the
+  calibration's rate) and 100 episodes per target in v5 and in v4 (2-10 minutes per environment
+  version; HalfCheetah's episodes always run 1000 steps): about 11 hours with two runs at once.
 base: ../dt/base.yaml
 overrides:
-  train.steps: 30000          # placeholder: the calibration (00_calibration.yaml) decides the budget
+  train.steps: 20000          # the calibration's (00_calibration.yaml) latest plateau, 10k, twice over
   train.precision: bf16
   train.num_threads: 1
   train.checkpoint_every: 5000

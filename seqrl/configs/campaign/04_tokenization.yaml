@@ -11,13 +11,13 @@ name: tokenization
 description: >-
   DT on halfcheetah-medium-v5: the six token orders and information integration off/on, 2 seeds.
 budget: >-
-  16 runs (8 settings x 2 seeds); each 30k steps (about 30 minutes; the integration arms a little
-  more) and 2 x 100 HalfCheetah episodes of 1000 steps (about 5-10 minutes): about 5 hours with
+  16 runs (8 settings x 2 seeds); each 20k steps (about 55 minutes; the integration arms a little
+  more) and 2 x 100 HalfCheetah episodes of 1000 steps (about 5-10 minutes): about 8.5 hours with
   two runs at once.
 base: ../dt/base.yaml
 overrides:
   data.dataset: halfcheetah-medium-v5
-  train.steps: 30000          # placeholder: the calibration (00_calibration.yaml) decides the budget
+  train.steps: 20000          # as 01_main_table.yaml (the calibration's latest plateau, twice over)
   train.precision: bf16
   train.num_threads: 1
   train.checkpoint_every: 5000

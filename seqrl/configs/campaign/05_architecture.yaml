@@ -10,14 +10,14 @@ description: >-
   DT on halfcheetah-medium-v5 with one architecture or batch-size value changed at a time from the
   paper config, one seed.
 budget: >-
-  16 runs; the baseline costs about 30 minutes for 30k steps plus 5-10 minutes of evaluation, but
+  16 runs; the baseline costs about 55 minutes for 20k steps plus 5-10 minutes of evaluation, but
   the wide and large-batch runs cost more (roughly: embedding 256 2-3x, 512 6-10x, 6 layers 2x,
-  batch 128 2x, batch 256 4x): about 12-15 hours with two runs at once, most of it in the
+  batch 128 2x, batch 256 4x): about 18 hours with two runs at once, most of it in the
   embedding-512 and batch-256 runs.
 base: ../dt/base.yaml
 overrides:
   data.dataset: halfcheetah-medium-v5
-  train.steps: 30000          # placeholder: the calibration (00_calibration.yaml) decides the budget
+  train.steps: 20000          # as 01_main_table.yaml (the calibration's latest plateau, twice over)
   train.precision: bf16
   train.num_threads: 1
   train.checkpoint_every: 5000

@@ -7,11 +7,11 @@ description: >-
   Seeds 1 and 2 of the main table's medium and expert rows (DT paper config, 100 episodes per
   target return in v5 and in v4).
 budget: >-
-  16 runs (4 environments x medium, expert x 2 seeds); each as a main-table run (about 35-40
-  minutes): about 5.5 hours with two runs at once.
+  16 runs (4 environments x medium, expert x 2 seeds); each as a main-table run (about 60-70
+  minutes): about 9 hours with two runs at once.
 base: ../dt/base.yaml
 overrides:
-  train.steps: 30000          # placeholder: as 01_main_table.yaml (the calibration decides)
+  train.steps: 20000          # as 01_main_table.yaml
   train.precision: bf16
   train.num_threads: 1
   train.checkpoint_every: 5000
