@@ -12,7 +12,7 @@
 #            adamw_batch256 lamb_fullctx lamb
 #   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), SMOKE=1 (a few updates and rounds, 2
 #   episodes: checks the wiring in minutes), DRY=1 (print the commands only). Finished runs are
-#   skipped, interrupted ones resumed. Summary: python scripts/odt_ablation_summary.py ROOT/TASK
+#   skipped, interrupted ones resumed. Results: python scripts/odt_ablation_table.py collect ROOT/TASK
 set -euo pipefail
 TASK=${1:-hopper}
 SEEDS=${2:-"0 1 2"}

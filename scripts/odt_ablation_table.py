@@ -1,0 +1,171 @@
+"""The ODT finetuning ablation (scripts/odt_finetune_ablation.sh) in docs/results.md, made from the
+result files committed in docs/results/odt-ablation/.
+
+    python scripts/odt_ablation_table.py collect runs/odt_ablation/hopper   # copy finished runs' small files
+    python scripts/odt_ablation_table.py                                    # rewrite the block in docs/results.md
+    python scripts/odt_ablation_table.py --check                            # exit 1 if the block is out of step
+
+What `collect` keeps of a finished run (one whose model/model.json exists): config.yaml;
+metrics.jsonl with every online round and evaluation row but only every TRAIN_EVERY-th training
+row; the first and the last evaluation with mean and with sampled actions (every episode, with
+its seed). No weights, checkpoints or buffers. The table: per arm and seed, the mean-action and
+sampled-action returns before (round 0) and after (the last round) finetuning on the same
+episode seeds, and the issue's test: after >= before and a lower standard deviation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from seqrl.experiments.docblocks import replace_block
+from seqrl.utils.io import atomic_write_text
+from seqrl.utils.logger import read_jsonl
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "docs" / "results" / "odt-ablation"
+DOC = ROOT / "docs" / "results.md"
+BEGIN = "<!-- odt-ablation:begin (made by `python scripts/odt_ablation_table.py`: do not edit by hand) -->"
+END = "<!-- odt-ablation:end -->"
+TRAIN_EVERY = 1000  # training rows kept in the committed metrics.jsonl (every update's row is in the run folder)
+EVAL_KINDS = {"eval": "mean", "eval_sampled": "sampled"}  # folder of a run -> the actions evaluated
+RUN_NAME = re.compile(r"(?P<arm>.+)_seed(?P<seed>\d+)")
+
+
+# ----------------------------------------------------------------------------------------------
+# Collecting
+
+
+def thin_metrics(rows: list[dict], every: int = TRAIN_EVERY) -> list[dict]:
+    """Every row but the training rows whose step is not a multiple of ``every``."""
+    return [r for r in rows if r.get("kind") != "train" or int(r["step"]) % every == 0]
+
+
+def first_and_last(folder: Path) -> list[Path]:
+    rounds = sorted(folder.glob("round_*.json"))
+    return sorted({rounds[0], rounds[-1]}) if rounds else []
+
+
+def collect_run(run: Path, dest: Path) -> None:
+    """``run``'s small result files into ``dest`` (replaced as a whole)."""
+    staging = dest.with_name(dest.name + ".partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    shutil.copyfile(run / "config.yaml", staging / "config.yaml")
+    rows = thin_metrics(read_jsonl(run / "metrics.jsonl"))
+    (staging / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    for kind in EVAL_KINDS:
+        for path in first_and_last(run / kind):
+            (staging / kind).mkdir(exist_ok=True)
+            (staging / kind / path.name).write_text(json.dumps(json.loads(path.read_text()), separators=(",", ":")))
+    shutil.rmtree(dest, ignore_errors=True)
+    staging.rename(dest)
+
+
+def collect(runs_root: Path, results: Path = RESULTS) -> list[str]:
+    """Every finished run under ``runs_root`` (a task's folder, e.g. runs/odt_ablation/hopper) into
+    ``results/<task>/<run>``; returns the collected runs' names."""
+    if not runs_root.is_dir():
+        raise SystemExit(f"odt_ablation_table.py collect: {runs_root}: no such folder")
+    done = []
+    for run in sorted(runs_root.iterdir()):
+        if RUN_NAME.fullmatch(run.name) and (run / "model" / "model.json").exists():
+            collect_run(run, results / runs_root.name / run.name)
+            done.append(run.name)
+    return done
+
+
+# ----------------------------------------------------------------------------------------------
+# The table
+
+
+def episode_returns(path: Path) -> np.ndarray:
+    return np.array([e["return"] for e in json.loads(path.read_text())["episodes"]])
+
+
+def run_summary(run: Path) -> dict:
+    """Before/after returns per action choice, and the last round's online statistics."""
+    out: dict = {}
+    for kind, actions in EVAL_KINDS.items():
+        files = first_and_last(run / kind)
+        if len(files) == 2:
+            out[actions] = tuple(episode_returns(p) for p in files)
+    online = [r for r in read_jsonl(run / "metrics.jsonl") if r["kind"] == "online"]
+    if online:
+        last = online[-1]
+        out.update(rounds=last["round"], temperature=last["temperature"], entropy=last.get("policy_entropy"),
+                   buffer_median=last["buffer_return_median"],
+                   exploration=float(np.mean([r["return_mean"] for r in online[-10:]])))
+    return out
+
+
+def _pm(values: np.ndarray) -> str:
+    return f"{values.mean():.0f} ± {values.std():.0f}"
+
+
+def verdict(before: np.ndarray, after: np.ndarray) -> str:
+    """The issue's acceptance for one seed: the mean at least as high and the spread lower."""
+    return "yes" if after.mean() >= before.mean() and after.std() < before.std() else "no"
+
+
+def table(results: Path = RESULTS) -> str:
+    out = []
+    for task in sorted(p for p in results.iterdir() if p.is_dir()) if results.is_dir() else []:
+        runs = [(RUN_NAME.fullmatch(r.name), r) for r in sorted(task.iterdir()) if r.is_dir()]
+        arms = [(m["arm"], int(m["seed"]), r) for m, r in runs if m and not m["arm"].startswith("pretrain_")]
+        if not arms:
+            continue
+        out += [f"**{task.name}-medium-v5** (100 rounds unless the round column says otherwise):", "",
+                "| arm | seed | rounds | mean action: before → after | better and steadier | "
+                "sampled actions: before → after | temperature | entropy | buffer median return | "
+                "exploration return, last 10 rounds |",
+                "| --- | ---: | ---: | ---: | :---: | ---: | ---: | ---: | ---: | ---: |"]
+        for arm, seed, run in sorted(arms, key=lambda a: (a[0], a[1])):
+            s = run_summary(run)
+            mean, sampled = s.get("mean"), s.get("sampled")
+            cells = [f"{_pm(mean[0])} → {_pm(mean[1])}" if mean else "n/a", verdict(*mean) if mean else "",
+                     f"{_pm(sampled[0])} → {_pm(sampled[1])}" if sampled else "n/a"]
+            online = [f"{s['temperature']:.2g}", "" if s.get("entropy") is None else f"{s['entropy']:.2f}",
+                      f"{s['buffer_median']:.0f}", f"{s['exploration']:.0f}"] if "rounds" in s else ["", "", "", ""]
+            out.append(f"| `{arm}` | {seed} | {s.get('rounds', 0)} | " + " | ".join(cells + online) + " |")
+        out.append("")
+    if not out:
+        return "No finished ablation runs committed yet.\n"
+    out.append("Returns: mean ± std over the evaluation's episodes (100, the same seeds before and after). "
+               "Temperature, entropy and buffer median: the last round's; \"better and steadier\": the finetuned "
+               "mean-action return at least the pretrained one with a lower standard deviation.")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("command", nargs="?", choices=["collect"], help="collect RUNS_ROOT's finished runs first")
+    parser.add_argument("runs_root", nargs="?", type=Path)
+    parser.add_argument("--check", action="store_true", help="exit 1 if docs/results.md's block is out of step")
+    args = parser.parse_args(argv)
+    if args.command == "collect":
+        if args.runs_root is None:
+            parser.error("collect needs the runs' folder, e.g. runs/odt_ablation/hopper")
+        names = collect(args.runs_root)
+        print(f"collected {len(names)} finished run(s) of {args.runs_root} into {RESULTS / args.runs_root.name}")
+    text = DOC.read_text()
+    new = replace_block(text, table(), BEGIN, END, str(DOC))
+    if args.check:
+        if new != text:
+            print(f"{DOC}: the ODT ablation block is out of step with {RESULTS}: run python scripts/odt_ablation_table.py",
+                  file=sys.stderr)
+            return 1
+        return 0
+    if new != text:
+        atomic_write_text(DOC, new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""scripts/odt_ablation_table.py: the ODT ablation's committed files and the table made from them."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+spec = importlib.util.spec_from_file_location("odt_ablation_table", ROOT / "scripts" / "odt_ablation_table.py")
+table_script = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(table_script)
+
+
+def evaluation(returns):
+    return {"env_id": "Hopper-v5", "episodes": [{"return": r, "seed": 1000000 + i, "target_return": 3600.0}
+                                                for i, r in enumerate(returns)]}
+
+
+def online_row(round_, ret):
+    return {"kind": "online", "step": 300 * round_, "round": round_, "return_mean": ret, "temperature": 0.05,
+            "policy_entropy": -1.5, "buffer_return_median": 2000.0}
+
+
+def finished_run(folder, evals, sampled, finished=True):
+    """A run folder as `seqrl finetune` leaves it, heavy files included."""
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text("train:\n  optimizer: lamb\n")
+    rows = [{"kind": "train", "step": s, "loss": 1.0} for s in (500, 1000, 1500, 2000)]
+    rows += [online_row(r, 100.0 * r) for r in (1, 2, 3)]
+    (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    for kind, series in (("eval", evals), ("eval_sampled", sampled)):
+        (folder / kind).mkdir()
+        for i, returns in enumerate(series):
+            (folder / kind / f"round_{i:05d}.json").write_text(json.dumps(evaluation(returns), indent=2))
+    for heavy in ("checkpoints/step_00000900/trainer.pt", "pretrained/model.safetensors", "tensorboard/events"):
+        (folder / heavy).parent.mkdir(parents=True, exist_ok=True)
+        (folder / heavy).write_bytes(b"\0" * 64)
+    if finished:
+        (folder / "model").mkdir()
+        (folder / "model" / "model.json").write_text("{}")
+
+
+def test_thin_metrics_keeps_every_round_and_every_kth_training_row():
+    rows = [{"kind": "train", "step": 500}, {"kind": "train", "step": 1000}, {"kind": "online", "step": 1100},
+            {"kind": "eval", "step": 1100}, {"kind": "train", "step": 1500}, {"kind": "train", "step": 2000}]
+    assert [r["step"] for r in table_script.thin_metrics(rows, every=1000)] == [1000, 1100, 1100, 2000]
+
+
+@pytest.fixture
+def collected(tmp_path):
+    runs = tmp_path / "runs" / "hopper"
+    # before 100, 300 (mean 200, std 100) -> after 250, 250 (std 0): better and steadier
+    finished_run(runs / "lamb_seed0", [[100.0, 300.0], [0.0, 0.0], [250.0, 250.0]], [[50.0, 50.0], [70.0, 90.0]])
+    # before 200, 200 -> after 100, 300: same mean, higher spread
+    finished_run(runs / "adamw_seed1", [[200.0, 200.0], [100.0, 300.0]], [[1.0, 1.0], [2.0, 2.0]])
+    finished_run(runs / "adamw_seed2", [[1.0, 1.0], [1.0, 1.0]], [[1.0, 1.0], [1.0, 1.0]], finished=False)
+    results = tmp_path / "results"
+    names = table_script.collect(runs, results)
+    return names, runs, results
+
+
+def test_collect_copies_only_finished_runs_small_files(collected):
+    names, _, results = collected
+    assert names == ["adamw_seed1", "lamb_seed0"]  # adamw_seed2 has no model yet
+    run = results / "hopper" / "lamb_seed0"
+    assert sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file()) == [
+        "config.yaml", "eval/round_00000.json", "eval/round_00002.json", "eval_sampled/round_00000.json",
+        "eval_sampled/round_00001.json", "metrics.jsonl"]
+    assert [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()] == [1000, 2000, 300, 600, 900]
+    assert json.loads((run / "eval" / "round_00002.json").read_text()) == evaluation([250.0, 250.0])
+
+
+def test_collect_again_replaces_a_run_and_leaves_no_partial_folder(collected):
+    names, runs, results = collected
+    (runs / "lamb_seed0" / "eval" / "round_00003.json").write_text(json.dumps(evaluation([400.0, 400.0])))
+    assert table_script.collect(runs, results) == names
+    assert sorted(p.name for p in (results / "hopper" / "lamb_seed0" / "eval").iterdir()) == [
+        "round_00000.json", "round_00003.json"]
+    assert not list((results / "hopper").glob("*.partial"))
+
+
+def test_table_rows_and_the_acceptance_verdict(collected):
+    _, _, results = collected
+    lines = table_script.table(results).splitlines()
+    assert lines[0] == "**hopper-medium-v5** (100 rounds unless the round column says otherwise):"
+    # sorted by arm then seed; exploration: mean of the last 10 rounds' returns (100, 200, 300)
+    assert lines[4] == "| `adamw` | 1 | 3 | 200 ± 0 → 200 ± 100 | no | 1 ± 0 → 2 ± 0 | 0.05 | -1.50 | 2000 | 200 |"
+    assert lines[5] == "| `lamb` | 0 | 3 | 200 ± 100 → 250 ± 0 | yes | 50 ± 0 → 80 ± 10 | 0.05 | -1.50 | 2000 | 200 |"
+
+
+def test_collect_of_a_missing_folder_is_one_line(tmp_path):
+    with pytest.raises(SystemExit, match="no such folder"):
+        table_script.collect(tmp_path / "nothing", tmp_path / "results")
+
+
+def test_docs_block_is_in_step_with_the_committed_results():
+    assert table_script.main(["--check"]) == 0, "run `python scripts/odt_ablation_table.py` and commit"
