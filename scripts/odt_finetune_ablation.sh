@@ -10,6 +10,8 @@
 #     SEEDS  default "0 1 2"
 #     ARMS   default all of: adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature
 #            adamw_batch256 lamb_fullctx lamb
+#   EVAL_EVERY=25 (rounds between the arms' evaluations: the before/after comparison needs only the
+#   first and the last; each is 100 episodes with mean and 100 with sampled actions),
 #   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), SMOKE=1 (a few updates and rounds, 2
 #   episodes: checks the wiring in minutes), DRY=1 (print the commands only). Finished runs are
 #   skipped, interrupted ones resumed. Results: python scripts/odt_ablation_table.py collect ROOT/TASK
@@ -24,7 +26,7 @@ export OMP_NUM_THREADS=1
 COMMON=(train.num_threads=1)
 PRETRAIN=25000
 if [ "${SMOKE:-0}" = 1 ]; then
-  PRETRAIN=20
+  PRETRAIN=20 EVAL_EVERY=${EVAL_EVERY:-1}
   COMMON+=(online.pretrain_updates=$PRETRAIN online.rounds=2 online.updates_per_round=10 online.eval_every=1
            eval.episodes=2 train.warmup_steps=10 train.checkpoint_every=1000)
 fi
@@ -63,6 +65,6 @@ for seed in $SEEDS; do
     read -r opt changes <<< "$(arm "$a")"
     # shellcheck disable=SC2086
     finetune "$ROOT/${a}_seed$seed" train.seed=$seed train.optimizer=$opt $changes \
-      online.start_from="$ROOT/pretrain_${opt}_seed$seed"
+      online.start_from="$ROOT/pretrain_${opt}_seed$seed" online.eval_every="${EVAL_EVERY:-25}"
   done
 done
