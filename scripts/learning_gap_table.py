@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seqrl.experiments.docblocks import replace_block
+from seqrl.experiments.docblocks import write_or_check
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORDS = ROOT / "docs" / "results" / "learning-gap"
@@ -128,30 +128,20 @@ def comparison(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def refresh(text: str, records: list[dict]) -> str:
-    block = table(records) + "\n"
+def block(records: list[dict]) -> str:
+    out = table(records) + "\n"
     summary = comparison(records)
     if summary:
-        block += ("\nseqrl's default (every machine) against CORL's code and the reference DT together, "
-                  "per target:\n\n" + summary + "\n")
-    return replace_block(text, block, BEGIN, END, str(DOC))
+        out += ("\nseqrl's default (every machine) against CORL's code and the reference DT together, "
+                "per target:\n\n" + summary + "\n")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
-    text = DOC.read_text()
-    new = refresh(text, load_records())
-    if args.check:
-        if new != text:
-            print(f"{DOC}: the learning-gap table is out of step: run python scripts/learning_gap_table.py",
-                  file=sys.stderr)
-            return 1
-        return 0
-    DOC.write_text(new)
-    return 0
-
+    return write_or_check(DOC, block(load_records()), BEGIN, END, args.check, "python scripts/learning_gap_table.py")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seqrl.experiments.docblocks import replace_block
-from seqrl.utils.io import atomic_write_text
+from seqrl.experiments.docblocks import write_or_check
 from seqrl.utils.logger import read_jsonl
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -154,18 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("collect needs the runs' folder, e.g. runs/odt_ablation/hopper")
         names = collect(args.runs_root)
         print(f"collected {len(names)} finished run(s) of {args.runs_root} into {RESULTS / args.runs_root.name}")
-    text = DOC.read_text()
-    new = replace_block(text, table(), BEGIN, END, str(DOC))
-    if args.check:
-        if new != text:
-            print(f"{DOC}: the ODT ablation block is out of step with {RESULTS}: run python scripts/odt_ablation_table.py",
-                  file=sys.stderr)
-            return 1
-        return 0
-    if new != text:
-        atomic_write_text(DOC, new)
-    return 0
-
+    return write_or_check(DOC, table(), BEGIN, END, args.check, "python scripts/odt_ablation_table.py")
 
 if __name__ == "__main__":
     sys.exit(main())
