@@ -111,16 +111,33 @@ def load_records(folder: str | Path) -> dict[str, dict[str, Any]]:
 
 
 def versus_d4rl(family: str, level: str, mean: float) -> str:
-    """seqrl's mean return as a share of D4RL's, and whether the level's target is met."""
+    """seqrl's mean return as a share of D4RL's, and whether the level's target is met. Without a
+    D4RL dataset figure (Ant), expert and medium are judged against D4RL's expert reference score
+    (the normalisation's 100) and a third of it, the definitions the levels are made to."""
     d4rl = D4RL_RETURNS.get(f"{family}-{level}")
     if d4rl is None:
-        return ""
+        return _versus_reference_score(family, level, mean)
     share = mean / d4rl[2]
     if level == "medium":
         return f"{share:.0%} (target ±{MEDIUM_TOLERANCE:.0%}: {'met' if abs(share - 1) <= MEDIUM_TOLERANCE else 'not met'})"
     if level == "expert":
         return f"{share:.1%} (target ≥ {EXPERT_FRACTION:.0%}: {'met' if share >= EXPERT_FRACTION else '**not met**'})"
     return f"{share:.0%}"
+
+
+def _versus_reference_score(family: str, level: str, mean: float) -> str:
+    from seqrl.envs.scores import ENV_INFO
+
+    expert = ENV_INFO[family].ref_max_score
+    if level == "expert":
+        share = mean / expert
+        verdict = "met" if share >= EXPERT_FRACTION else "**not met**"
+        return f"{share:.1%} of D4RL's expert score {expert:g} (target ≥ {EXPERT_FRACTION:.0%}: {verdict})"
+    if level == "medium":
+        share = mean / (expert / 3)
+        verdict = "met" if abs(share - 1) <= MEDIUM_TOLERANCE else "not met"
+        return f"{share:.0%} of a third of D4RL's expert score (target ±{MEDIUM_TOLERANCE:.0%}: {verdict})"
+    return ""
 
 
 def made_with(provenance: dict[str, Any] | None) -> str:

@@ -33,6 +33,14 @@ def test_rows_in_level_order_beside_d4rl_with_the_targets_judged():
     assert rows[5].endswith("| -53.0 | 0.5 |  | seed 0, MuJoCo 4.2.0, seqrl 0.1.0 |")  # no D4RL Ant
 
 
+def test_ant_levels_are_judged_against_d4rl_s_reference_score():
+    # no D4RL Ant dataset figures: the expert score 3879.7 (D4RL's normalisation) and a third of it
+    records = {r["name"]: r for r in [_record("ant-expert-v5", 1000, 3500.0), _record("ant-medium-v5", 1000, 1000.0)]}
+    rows = report.render(records).splitlines()[2:]
+    assert "| 77% of a third of D4RL's expert score (target ±20%: not met) |" in rows[0]  # 1000 / 1293.2
+    assert "| 90.2% of D4RL's expert score 3879.7 (target ≥ 90%: met) |" in rows[1]  # 3500 / 3879.7
+
+
 def test_collect_records_the_stores_datasets_and_the_report_round_trips(tmp_path):
     make_dataset("hopper-random-v5", seed=4, transitions=300, num_envs=2, progress=False)
     dest = tmp_path / "datasets"
