@@ -95,7 +95,13 @@ def run_summary(run: Path) -> dict:
         files = first_and_last(run / kind)
         if len(files) == 2:
             out[actions] = tuple(episode_returns(p) for p in files)
-    online = [r for r in read_jsonl(run / "metrics.jsonl") if r["kind"] == "online"]
+    rows = read_jsonl(run / "metrics.jsonl")
+    lengths = [np.array([e["length"] for e in json.loads(p.read_text())["episodes"]]) for p in first_and_last(run / "eval")]
+    if lengths:
+        out["length_after"] = lengths[-1]
+    out["curve"] = [(r["round"], r[key]) for r in rows if r["kind"] == "eval"
+                    for key in [next((k for k in r if k.endswith("/return_mean")), None)] if key]
+    online = [r for r in rows if r["kind"] == "online"]
     if online:
         last = online[-1]
         out.update(rounds=last["round"], temperature=last["temperature"], entropy=last.get("policy_entropy"),
@@ -121,14 +127,16 @@ def table(results: Path = RESULTS) -> str:
         if not arms:
             continue
         out += [f"**{task.name}-medium-v5** (100 rounds unless the round column says otherwise):", "",
-                "| arm | seed | rounds | mean action: before → after | better and steadier | "
-                "sampled actions: before → after | temperature | entropy | buffer median return | "
-                "exploration return, last 10 rounds |",
-                "| --- | ---: | ---: | ---: | :---: | ---: | ---: | ---: | ---: | ---: |"]
+                "| arm | seed | rounds | mean action: before → after | better and steadier | length after | "
+                "mean action by round | sampled actions: before → after | temperature | entropy | "
+                "buffer median return | exploration return, last 10 rounds |",
+                "| --- | ---: | ---: | ---: | :---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
         for arm, seed, run in sorted(arms, key=lambda a: (a[0], a[1])):
             s = run_summary(run)
             mean, sampled = s.get("mean"), s.get("sampled")
             cells = [f"{_pm(mean[0])} → {_pm(mean[1])}" if mean else "n/a", verdict(*mean) if mean else "",
+                     _pm(s["length_after"]) if "length_after" in s else "",
+                     ", ".join(f"{ret:.0f} ({r})" for r, ret in s["curve"]),
                      f"{_pm(sampled[0])} → {_pm(sampled[1])}" if sampled else "n/a"]
             online = [f"{s['temperature']:.2g}", "" if s.get("entropy") is None else f"{s['entropy']:.2f}",
                       f"{s['buffer_median']:.0f}", f"{s['exploration']:.0f}"] if "rounds" in s else ["", "", "", ""]
@@ -136,8 +144,10 @@ def table(results: Path = RESULTS) -> str:
         out.append("")
     if not out:
         return "No finished ablation runs committed yet.\n"
-    out.append("Returns: mean ± std over the evaluation's episodes (100, the same seeds before and after). "
-               "Temperature, entropy and buffer median: the last round's; \"better and steadier\": the finetuned "
+    out.append("Returns: mean ± std over the evaluation's episodes (100, the same seeds before and after); "
+               "length after: the mean-action episodes' length at the last round; by round: the mean-action "
+               "return of each evaluation (its round in brackets). Temperature, entropy and buffer median: "
+               "the last round's; \"better and steadier\": the finetuned "
                "mean-action return at least the pretrained one with a lower standard deviation.")
     return "\n".join(out) + "\n"
 

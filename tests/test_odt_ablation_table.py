@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -13,8 +14,8 @@ spec.loader.exec_module(table_script)
 
 
 def evaluation(returns):
-    return {"env_id": "Hopper-v5", "episodes": [{"return": r, "seed": 1000000 + i, "target_return": 3600.0}
-                                                for i, r in enumerate(returns)]}
+    return {"env_id": "Hopper-v5", "episodes": [{"return": r, "length": 10 * (i + 1), "seed": 1000000 + i,
+                                                 "target_return": 3600.0} for i, r in enumerate(returns)]}
 
 
 def online_row(round_, ret):
@@ -28,6 +29,8 @@ def finished_run(folder, evals, sampled, finished=True):
     (folder / "config.yaml").write_text("train:\n  optimizer: lamb\n")
     rows = [{"kind": "train", "step": s, "loss": 1.0} for s in (500, 1000, 1500, 2000)]
     rows += [online_row(r, 100.0 * r) for r in (1, 2, 3)]
+    rows += [{"kind": "eval", "step": 300 * r, "round": r, "target_3600/return_mean": float(np.mean(returns))}
+             for r, returns in enumerate(evals)]
     (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     for kind, series in (("eval", evals), ("eval_sampled", sampled)):
         (folder / kind).mkdir()
@@ -67,7 +70,8 @@ def test_collect_copies_only_finished_runs_small_files(collected):
     assert sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file()) == [
         "config.yaml", "eval/round_00000.json", "eval/round_00002.json", "eval_sampled/round_00000.json",
         "eval_sampled/round_00001.json", "metrics.jsonl"]
-    assert [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()] == [1000, 2000, 300, 600, 900]
+    assert [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()] == [
+        1000, 2000, 300, 600, 900, 0, 300, 600]
     assert json.loads((run / "eval" / "round_00002.json").read_text()) == evaluation([250.0, 250.0])
 
 
@@ -85,8 +89,11 @@ def test_table_rows_and_the_acceptance_verdict(collected):
     lines = table_script.table(results).splitlines()
     assert lines[0] == "**hopper-medium-v5** (100 rounds unless the round column says otherwise):"
     # sorted by arm then seed; exploration: mean of the last 10 rounds' returns (100, 200, 300)
-    assert lines[4] == "| `adamw` | 1 | 3 | 200 ± 0 → 200 ± 100 | no | 1 ± 0 → 2 ± 0 | 0.05 | -1.50 | 2000 | 200 |"
-    assert lines[5] == "| `lamb` | 0 | 3 | 200 ± 100 → 250 ± 0 | yes | 50 ± 0 → 80 ± 10 | 0.05 | -1.50 | 2000 | 200 |"
+    # lengths 10, 20: 15 ± 5; by round: each evaluation row's mean
+    assert lines[4] == ("| `adamw` | 1 | 3 | 200 ± 0 → 200 ± 100 | no | 15 ± 5 | 200 (0), 200 (1) | 1 ± 0 → 2 ± 0 "
+                        "| 0.05 | -1.50 | 2000 | 200 |")
+    assert lines[5] == ("| `lamb` | 0 | 3 | 200 ± 100 → 250 ± 0 | yes | 15 ± 5 | 200 (0), 0 (1), 250 (2) | 50 ± 0 → 80 ± 10 "
+                        "| 0.05 | -1.50 | 2000 | 200 |")
 
 
 def test_collect_of_a_missing_folder_is_one_line(tmp_path):
