@@ -84,8 +84,14 @@ def collect(runs_root: Path, results: Path = RESULTS) -> list[str]:
 # The table
 
 
-def episode_returns(path: Path) -> np.ndarray:
-    return np.array([e["return"] for e in json.loads(path.read_text())["episodes"]])
+def episode_field(path: Path, field: str) -> np.ndarray:
+    """One field ("return", "length") of every episode of an evaluation file."""
+    return np.array([e[field] for e in json.loads(path.read_text())["episodes"]])
+
+
+def return_key(row: dict) -> str | None:
+    """The return-mean key (``target_3600/return_mean``) of an evaluation row; the report002 configs have one target."""
+    return next((k for k in row if k.endswith("/return_mean")), None)
 
 
 def run_summary(run: Path) -> dict:
@@ -94,13 +100,11 @@ def run_summary(run: Path) -> dict:
     for kind, actions in EVAL_KINDS.items():
         files = first_and_last(run / kind)
         if len(files) == 2:
-            out[actions] = tuple(episode_returns(p) for p in files)
+            out[actions] = tuple(episode_field(p, "return") for p in files)
+        if kind == "eval" and files:
+            out["length_after"] = episode_field(files[-1], "length")
     rows = read_jsonl(run / "metrics.jsonl")
-    lengths = [np.array([e["length"] for e in json.loads(p.read_text())["episodes"]]) for p in first_and_last(run / "eval")]
-    if lengths:
-        out["length_after"] = lengths[-1]
-    out["curve"] = [(r["round"], r[key]) for r in rows if r["kind"] == "eval"
-                    for key in [next((k for k in r if k.endswith("/return_mean")), None)] if key]
+    out["curve"] = [(r["round"], r[return_key(r)]) for r in rows if r["kind"] == "eval" and return_key(r)]
     online = [r for r in rows if r["kind"] == "online"]
     if online:
         last = online[-1]

@@ -220,7 +220,7 @@ def budget_lines(calibration: SpecResults, found: list[tuple[int, float, float] 
     for s in specs:
         if s is calibration:
             continue
-        steps = sorted({int(p.config["train"]["steps"]) for p in (r.plan for r in s.runs)})
+        steps = sorted({int(r.plan.config["train"]["steps"]) for r in s.runs})
         flag = " (below the latest plateau)" if steps[0] < latest else ""
         budgets.append(f"`{s.path.name}` {' / '.join(str(n) for n in steps)}{flag}")
     return [f"Latest plateau: step {latest}. The calibration covers two of the twenty datasets, and others "
