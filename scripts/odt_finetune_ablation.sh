@@ -18,7 +18,7 @@
 set -euo pipefail
 TASK=${1:-hopper}
 SEEDS=${2:-"0 1 2"}
-ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb"}
+ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb adamw_untimed lamb_untimed"}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 CONFIG=odt/${TASK}-medium-report002
 ROOT=${ROOT:-runs/odt_ablation}/$TASK
@@ -31,7 +31,8 @@ if [ "${SMOKE:-0}" = 1 ]; then
            eval.episodes=2 train.warmup_steps=10 train.checkpoint_every=1000)
 fi
 
-# each arm: the optimiser whose pretraining it continues, then the one setting it changes
+# each arm: the pretraining it continues (an optimiser, "_untimed": a model without the timestep
+# embedding, as the ODT code's), then the one setting it changes
 arm() {
   case $1 in
     adamw)                   echo "adamw eval.context_length=null" ;;  # docs/results.md's "before"
@@ -41,7 +42,9 @@ arm() {
     adamw_fixed_temperature) echo "adamw eval.context_length=null online.temperature_lr=1.0e-12" ;;  # temperature frozen
     adamw_batch256)          echo "adamw eval.context_length=null train.batch_size=256" ;;  # the ODT code's batch
     lamb_fullctx)            echo "lamb eval.context_length=null" ;;   # the ODT code's optimiser
-    lamb)                    echo "lamb eval.context_length=5" ;;      # the ODT code's choices (report002 as shipped)
+    lamb)                    echo "lamb eval.context_length=5" ;;      # the ODT code's optimiser and evaluation context
+    adamw_untimed)           echo "adamw_untimed eval.context_length=null" ;;  # "adamw" on a model without timesteps
+    lamb_untimed)            echo "lamb_untimed eval.context_length=5" ;;  # the ODT code's choices, model included
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }
@@ -57,14 +60,21 @@ finetune() {  # RUN_DIR OVERRIDES...
   [ "${DRY:-0}" = 1 ] || (cd "$REPO" && /usr/bin/time -f "%e s wall: $run" "${cmd[@]}")
 }
 
+pretraining() {  # KEY: the settings a pretraining (and every arm continuing it) is made with
+  local settings=(train.optimizer=${1%%_*})
+  [ "${1#*_}" = untimed ] && settings+=(model.timestep_embedding=false)
+  echo "${settings[*]}"
+}
+
 for seed in $SEEDS; do
-  for opt in $(for a in $ARMS; do arm "$a" | cut -d' ' -f1; done | sort -u); do
-    finetune "$ROOT/pretrain_${opt}_seed$seed" train.seed=$seed train.optimizer=$opt online.rounds=0
+  for key in $(for a in $ARMS; do arm "$a" | cut -d' ' -f1; done | sort -u); do
+    # shellcheck disable=SC2046
+    finetune "$ROOT/pretrain_${key}_seed$seed" train.seed=$seed $(pretraining "$key") online.rounds=0
   done
   for a in $ARMS; do
-    read -r opt changes <<< "$(arm "$a")"
-    # shellcheck disable=SC2086
-    finetune "$ROOT/${a}_seed$seed" train.seed=$seed train.optimizer=$opt $changes \
-      online.start_from="$ROOT/pretrain_${opt}_seed$seed" online.eval_every="${EVAL_EVERY:-25}"
+    read -r key changes <<< "$(arm "$a")"
+    # shellcheck disable=SC2046,SC2086
+    finetune "$ROOT/${a}_seed$seed" train.seed=$seed $(pretraining "$key") $changes \
+      online.start_from="$ROOT/pretrain_${key}_seed$seed" online.eval_every="${EVAL_EVERY:-25}"
   done
 done

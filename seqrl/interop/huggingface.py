@@ -365,6 +365,8 @@ def check_exportable(config: DTConfig, where: str) -> None:
         problems.append(f"image observations {config.observation_shape} (transformers' model embeds vector states)")
     if config.position_embedding == "learned":
         problems.append("position_embedding 'learned' (transformers adds the same position vector to every token)")
+    if not config.timestep_embedding:
+        problems.append("timestep_embedding false (transformers' model always adds a timestep embedding)")
     if problems:
         raise CheckpointError(f"{where}: cannot export to the transformers format: {problems[0]}")
 

@@ -5,7 +5,8 @@ Token layout for the default order "RSA", K timesteps::
 
     R_0 s_0 a_0 R_1 s_1 a_1 ... R_{K-1} s_{K-1} a_{K-1}        (B, 3K, C)
 
-Every embedding gets the learned embedding of its episode timestep added, then one LayerNorm.
+Every embedding gets the learned embedding of its episode timestep added (unless
+``timestep_embedding`` is off, as in the ODT code), then one LayerNorm.
 Predictions are read from hidden states so that no target is ever visible to its own prediction:
 
 * the action a_t from the token right before a_t (s_t for "RSA", as in the original code); when the
@@ -48,6 +49,10 @@ class DTConfig:
     dropout: float = 0.1
     activation: str = "relu"
     timestep_table_size: int = 1000  # rows of the timestep embedding: timesteps 0 .. timestep_table_size - 1
+    # False: no timestep embedding at all, as the ODT code's model (facebookresearch/online-dt,
+    # main.py's --ordering default 0, so decision_transformer.py adds no order embedding and its GPT-2
+    # has no position embedding): the tokens carry no absolute time (docs/results.md, issue 21)
+    timestep_embedding: bool = True
     token_order: str = "RSA"  # any permutation of R (return-to-go), S (state), A (action)
     information_integration: bool = False
     action_head: str = "deterministic"  # "deterministic" (DT), "tanh_gaussian" (ODT), "categorical" (Atari)
@@ -109,7 +114,7 @@ class DecisionTransformer(nn.Module):
         super().__init__()
         self.config = config
         C = config.embed_dim
-        self.embed_timestep = nn.Embedding(config.timestep_table_size, C)
+        self.embed_timestep = nn.Embedding(config.timestep_table_size, C) if config.timestep_embedding else None
         self.embed_return = nn.Linear(1, C)
         self.embed_state = make_state_encoder(config.observation_shape, C)
         if config.discrete_actions:
@@ -157,14 +162,21 @@ class DecisionTransformer(nn.Module):
         """The tokens (B, K, C) of one modality, "R" (returns-to-go (B, K, 1)), "S" (states) or "A"
         (actions), with their timestep embedding and the embedding LayerNorm: each token depends on
         its own value and timestep only, so an evaluator may keep them from step to step."""
-        return self.embed_ln(self._token_inputs(modality, values, self.embed_timestep(timesteps)))
+        return self.embed_ln(self._token_inputs(modality, values, self._time(timesteps)))
 
-    def _token_inputs(self, modality: str, values: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+    def _time(self, timesteps: torch.Tensor) -> torch.Tensor | None:
+        """The timestep embeddings (B, K, C); None for a model without them."""
+        return None if self.embed_timestep is None else self.embed_timestep(timesteps)
+
+    def _token_inputs(self, modality: str, values: torch.Tensor, time: torch.Tensor | None) -> torch.Tensor:
+        dtype = self.embed_ln.weight.dtype
         if modality == "S":
-            return self.embed_states(values) + time
-        if modality == "A":
-            return self.embed_action(values if self.config.discrete_actions else values.to(time.dtype)) + time
-        return self.embed_return(values.to(time.dtype)) + time
+            x = self.embed_states(values)
+        elif modality == "A":
+            x = self.embed_action(values if self.config.discrete_actions else values.to(dtype))
+        else:
+            x = self.embed_return(values.to(dtype))
+        return x if time is None else x + time
 
     def sequence(self, tokens: torch.Tensor) -> torch.Tensor:
         """The GPT's input (B, T, C) from the tokens (B, K, 3, C) of K timesteps in token order."""
@@ -180,7 +192,7 @@ class DecisionTransformer(nn.Module):
 
     def _embed(self, states, actions, returns_to_go, timesteps) -> torch.Tensor:
         """``embed_tokens`` for all three modalities (one timestep lookup, one LayerNorm), flat."""
-        time = self.embed_timestep(timesteps)  # (B, K, C)
+        time = self._time(timesteps)  # (B, K, C)
         values = {"R": returns_to_go, "S": states, "A": actions}
         tokens = torch.stack([self._token_inputs(m, values[m], time) for m in self.config.token_order], dim=2)
         return self.sequence(self.embed_ln(tokens))  # (B, K, 3, C), then flat

@@ -31,17 +31,19 @@ def window_inputs(states, actions, rtg, live, t):
     return s, a, r, torch.tensor(list(window)).expand(len(live), -1)
 
 
-@pytest.mark.parametrize("token_order,position,head", [
-    ("RSA", "none", "deterministic"),
-    ("SAR", "learned", "deterministic"),
-    ("ASR", "constant", "tanh_gaussian"),  # a begin token
-    ("RAS", "learned", "tanh_gaussian"),
+@pytest.mark.parametrize("token_order,position,head,timestep_embedding", [
+    ("RSA", "none", "deterministic", True),
+    ("SAR", "learned", "deterministic", True),
+    ("ASR", "constant", "tanh_gaussian", True),  # a begin token
+    ("RAS", "learned", "tanh_gaussian", True),
+    ("RSA", "none", "tanh_gaussian", False),  # the ODT code's model: no timestep embedding
 ])
-def test_kept_tokens_give_the_recomputed_window(token_order, position, head):
+def test_kept_tokens_give_the_recomputed_window(token_order, position, head, timestep_embedding):
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(OBS,), act_dim=ACT, embed_dim=16, n_layer=2, n_head=2,
                                          context_length=K, token_order=token_order, position_embedding=position,
-                                         action_head=head, timestep_table_size=50)).eval()
+                                         action_head=head, timestep_table_size=50,
+                                         timestep_embedding=timestep_embedding)).eval()
     with torch.no_grad():  # non-zero begin token and positions, so that forgetting them shows
         for name, p in model.named_parameters():
             if name in ("position", "begin_token"):

@@ -244,6 +244,7 @@ def test_native_checkpoint_round_trip_is_exact(tmp_path, position_embedding):
         ({"information_integration": True}, "information_integration"),
         ({"action_head": "tanh_gaussian"}, "action_head 'tanh_gaussian'"),
         ({"position_embedding": "learned"}, "position_embedding 'learned'"),
+        ({"timestep_embedding": False}, "timestep_embedding false"),
         ({"observation_shape": (4, 84, 84), "action_head": "categorical"}, "action_head 'categorical'"),
         ({"observation_shape": (4, 84, 84)}, "image observations"),
     ],

@@ -139,3 +139,21 @@ def test_default_initialisation_keeps_the_timestep_table_small():
     assert abs(float(original.gpt.blocks[0].mlp.fc.weight.detach().std()) - 0.02) < 0.005
     with pytest.raises(ValueError, match="weight_init"):
         DTConfig(weight_init="xavier")
+
+
+def test_without_the_timestep_embedding_outputs_ignore_the_timesteps():
+    # the ODT code's model (online-dt, --ordering 0) adds no timestep embedding: its tokens carry no
+    # absolute time, so shifting every timestep changes nothing; with the table it changes the action
+    x = make_inputs()
+    shifted = dict(x, timesteps=(x["timesteps"] + 17) % 50)
+    untimed = model_for("RSA", timestep_embedding=False)
+    assert untimed.embed_timestep is None
+    assert not any("timestep" in name for name, _ in untimed.named_parameters())
+    torch.testing.assert_close(untimed(**x)["action"], untimed(**shifted)["action"], atol=0, rtol=0)
+    timed = model_for("RSA")
+    assert not torch.allclose(timed(**x)["action"], timed(**shifted)["action"], atol=1e-4)
+    # everything else is the same model: the timed one with a zero table gives the untimed outputs
+    with torch.no_grad():
+        timed.embed_timestep.weight.zero_()
+    timed.load_state_dict(untimed.state_dict(), strict=False)
+    torch.testing.assert_close(timed(**x)["action"], untimed(**x)["action"], atol=1e-6, rtol=0)
