@@ -24,7 +24,9 @@ added), and the environment is made with the dataset's stacking (``env_kwargs`` 
 Choices the ODT code (facebookresearch/online-dt) makes differently are options: ``train.optimizer`` (the ODT code
 trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
 ``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
-K = 20 steps; default the whole K); the report002 and odt-paper configs take the ODT code's.
+K = 20 steps; default the whole K) and ``model.timestep_embedding`` (the ODT code's model adds no
+timestep embedding; default on, as the DT code); the report002 and odt-paper configs take the
+ODT code's optimiser and context.
 Departure kept: entropy averaged over real steps only (see ``seqrl.training.odt_objective``).
 
 Per round the run logs (kind ``online``) the exploration return, the temperature, the policy's
