@@ -35,6 +35,7 @@ END = "<!-- odt-ablation:end -->"
 TRAIN_EVERY = 1000  # training rows kept in the committed metrics.jsonl (every update's row is in the run folder)
 EVAL_KINDS = {"eval": "mean", "eval_sampled": "sampled"}  # folder of a run -> the actions evaluated
 RUN_NAME = re.compile(r"(?P<arm>.+)_seed(?P<seed>\d+)")
+TASKS = ("hopper", "walker2d", "halfcheetah")  # scripts/odt_finetune_ablation.sh's; other folders hold diagnostics
 
 
 # ----------------------------------------------------------------------------------------------
@@ -125,7 +126,7 @@ def verdict(before: np.ndarray, after: np.ndarray) -> str:
 
 def table(results: Path = RESULTS) -> str:
     out = []
-    for task in sorted(p for p in results.iterdir() if p.is_dir()) if results.is_dir() else []:
+    for task in (results / name for name in TASKS if (results / name).is_dir()):
         runs = [(RUN_NAME.fullmatch(r.name), r) for r in sorted(task.iterdir()) if r.is_dir()]
         arms = [(m["arm"], int(m["seed"]), r) for m, r in runs if m and not m["arm"].startswith("pretrain_")]
         if not arms:

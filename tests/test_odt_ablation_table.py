@@ -94,6 +94,11 @@ def test_table_rows_and_the_acceptance_verdict(collected):
                         "| 0.05 | -1.50 | 2000 | 200 |")
     assert lines[5] == ("| `lamb` | 0 | 3 | 200 ± 100 → 250 ± 0 | yes | 15 ± 5 | 200 (0), 0 (1), 250 (2) | 50 ± 0 → 80 ± 10 "
                         "| 0.05 | -1.50 | 2000 | 200 |")
+    # a diagnostics folder beside the tasks (evaluations of an arm's model) is not a task
+    diagnostic = results / "timestep-shift" / "adamw_seed0"
+    diagnostic.mkdir(parents=True)
+    (diagnostic / "shift_0.json").write_text(json.dumps(evaluation([1.0])))
+    assert table_script.table(results).splitlines() == lines
 
 
 def test_collect_of_a_missing_folder_is_one_line(tmp_path):
