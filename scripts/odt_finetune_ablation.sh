@@ -54,15 +54,18 @@ finetune() {  # RUN_DIR OVERRIDES...
   [ -f "$run/model/model.json" ] && { echo "done: $run"; return; }
   local resume=(); [ -f "$run/checkpoints/latest.json" ] && resume=(--resume)
   # a run stopped before its first checkpoint has nothing to resume: start it again
-  [ ${#resume[@]} = 0 ] && [ -d "$run" ] && { echo "no checkpoint yet, starting over: $run"; rm -rf "$run"; }
+  if [ ${#resume[@]} = 0 ] && [ -d "$run" ]; then
+    echo "no checkpoint yet, starting over: $run"
+    [ "${DRY:-0}" = 1 ] || rm -rf "$run"
+  fi
   local cmd=(python -m seqrl.cli finetune "$CONFIG" "${COMMON[@]}" "$@" --run-dir "$run" --no-progress "${resume[@]}")
   echo "${cmd[*]}"
   [ "${DRY:-0}" = 1 ] || (cd "$REPO" && /usr/bin/time -f "%e s wall: $run" "${cmd[@]}")
 }
 
 pretraining() {  # KEY: the settings a pretraining (and every arm continuing it) is made with
-  local settings=(train.optimizer=${1%%_*})
-  [ "${1#*_}" = untimed ] && settings+=(model.timestep_embedding=false)
+  local settings=(train.optimizer=${1%%_*} model.timestep_embedding=true)
+  [ "${1#*_}" = untimed ] && settings[1]=model.timestep_embedding=false
   echo "${settings[*]}"
 }
 

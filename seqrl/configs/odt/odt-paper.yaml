@@ -23,6 +23,7 @@ model:
   context_length: 20          # K
   dropout: 0.1
   activation: relu
+  timestep_embedding: false   # the ODT code's model has none (main.py --ordering 0)
 train:
   batch_size: 256
   optimizer: lamb             # the ODT code's

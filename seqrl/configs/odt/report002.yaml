@@ -6,9 +6,10 @@
 # hopper/walker2d/halfcheetah files beside this one. 100 evaluation episodes, as the report's
 # variance study uses. Values the report does not give (warm-up, weight decay, clip, temperature)
 # are the ODT code's (odt-paper.yaml). The report ran the ODT code itself, so the optimiser is its
-# LAMB and evaluation (and exploration) condition on the last 5 steps, as there. The first
-# run in docs/results.md used AdamW (about 10x larger steps at this lr) and the full K; its
-# setting is train.optimizer=adamw eval.context_length=null (scripts/odt_finetune_ablation.sh).
+# LAMB, evaluation (and exploration) condition on the last 5 steps and the model has no timestep
+# embedding, as there. The first run in docs/results.md used AdamW (about 10x larger steps at
+# this lr), the full K and a timestep embedding; its setting is train.optimizer=adamw
+# eval.context_length=null model.timestep_embedding=true (scripts/odt_finetune_ablation.sh).
 name: odt-report002
 data:
   dataset: hopper-medium-v5
@@ -21,6 +22,7 @@ model:
   context_length: 20
   dropout: 0.1
   activation: relu
+  timestep_embedding: false   # the ODT code's model has none (main.py --ordering 0)
 train:
   batch_size: 8
   optimizer: lamb
