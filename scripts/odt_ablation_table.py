@@ -154,7 +154,21 @@ def table(results: Path = RESULTS) -> str:
                "return of each evaluation (its round in brackets). Temperature, entropy and buffer median: "
                "the last round's; \"better and steadier\": the finetuned "
                "mean-action return at least the pretrained one with a lower standard deviation.")
-    return "\n".join(out) + "\n"
+    return "\n".join(out + diagnostics(results)) + "\n"
+
+
+def diagnostics(results: Path) -> list[str]:
+    """One row per evaluation file in the folders beside the tasks' (a model of an arm evaluated another way)."""
+    files = sorted(p for d in sorted(results.iterdir()) if d.is_dir() and d.name not in TASKS for p in d.rglob("*.json"))
+    if not files:
+        return []
+    out = ["", "**Diagnostic evaluations** (models of the runs above evaluated another way; mean-action episodes "
+           "on the runs' seeds):", "", "| evaluation | episodes | return | length |", "| --- | ---: | ---: | ---: |"]
+    for path in files:
+        returns, lengths = episode_field(path, "return"), episode_field(path, "length")
+        out.append(f"| `{path.relative_to(results).with_suffix('').as_posix()}` | {len(returns)} | {_pm(returns)} "
+                   f"| {_pm(lengths)} |")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -98,7 +98,9 @@ def test_table_rows_and_the_acceptance_verdict(collected):
     diagnostic = results / "timestep-shift" / "adamw_seed0"
     diagnostic.mkdir(parents=True)
     (diagnostic / "shift_0.json").write_text(json.dumps(evaluation([1.0])))
-    assert table_script.table(results).splitlines() == lines
+    with_diagnostic = table_script.table(results).splitlines()
+    assert with_diagnostic[:len(lines)] == lines
+    assert with_diagnostic[-1] == "| `timestep-shift/adamw_seed0/shift_0` | 1 | 1 ± 0 | 10 ± 0 |"
 
 
 def test_collect_of_a_missing_folder_is_one_line(tmp_path):
