@@ -18,7 +18,7 @@
 set -euo pipefail
 TASK=${1:-hopper}
 SEEDS=${2:-"0 1 2"}
-ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb adamw_untimed lamb_untimed"}
+ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb adamw_untimed lamb_untimed lamb_untimed_no_rollouts"}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 CONFIG=odt/${TASK}-medium-report002
 ROOT=${ROOT:-runs/odt_ablation}/$TASK
@@ -45,6 +45,7 @@ arm() {
     lamb)                    echo "lamb eval.context_length=5" ;;      # the ODT code's optimiser and evaluation context
     adamw_untimed)           echo "adamw_untimed eval.context_length=null" ;;  # "adamw" on a model without timesteps
     lamb_untimed)            echo "lamb_untimed eval.context_length=5" ;;  # the ODT code's choices, model included
+    lamb_untimed_no_rollouts) echo "lamb_untimed eval.context_length=5 online.add_rollouts=false" ;;  # control: no online data
     *) echo "unknown arm '$1'" >&2; exit 2 ;;
   esac
 }
