@@ -26,7 +26,7 @@ trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
 ``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
 K = 20 steps; default the whole K) and ``model.timestep_embedding`` (the ODT code's model adds no
 timestep embedding; default on, as the DT code); the report002 and odt-paper configs take the
-ODT code's optimiser and context.
+ODT code's choice for all three.
 Departure kept: entropy averaged over real steps only (see ``seqrl.training.odt_objective``).
 
 Per round the run logs (kind ``online``) the exploration return, the temperature, the policy's
