@@ -197,6 +197,24 @@ RENAMED_KEYS = {
 }
 
 
+# settings added after runs had been written without them, dotted key -> the value with which
+# every such run ran (the behaviour before the setting existed): a finished run that does not name
+# one of these still ran the config that names it at this value. Other unnamed settings are not
+# assumed, since a new setting may change what runs.
+ADDED_KEYS = {
+    "model.timestep_embedding": True,
+}
+
+
+def fill_added_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """A whole config mapping ``data`` with each of ``ADDED_KEYS`` it lacks at its earlier value."""
+    for dotted, value in ADDED_KEYS.items():
+        section, key = dotted.split(".")
+        if isinstance(data.get(section), dict) and key not in data[section]:
+            data = {**data, section: {**data[section], key: value}}
+    return data
+
+
 def upgrade_keys(data: Any, where: str = "config", prefix: str = "", warn: bool = True) -> Any:
     """``data`` (a config mapping, or its section ``prefix`` such as ``"eval."``) with every
     renamed key under its new name; giving both names of one setting is an error."""

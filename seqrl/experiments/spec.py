@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, from_dict, load_yaml, parse_overrides,
-                          read_yaml_mapping, resolve_config, upgrade_keys)
+from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, fill_added_keys, from_dict, load_yaml,
+                          parse_overrides, read_yaml_mapping, resolve_config, upgrade_keys)
 from seqrl.utils.io import json_ready
 
 KINDS = ("dt", "odt")  # the run kinds; ``kind(name)`` gives each one's config class and training function
@@ -365,13 +365,15 @@ def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]
 def ran_as_planned(run_dir: str | Path, done: dict[str, Any], plan: RunPlan) -> bool:
     """Whether a finished run (its ``done.json`` is ``done``) ran ``plan``'s config: the hash it
     recorded is the plan's, or the ``config.yaml`` it wrote is the plan's config once renamed
-    settings take their new names (a run made before a rename is not a different run; a setting
-    it does not name at all makes it one, as a new setting may change what runs)."""
+    settings take their new names and settings added since take the value the run had before
+    they existed (``seqrl.config.ADDED_KEYS``: a run made before a rename or such an addition is
+    not a different run; any other setting it does not name makes it one, as a new setting may
+    change what runs)."""
     if done.get("config_sha256") == plan.config_sha256:
         return True
     path = Path(run_dir) / "config.yaml"
     try:
-        written = upgrade_keys(read_yaml_mapping(path), str(path), warn=False)
+        written = fill_added_keys(upgrade_keys(read_yaml_mapping(path), str(path), warn=False))
     except (OSError, ConfigError):
         return False
     return json_ready(written) == plan.config
