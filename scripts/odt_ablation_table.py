@@ -146,7 +146,7 @@ def table(results: Path = RESULTS) -> str:
             online = [f"{s['temperature']:.2g}", "" if s.get("entropy") is None else f"{s['entropy']:.2f}",
                       f"{s['buffer_median']:.0f}", f"{s['exploration']:.0f}"] if "rounds" in s else ["", "", "", ""]
             out.append(f"| `{arm}` | {seed} | {s.get('rounds', 0)} | " + " | ".join(cells + online) + " |")
-        out.append("")
+        out += [""] + pretrainings(runs) + [""]
     if not out:
         return "No finished ablation runs committed yet.\n"
     out.append("Returns: mean ± std over the evaluation's episodes (100, the same seeds before and after); "
@@ -155,6 +155,19 @@ def table(results: Path = RESULTS) -> str:
                "the last round's; \"better and steadier\": the finetuned "
                "mean-action return at least the pretrained one with a lower standard deviation.")
     return "\n".join(out + diagnostics(results)) + "\n"
+
+
+def pretrainings(runs: list) -> list[str]:
+    """The end of each pretraining the arms continue, evaluated with its own settings."""
+    rows = []
+    for m, run in runs:
+        files = first_and_last(run / "eval") if m and m["arm"].startswith("pretrain_") else []
+        if files:
+            rows.append(f"| `{m['arm']}` | {m['seed']} | {_pm(episode_field(files[-1], 'return'))} |")
+    if not rows:
+        return []
+    return ["Pretrainings (the end of each, evaluated with mean actions on its own settings):", "",
+            "| pretraining | seed | mean action |", "| --- | ---: | ---: |"] + rows
 
 
 def diagnostics(results: Path) -> list[str]:
