@@ -136,8 +136,9 @@ def table(results: Path = RESULTS) -> str:
                 "mean action by round | sampled actions: before → after | temperature | entropy | "
                 "buffer median return | exploration return, last 10 rounds |",
                 "| --- | ---: | ---: | ---: | :---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+        summaries = {}
         for arm, seed, run in sorted(arms, key=lambda a: (a[0], a[1])):
-            s = run_summary(run)
+            s = summaries.setdefault(arm, {})[seed] = run_summary(run)
             mean, sampled = s.get("mean"), s.get("sampled")
             cells = [f"{_pm(mean[0])} → {_pm(mean[1])}" if mean else "n/a", verdict(*mean) if mean else "",
                      _pm(s["length_after"]) if "length_after" in s else "",
@@ -146,6 +147,7 @@ def table(results: Path = RESULTS) -> str:
             online = [f"{s['temperature']:.2g}", "" if s.get("entropy") is None else f"{s['entropy']:.2f}",
                       f"{s['buffer_median']:.0f}", f"{s['exploration']:.0f}"] if "rounds" in s else ["", "", "", ""]
             out.append(f"| `{arm}` | {seed} | {s.get('rounds', 0)} | " + " | ".join(cells + online) + " |")
+        out += [row for arm, by_seed in summaries.items() if (row := pooled_row(arm, by_seed))]
         out += [""] + pretrainings(runs) + [""]
     if not out:
         return "No finished ablation runs committed yet.\n"
@@ -153,8 +155,23 @@ def table(results: Path = RESULTS) -> str:
                "length after: the mean-action episodes' length at the last round; by round: the mean-action "
                "return of each evaluation (its round in brackets). Temperature, entropy and buffer median: "
                "the last round's; \"better and steadier\": the finetuned "
-               "mean-action return at least the pretrained one with a lower standard deviation.")
+               "mean-action return at least the pretrained one with a lower standard deviation. "
+               "Seeds \"all\": every finished seed's episodes taken together (100 per seed), and in brackets "
+               "the mean ± std of the seeds' means.")
     return "\n".join(out + diagnostics(results)) + "\n"
+
+
+def pooled_row(arm: str, by_seed: dict[int, dict]) -> str | None:
+    """The issue's test over an arm's seeds together: every finished seed's episodes before and after,
+    taken as one sample (the spread includes the seeds' differences); None for fewer than two seeds."""
+    seeds = sorted(seed for seed, s in by_seed.items() if "mean" in s and s.get("rounds"))
+    if len(seeds) < 2:
+        return None
+    before, after = (np.concatenate([by_seed[seed]["mean"][i] for seed in seeds]) for i in (0, 1))
+    means = [np.array([by_seed[seed]["mean"][i].mean() for seed in seeds]) for i in (0, 1)]
+    label = "all (" + ", ".join(map(str, seeds)) + ")"
+    return (f"| `{arm}` | {label} | | {_pm(before)} → {_pm(after)} ({_pm(means[0])} → {_pm(means[1])}) "
+            f"| {verdict(before, after)} | | | | | | | |")
 
 
 def pretrainings(runs: list) -> list[str]:

@@ -103,6 +103,22 @@ def test_table_rows_and_the_acceptance_verdict(collected):
     assert with_diagnostic[-1] == "| `timestep-shift/adamw_seed0/shift_0` | 1 | 1 ± 0 | 10 ± 0 |"
 
 
+def test_an_arm_with_two_finished_seeds_gets_a_pooled_row(collected):
+    _, runs, results = collected
+    # seed 1: before 50, 150 -> after 400, 400; with seed 0 (100, 300 -> 250, 250):
+    # before 100, 300, 50, 150: 150 ± sqrt(8750) = 94; after 250, 250, 400, 400: 325 ± 75;
+    # seed means 200, 100 -> 250, 400
+    finished_run(runs / "lamb_seed1", [[50.0, 150.0], [400.0, 400.0]], [[1.0, 1.0], [1.0, 1.0]])
+    table_script.collect(runs, results)
+    lines = table_script.table(results).splitlines()
+    assert lines[5:8] == [
+        "| `lamb` | 0 | 3 | 200 ± 100 → 250 ± 0 | yes | 15 ± 5 | 200 (0), 0 (1), 250 (2) | 50 ± 0 → 80 ± 10 "
+        "| 0.05 | -1.50 | 2000 | 200 |",
+        "| `lamb` | 1 | 3 | 100 ± 50 → 400 ± 0 | yes | 15 ± 5 | 100 (0), 400 (1) | 1 ± 0 → 1 ± 0 | 0.05 | -1.50 | 2000 | 200 |",
+        "| `lamb` | all (0, 1) | | 150 ± 94 → 325 ± 75 (150 ± 50 → 325 ± 75) | yes | | | | | | | |"]
+    assert not any(line.startswith("| `adamw` | all") for line in lines)  # one finished seed only
+
+
 def test_collect_of_a_missing_folder_is_one_line(tmp_path):
     with pytest.raises(SystemExit, match="no such folder"):
         table_script.collect(tmp_path / "nothing", tmp_path / "results")
