@@ -37,32 +37,47 @@ class Lamb(torch.optim.Optimizer):
             with torch.enable_grad():
                 loss = closure()
         for group in self.param_groups:
-            for p in group["params"]:
-                if p.grad is not None:
-                    self._update(p, group)
+            params = [p for p in group["params"] if p.grad is not None]
+            if params:
+                self._update(params, group)
         return loss
 
-    def _update(self, p: torch.Tensor, group: dict) -> None:
+    def _update(self, params: list[torch.Tensor], group: dict) -> None:
+        """One step of every tensor of a group, as whole-list (foreach) operations: the report002
+        model has 50 tensors, and one small step each cost more than the update's arithmetic."""
         beta1, beta2 = group["betas"]
+        states = [self._state(p) for p in params]
+        grads = [p.grad for p in params]
+        m, v = [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states]
+        for s in states:
+            s["step"] += 1
+        steps = [float(s["step"]) for s in states]
+        torch._foreach_mul_(m, beta1)
+        torch._foreach_add_(m, grads, alpha=1.0 - beta1)
+        torch._foreach_mul_(v, beta2)
+        torch._foreach_addcmul_(v, grads, grads, value=1.0 - beta2)
+        denom = torch._foreach_div(v, [1.0 - beta2**t for t in steps])
+        torch._foreach_sqrt_(denom)
+        torch._foreach_add_(denom, group["eps"])
+        update = torch._foreach_div(m, [1.0 - beta1**t for t in steps])
+        torch._foreach_div_(update, denom)
+        if group["weight_decay"] != 0:
+            torch._foreach_add_(update, params, alpha=group["weight_decay"])
+            torch._foreach_mul_(update, trust_ratios(params, update))
+        torch._foreach_add_(params, update, alpha=-group["lr"])
+
+    def _state(self, p: torch.Tensor) -> dict:
         state = self.state[p]
         if not state:
             state["step"] = torch.zeros((), dtype=torch.float32)
             state["exp_avg"] = torch.zeros_like(p)
             state["exp_avg_sq"] = torch.zeros_like(p)
-        state["step"] += 1
-        t = float(state["step"])
-        m, v = state["exp_avg"], state["exp_avg_sq"]
-        m.mul_(beta1).add_(p.grad, alpha=1.0 - beta1)
-        v.mul_(beta2).addcmul_(p.grad, p.grad, value=1.0 - beta2)
-        update = (m / (1.0 - beta1**t)) / ((v / (1.0 - beta2**t)).sqrt() + group["eps"])
-        if group["weight_decay"] != 0:
-            update.add_(p, alpha=group["weight_decay"])
-            update.mul_(trust_ratio(p, update))
-        p.add_(update, alpha=-group["lr"])
+        return state
 
 
-def trust_ratio(p: torch.Tensor, update: torch.Tensor) -> torch.Tensor:
-    """||p|| / ||update||, or 1 when either norm is zero (a zero-initialised bias, a zero step)."""
-    w_norm, u_norm = p.norm(), update.norm()
+def trust_ratios(params: list[torch.Tensor], updates: list[torch.Tensor]) -> list[torch.Tensor]:
+    """||p|| / ||update|| per tensor, or 1 where either norm is zero (a zero-initialised bias, a zero step)."""
+    w_norm, u_norm = torch.stack(torch._foreach_norm(params)), torch.stack(torch._foreach_norm(updates))
     ok = (w_norm > 0) & (u_norm > 0)
-    return torch.where(ok, w_norm / torch.where(ok, u_norm, torch.ones_like(u_norm)), torch.ones_like(w_norm))
+    ratio = torch.where(ok, w_norm / torch.where(ok, u_norm, torch.ones_like(u_norm)), torch.ones_like(w_norm))
+    return list(ratio.unbind())

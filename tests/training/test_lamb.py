@@ -54,6 +54,25 @@ def test_zero_norm_parameter_and_no_weight_decay_take_the_plain_adam_step():
     assert plain.tolist() == pytest.approx([2.9, 4.1], rel=1e-6)
 
 
+def test_tensors_of_one_group_step_as_if_each_had_its_own_optimiser():
+    # one update over the whole list: each tensor keeps its own step count, moments and trust
+    # ratio (here the bias has no gradient at the second step, so it is one step behind)
+    torch.manual_seed(0)
+    weight, bias = torch.randn(3, 4, requires_grad=True), torch.zeros(4, requires_grad=True)
+    alone = [t.detach().clone().requires_grad_(True) for t in (weight, bias)]
+    together = Lamb([weight, bias], lr=0.1, weight_decay=0.01)
+    separate = [Lamb([t], lr=0.1, weight_decay=0.01) for t in alone]
+    for step in range(3):
+        grads = [torch.randn(3, 4), None if step == 1 else torch.randn(4)]
+        for t, u, g in zip((weight, bias), alone, grads):
+            t.grad, u.grad = g, None if g is None else g.clone()
+        together.step()
+        for opt in separate:
+            opt.step()
+    assert torch.equal(weight, alone[0]) and torch.equal(bias, alone[1])
+    assert [float(together.state[t]["step"]) for t in (weight, bias)] == [3.0, 2.0]
+
+
 def test_state_round_trips_through_a_checkpoint():
     p, opt = one_step([3.0, 4.0], [0.5, -1.0], lr=0.1, weight_decay=0.01)
     tensors, plain = ckpt.optimizer_to_tensors(opt)
