@@ -397,7 +397,7 @@ def cmd_campaign_report(args) -> int:
     from seqrl.experiments import dataset_report
     from seqrl.experiments.campaign import DATASETS_DIR
 
-    paths = (args.specs, args.results, args.doc, args.images)
+    paths = (args.specs, args.results, args.doc, args.images, args.odt_results)
     records = Path(args.results) / DATASETS_DIR
     if args.check:
         stale = []
@@ -440,6 +440,8 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--results", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
     p.add_argument("--doc", default=str(report.DOC), help="default: %(default)s")
     p.add_argument("--images", default=str(report.IMAGES), help="default: %(default)s")
+    p.add_argument("--odt-results", default=str(report.ODT_RESULTS),
+                   help="the collected ODT runs of the offline-vs-online table (default: %(default)s)")
     p.add_argument("--datasets-doc", default="docs/datasets.md", help="the page with the dataset statistics (default: %(default)s)")
     p.add_argument("--check", action="store_true", help="only say whether the page matches the files (exit 1 if not)")
     p.set_defaults(func=cmd_campaign_report)

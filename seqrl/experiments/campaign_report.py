@@ -43,7 +43,22 @@ PUBLISHED = {
     "walker2d-medium-replay": ("66.6 ± 3.0", "59.86 / 68.22"),
     "walker2d-medium-expert": ("108.1 ± 0.2", "107.11 / 108.71"),
 }
-MAIN, MAIN_SEEDS, CALIBRATION = "main_table", "main_table_seeds", "calibration"
+MAIN, MAIN_SEEDS, CALIBRATION, CONTEXT = "main_table", "main_table_seeds", "calibration", "context_length"
+
+# Offline vs online (the seed-002 report's Tables 12-13): the offline DT is the context-length
+# study's K = 20 (the report's batch 8, 5 x 10k updates); ODT is `odt/<task>-medium-report002` as
+# shipped, run by scripts/odt_finetune_ablation.sh (arm ODT_ARM) and collected by
+# scripts/odt_ablation_table.py into ODT_RESULTS/<task>/<arm>_seed<N>/ (first evaluation: the
+# pretrained model, last: the finetuned one).
+ODT_RESULTS = Path("docs/results/odt-ablation")
+ODT_ARM = "lamb_untimed"
+OFFLINE_K = 20
+# The report's numbers (D4RL v2 data): return mean ± std over 100 episodes, at the ODT config's target
+REPORT_002 = {
+    "hopper": ("1866.7 ± 220.0", "1903.0 ± 179.1", "1998.0 ± 289.0"),
+    "walker2d": ("2832.9 ± 1433.7", "2630.4 ± 480.0", "3335.6 ± 216.9"),
+    "halfcheetah": ("4839.1 ± 652.1", "4184.6 ± 1383.9", "5026.9 ± 212.9"),
+}
 
 
 @dataclass
@@ -288,6 +303,49 @@ def settings_section(s: SpecResults) -> list[str]:
     return out + ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return.", ""]
 
 
+def odt_evaluations(folder: Path, arm: str = ODT_ARM) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    """(pretrained, finetuned) evaluations of each collected seed of ``arm`` in ``folder``, by seed."""
+    runs = sorted(folder.glob(f"{arm}_seed*"), key=lambda r: int(r.name.rsplit("seed", 1)[1]))
+    out = []
+    for run in runs:
+        rounds = sorted((run / "eval").glob("round_*.json"))
+        if len(rounds) >= 2:
+            out.append((_read_json(rounds[0]), _read_json(rounds[-1])))
+    return out
+
+
+def offline_online_section(context: SpecResults, odt_dir: Path) -> list[str]:
+    """Offline DT (context length K = OFFLINE_K) against ODT before and after finetuning, per medium dataset."""
+    from seqrl.online.finetune import load_finetune_config
+
+    out = ["### Offline vs online (seed-002 report, Tables 12-13)", "",
+           f"Offline DT: the context-length study's K = {OFFLINE_K} runs (batch 8, 50k updates). ODT: "
+           f"`odt/<env>-medium-report002` as shipped (LAMB, evaluation context 5, no timestep embedding), 25k "
+           f"pretraining updates then 100 online rounds, from `scripts/odt_finetune_ablation.sh` (arm `{ODT_ARM}`; "
+           f"files in `{ODT_RESULTS.as_posix()}/`). Mean actions, 100 episodes per seed at the ODT config's target "
+           "return, the same episode seeds before and after finetuning.", "",
+           "| dataset | phase | target | seeds | return: mean ± std across seeds | return std over episodes "
+           "(mean over seeds) | all episodes: mean ± std | seed-002 report (D4RL v2) |",
+           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for task, published in REPORT_002.items():
+        target = float(load_finetune_config(f"odt/{task}-medium-report002").eval.target_returns[0])
+        offline = [final(r) for r in context.finished() if r.plan.config["data"]["dataset"] == f"{task}-medium-v5"
+                   and r.plan.config["model"]["context_length"] == OFFLINE_K]
+        odt = odt_evaluations(odt_dir / task)
+        phases = (("offline DT", offline), ("ODT pretrained", [b for b, _ in odt]), ("ODT finetuned", [a for _, a in odt]))
+        for (phase, evaluations), report in zip(phases, published, strict=True):
+            returns = [g["returns"] for e in evaluations if (g := by_target(e).get(target)) is not None]
+            if not returns:
+                cells = ["0", "pending", "", ""]
+            else:
+                means, spreads = np.array([r.mean() for r in returns]), np.array([r.std() for r in returns])
+                cells = [str(len(returns)), _pm(means, 0), f"{spreads.mean():.0f}", _pm(np.concatenate(returns), 0)]
+            out.append(f"| {task}-medium | {phase} | {target:g} | " + " | ".join(cells) + f" | {report} |")
+    return out + ["", "The report's rows are one run each on D4RL's data (another behaviour policy, other "
+                  "episodes), for orientation only; its Table 13 lists the pretrained rows at the exploration "
+                  "returns (7200, 10000, 12000).", ""]
+
+
 def _episodes(runs: list[RunResult]) -> str:
     counts = sorted({int(g["returns"].size) for r in runs for g in by_target(final(r)).values()})
     return ", ".join(str(c) for c in counts)
@@ -297,8 +355,9 @@ def _episodes(runs: list[RunResult]) -> str:
 # The block, the page, the plots
 
 
-def render(specs: list[SpecResults], calibration_image: str | None) -> str:
-    """The markdown between the markers; ``calibration_image``: the link to the calibration plot (shown with its data)."""
+def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Path = ODT_RESULTS) -> str:
+    """The markdown between the markers; ``calibration_image``: the link to the calibration plot (shown
+    with its data); ``odt_dir``: the collected ODT runs the offline-vs-online table reads."""
     by_name = {s.spec.name: s for s in specs}
     out = ["## Results campaign (issue 20)", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
@@ -312,6 +371,8 @@ def render(specs: list[SpecResults], calibration_image: str | None) -> str:
             out += main_table_section(s, by_name.get(MAIN_SEEDS))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
             out += settings_section(s)
+        if s.spec.name == CONTEXT:
+            out += offline_online_section(s, Path(odt_dir))
     return "\n".join(out).rstrip() + "\n"
 
 
@@ -345,14 +406,15 @@ def image_link(doc: Path, images: Path) -> str:
     return Path(os.path.relpath(images / "calibration.png", doc.parent)).as_posix()
 
 
-def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> tuple[str, list[SpecResults]]:
+def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES,
+               odt_dir=ODT_RESULTS) -> tuple[str, list[SpecResults]]:
     specs = load_campaign(specs_dir, results_dir)
-    return render(specs, image_link(Path(doc), Path(images))), specs
+    return render(specs, image_link(Path(doc), Path(images)), odt_dir), specs
 
 
-def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> list[Path]:
+def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> list[Path]:
     """Rewrite the campaign block of ``doc`` and draw the plots into ``images``; returns the plots."""
-    block, specs = make_block(specs_dir, results_dir, doc, images)
+    block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
     doc = Path(doc)
     atomic_write_text(doc, replace_block(doc.read_text(), block, BEGIN, END, str(doc)))
     calibration = next((s for s in specs if s.spec.name == CALIBRATION), None)
@@ -360,8 +422,8 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     return [plot] if plot else []
 
 
-def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES) -> bool:
+def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> bool:
     """Whether ``doc``'s campaign block is what the committed files give."""
-    block, _ = make_block(specs_dir, results_dir, doc, images)
+    block, _ = make_block(specs_dir, results_dir, doc, images, odt_dir)
     return current_block(Path(doc).read_text(), BEGIN, END, str(doc)) == block
 

@@ -320,7 +320,7 @@ def test_a_page_without_the_markers_is_a_clear_error(tmp_path, capsys):
 def test_committed_results_page_matches_the_committed_results():
     """docs/results.md's campaign block is what `seqrl campaign report` makes of results/campaign/."""
     assert report.check_report(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
-                               REPO / "docs" / "images" / "campaign"), \
+                               REPO / "docs" / "images" / "campaign", REPO / report.ODT_RESULTS), \
         "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
 
 
@@ -410,3 +410,31 @@ def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):
     run = RunResult(plan, "started", progress["step"], normalized=progress["normalized"])
     assert _so_far(run) == "; normalized score so far, target 3600: 24.8 at 5000, 37.3 at 10000; target 1800: 23.3 at 5000, 30.1 at 10000"
     assert campaign.run_progress(tmp_path / "never started") is None
+
+
+def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_runs(tmp_path):
+    specs_dir = tmp_path / "specs"
+    specs_dir.mkdir()
+    (specs_dir / "02_context_length.yaml").write_text(yaml.safe_dump({
+        "name": "context_length", "base": {"train": {"steps": 20}}, "evaluation": {"episodes": 2},
+        "settings": [{"name": "hopper", "data.dataset": "hopper-medium-v5"}],
+        "grid": {"model.context_length": [10, 20]}, "seeds": 1}))
+    root = tmp_path / "results"
+    for plan in expand(load_spec(specs_dir / "02_context_length.yaml")):
+        k = plan.config["model"]["context_length"]  # only K = 20 is the offline row
+        write_run(root / "context_length" / plan.setting / f"seed={plan.seed}", plan,
+                  [evaluation("Hopper-v5", {3600: [1000.0, 3000.0] if k == 20 else [5.0, 5.0], 1800: [7.0]}, 20)])
+    odt = tmp_path / "odt" / "hopper"
+    for seed, before, after in ((0, [100.0, 300.0], [400.0, 400.0]), (1, [500.0, 500.0], [600.0, 800.0])):
+        for name, returns in (("round_00000", before), ("round_00100", after)):
+            (odt / f"lamb_untimed_seed{seed}" / "eval").mkdir(parents=True, exist_ok=True)
+            (odt / f"lamb_untimed_seed{seed}" / "eval" / f"{name}.json").write_text(
+                json.dumps(evaluation("Hopper-v5", {3600: returns}, 0)))
+    (odt / "lamb_seed0" / "eval").mkdir(parents=True)  # another arm: not read
+    block, _ = report.make_block(specs_dir, root, tmp_path / "results.md", tmp_path / "images", tmp_path / "odt")
+    # offline: one seed, 1000 and 3000; pretrained: seed means 200, 500 (episode stds 100, 0), all four
+    # 100, 300, 500, 500: 350 ± 166; finetuned: means 400, 700 (stds 0, 100), all 400, 400, 600, 800: 550 ± 166
+    assert "| hopper-medium | offline DT | 3600 | 1 | 2000 ± 0 | 1000 | 2000 ± 1000 | 1866.7 ± 220.0 |" in block
+    assert "| hopper-medium | ODT pretrained | 3600 | 2 | 350 ± 150 | 50 | 350 ± 166 | 1903.0 ± 179.1 |" in block
+    assert "| hopper-medium | ODT finetuned | 3600 | 2 | 550 ± 150 | 50 | 550 ± 166 | 1998.0 ± 289.0 |" in block
+    assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in block
