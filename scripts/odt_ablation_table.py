@@ -10,7 +10,9 @@ metrics.jsonl with every online round and evaluation row but only every TRAIN_EV
 row; the first and the last evaluation with mean and with sampled actions (every episode, with
 its seed). No weights, checkpoints or buffers. The table: per arm and seed, the mean-action and
 sampled-action returns before (round 0) and after (the last round) finetuning on the same
-episode seeds, and the issue's test: after >= before and a lower standard deviation.
+episode seeds, and the issue's test: after >= before and a lower standard deviation, per seed
+and for an arm's seeds together. Without --check it also draws docs/images/odt-ablation/<task>.png
+(the returns by round of the shipped arm and its control, from the committed metrics).
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ from seqrl.utils.logger import read_jsonl
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results" / "odt-ablation"
 DOC = ROOT / "docs" / "results.md"
+IMAGES = ROOT / "docs" / "images" / "odt-ablation"  # <task>.png: PLOT_ARMS' returns by round
+PLOT_ARMS = ("lamb_untimed", "lamb_untimed_no_rollouts")  # the shipped settings and their control
 BEGIN = "<!-- odt-ablation:begin (made by `python scripts/odt_ablation_table.py`: do not edit by hand) -->"
 END = "<!-- odt-ablation:end -->"
 TRAIN_EVERY = 1000  # training rows kept in the committed metrics.jsonl (every update's row is in the run folder)
@@ -148,6 +152,8 @@ def table(results: Path = RESULTS) -> str:
                       f"{s['buffer_median']:.0f}", f"{s['exploration']:.0f}"] if "rounds" in s else ["", "", "", ""]
             out.append(f"| `{arm}` | {seed} | {s.get('rounds', 0)} | " + " | ".join(cells + online) + " |")
         out += [row for arm, by_seed in summaries.items() if (row := pooled_row(arm, by_seed))]
+        if any(arm in summaries for arm in PLOT_ARMS):
+            out += ["", f"![{task.name}: ODT returns by online round](images/odt-ablation/{task.name}.png)"]
         out += [""] + pretrainings(runs) + [""]
     if not out:
         return "No finished ablation runs committed yet.\n"
@@ -172,6 +178,32 @@ def pooled_row(arm: str, by_seed: dict[int, dict]) -> str | None:
     label = "all (" + ", ".join(map(str, seeds)) + ")"
     return (f"| `{arm}` | {label} | | {_pm(before)} → {_pm(after)} ({_pm(means[0])} → {_pm(means[1])}) "
             f"| {verdict(before, after)} | | | | | | | |")
+
+
+def plot_rounds(task: Path, path: Path) -> Path | None:
+    """The mean-action and sampled-action return of every evaluation of PLOT_ARMS' runs in ``task``,
+    a line per run, from the committed metrics.jsonl; None when there are no such runs."""
+    import matplotlib
+
+    from seqrl.experiments.report import _STYLE, _figure, _save
+
+    runs = [(m["arm"], int(m["seed"]), r) for r in sorted(task.iterdir())
+            if (m := RUN_NAME.fullmatch(r.name)) and m["arm"] in PLOT_ARMS]
+    if not runs:
+        return None
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _figure(2)
+        for ax, actions in zip(axes, EVAL_KINDS.values(), strict=True):
+            for arm, seed, run in sorted(runs):
+                rows = [r for r in read_jsonl(run / "metrics.jsonl")
+                        if r["kind"] in EVAL_KINDS and r.get("actions") == actions and return_key(r)]
+                ax.plot([r["round"] for r in rows], [r[return_key(r)] for r in rows], marker="o", markersize=3,
+                        linestyle="--" if arm != PLOT_ARMS[0] else "-", label=f"{arm}, seed {seed}")
+            ax.set(title=f"{task.name}-medium-v5, {actions} actions", xlabel="online round",
+                   ylabel="return (mean over 100 episodes)")
+        handles, labels = axes[0].get_legend_handles_labels()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return _save(fig, path, handles, labels)
 
 
 def pretrainings(runs: list) -> list[str]:
@@ -212,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("collect needs the runs' folder, e.g. runs/odt_ablation/hopper")
         names = collect(args.runs_root)
         print(f"collected {len(names)} finished run(s) of {args.runs_root} into {RESULTS / args.runs_root.name}")
+    if not args.check:
+        for task in (RESULTS / name for name in TASKS if (RESULTS / name).is_dir()):
+            plot_rounds(task, IMAGES / f"{task.name}.png")
     return write_or_check(DOC, table(), BEGIN, END, args.check, "python scripts/odt_ablation_table.py")
 
 if __name__ == "__main__":

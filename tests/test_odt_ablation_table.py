@@ -119,6 +119,16 @@ def test_an_arm_with_two_finished_seeds_gets_a_pooled_row(collected):
     assert not any(line.startswith("| `adamw` | all") for line in lines)  # one finished seed only
 
 
+def test_the_shipped_arm_gets_a_plot_of_its_rounds(collected, tmp_path):
+    _, runs, results = collected
+    assert table_script.plot_rounds(results / "hopper", tmp_path / "none.png") is None  # no PLOT_ARMS run yet
+    finished_run(runs / "lamb_untimed_seed0", [[1.0, 1.0], [2.0, 2.0]], [[1.0, 1.0], [3.0, 3.0]])
+    table_script.collect(runs, results)
+    png = table_script.plot_rounds(results / "hopper", tmp_path / "images" / "hopper.png")
+    assert png.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    assert "![hopper: ODT returns by online round](images/odt-ablation/hopper.png)" in table_script.table(results)
+
+
 def test_collect_of_a_missing_folder_is_one_line(tmp_path):
     with pytest.raises(SystemExit, match="no such folder"):
         table_script.collect(tmp_path / "nothing", tmp_path / "results")
