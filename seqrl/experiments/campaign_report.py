@@ -136,18 +136,23 @@ def _se(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std() / np.sqrt(len(values)):.1f}"
 
 
-def plateau_step(steps: list[int], scores: list[float]) -> tuple[int, float, float] | None:
+PLATEAU_MIN_NOISE = 1.0  # normalized points: the smallest difference judged real, as the bf16-quality benchmark's goal
+
+
+def plateau_step(steps: list[int], scores: list[float],
+                 min_noise: float = PLATEAU_MIN_NOISE) -> tuple[int, float, float] | None:
     """The first checkpoint within noise of the curve's later level: (step, level, noise).
 
     The later level of checkpoint i is the mean score of the checkpoints after it, and the noise
     the standard deviation across those checkpoints (one run's score swings from checkpoint to
-    checkpoint far more than the standard error of one evaluation says). Checkpoint i qualifies
-    when ``|score_i - level| <= noise``; at least two later checkpoints are needed. None if no
-    checkpoint qualifies.
+    checkpoint far more than the standard error of one evaluation says), but at least
+    ``min_noise``: a flat curve's checkpoints agree to a few tenths of a point, and a drift that
+    small is no reason to train longer. Checkpoint i qualifies when ``|score_i - level| <= noise``;
+    at least two later checkpoints are needed. None if no checkpoint qualifies.
     """
     for i in range(len(steps) - 2):
         later = np.asarray(scores[i + 1:], dtype=float)
-        level, noise = later.mean(), later.std()
+        level, noise = later.mean(), max(later.std(), min_noise)
         if abs(scores[i] - level) <= noise:
             return steps[i], float(level), float(noise)
     return None
@@ -216,8 +221,8 @@ def calibration_section(s: SpecResults, image: str | None, specs: list[SpecResul
     if image:
         out += ["", f"![Calibration: normalized score vs. training step]({image})"]
     out += ["", "Where each curve reaches its later level: the first step whose score lies within one standard "
-            "deviation of the mean of the later evaluations, that deviation taken across those evaluations "
-            "(`plateau_step`):", ""]
+            "deviation of the mean of the later evaluations, that deviation taken across those evaluations and "
+            f"at least {PLATEAU_MIN_NOISE:g} normalized point (`plateau_step`):", ""]
     found = [plateau_step(*curve(r, target)) for r, target in columns]
     for (r, target), f in zip(columns, found, strict=True):
         where = "none yet" if f is None else f"{f[0]} (later level {f[1]:.1f} ± {f[2]:.1f})"

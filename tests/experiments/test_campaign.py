@@ -103,6 +103,12 @@ def test_plateau_step_is_the_first_checkpoint_within_noise_of_the_later_ones():
     # 20 is 6 above the later [12, 16] (std 2); the last two have too few later checkpoints
     assert report.plateau_step([1, 2, 3, 4, 5], [0, 10, 20, 12, 16]) is None
     assert report.plateau_step([1, 2], [5, 5]) is None
+    # a flat curve drifting by tenths of a point (halfcheetah-medium's calibration at target 6000,
+    # 5k to 50k, as the report rounds them) is there from the start: the noise is at least one
+    # point. With the spread of the later checkpoints alone (about 0.2) 20k would be the first
+    flat, steps = [37.5, 37.5, 37.4, 37.0, 37.4, 37.1, 37.4, 36.8, 37.3, 37.1], list(range(5, 55, 5))
+    assert report.plateau_step(steps, flat) == (5, pytest.approx(np.mean(flat[1:])), 1.0)
+    assert report.plateau_step(steps, flat, min_noise=0.0)[0] == 20
 
 
 # ----------------------------------------------------------------------------------------------

@@ -5,7 +5,8 @@
 # 01_main_table.yaml, 04_tokenization.yaml, 05_architecture.yaml, 06_main_table_seeds.yaml)
 # follows the step where these curves are within noise of their later level (`plateau_step` in
 # seqrl/experiments/campaign_report.py; docs/results.md plots the curves and lists the steps):
-# hopper-medium's at 10k, so 20k, twice over, since the other datasets were not calibrated.
+# hopper-medium's at 10k and halfcheetah-medium's at 5k, so 20k, twice over, since the other
+# datasets were not calibrated.
 #
 #   seqrl campaign run --only 00_calibration        (or: seqrl sweep configs/campaign/00_calibration.yaml)
 name: calibration
