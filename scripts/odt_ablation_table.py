@@ -89,6 +89,11 @@ def collect(runs_root: Path, results: Path = RESULTS) -> list[str]:
 # The table
 
 
+def task_folders(results: Path) -> list[Path]:
+    """The committed tasks' folders in ``results``, in TASKS' order."""
+    return [results / name for name in TASKS if (results / name).is_dir()]
+
+
 def episode_field(path: Path, field: str) -> np.ndarray:
     """One field ("return", "length") of every episode of an evaluation file."""
     return np.array([e[field] for e in json.loads(path.read_text())["episodes"]])
@@ -130,7 +135,7 @@ def verdict(before: np.ndarray, after: np.ndarray) -> str:
 
 def table(results: Path = RESULTS) -> str:
     out = []
-    for task in (results / name for name in TASKS if (results / name).is_dir()):
+    for task in task_folders(results):
         runs = [(RUN_NAME.fullmatch(r.name), r) for r in sorted(task.iterdir()) if r.is_dir()]
         arms = [(m["arm"], int(m["seed"]), r) for m, r in runs if m and not m["arm"].startswith("pretrain_")]
         if not arms:
@@ -245,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
         names = collect(args.runs_root)
         print(f"collected {len(names)} finished run(s) of {args.runs_root} into {RESULTS / args.runs_root.name}")
     if not args.check:
-        for task in (RESULTS / name for name in TASKS if (RESULTS / name).is_dir()):
+        for task in task_folders(RESULTS):
             plot_rounds(task, IMAGES / f"{task.name}.png")
     return write_or_check(DOC, table(), BEGIN, END, args.check, "python scripts/odt_ablation_table.py")
 
