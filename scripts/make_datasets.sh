@@ -13,8 +13,7 @@ setsid nohup bash -c 'echo 19 > /proc/self/autogroup 2>/dev/null
   for family in hopper halfcheetah walker2d ant; do
     for level in random medium medium-replay medium-expert expert; do
       name=$family-$level-v5
-      if seqrl data list 2>/dev/null | grep -q "  $name  \[made\]"; then continue; fi
-      echo "$(date -u +%H:%M) make $name"; nice -n 19 seqrl data make "$name" || echo "FAILED $name"
+      echo "$(date -u +%H:%M) make $name"; nice -n 19 seqrl data make "$name" --if-missing --no-progress || echo "FAILED $name"
     done
   done
   echo "$(date -u +%H:%M) every level made"' >> "$LOG" 2>&1 < /dev/null &

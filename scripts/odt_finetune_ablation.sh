@@ -70,6 +70,11 @@ pretraining() {  # KEY: the settings a pretraining (and every arm continuing it)
   echo "${settings[*]}"
 }
 
+# the dataset the shipped config trains on, made from the shipped policy if this machine lacks it
+DATASET=$(sed -n 's/^ *dataset: *//p' "$REPO/seqrl/configs/$CONFIG.yaml" | head -n 1)
+if [ "${DRY:-0}" = 1 ]; then echo "python -m seqrl.cli data make $DATASET --if-missing --no-progress"
+else (cd "$REPO" && python -m seqrl.cli data make "$DATASET" --if-missing --no-progress); fi
+
 for seed in $SEEDS; do
   for key in $(for a in $ARMS; do arm "$a" | cut -d' ' -f1; done | sort -u); do
     # shellcheck disable=SC2046

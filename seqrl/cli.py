@@ -183,11 +183,17 @@ def cmd_data_list(args) -> int:
 
 def cmd_data_make(args) -> int:
     from seqrl.collection import atari, datasets
+    from seqrl.data.dataset import DatasetError
+    from seqrl.data.formats import dataset_exists
 
+    if args.if_missing:
+        if args.overwrite:
+            raise DatasetError("--if-missing and --overwrite: pass one of them")
+        if dataset_exists(args.name):
+            print(f"{args.name}: already in the Minari store, left as it is")
+            return 0
     if atari.is_atari_dataset_name(args.name):
         if args.hdf5:
-            from seqrl.data.dataset import DatasetError
-
             raise DatasetError("--hdf5: Atari datasets are written to Minari only (single frames, stacked at sampling time)")
         path = atari.make_dataset(args.name, seed=args.seed, transitions=args.transitions, num_envs=args.num_envs,
                                   epsilon=args.epsilon, overwrite=args.overwrite, progress=not args.no_progress)
@@ -535,6 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hdf5", help="also write a D4RL-layout HDF5 file here")
     p.add_argument("--epsilon", type=float, default=0.1, help="random-action probability of Atari epsilon-greedy datasets")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--if-missing", action="store_true",
+                   help="do nothing (and succeed) when the store already has the dataset: for scripts that resume")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_data_make)
     p = data.add_parser("export", help="write any dataset seqrl reads as a D4RL-layout HDF5 file (Atari frame "

@@ -66,3 +66,18 @@ def test_sac_ship_refuses_picks_that_miss_their_level_unless_forced(capsys, weak
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["medium"]["return_mean"] < 0.75 * manifest["medium"]["target_return"]
     assert (out / "medium.safetensors").exists() and (out / "expert.safetensors").exists()
+
+
+def test_data_make_if_missing_leaves_a_stored_dataset_alone(capsys):
+    from seqrl.experiments.dataset_report import dataset_folder, files_fingerprint
+
+    make = ["data", "make", "hopper-random-v5", "--transitions", 200, "--num-envs", 2, "--no-progress"]
+    code, err = seqrl(capsys, *make, "--if-missing")  # not there yet: made
+    assert code == 0, err
+    folder = dataset_folder("hopper-random-v5")[1]
+    before = files_fingerprint(folder)
+    code, err = seqrl(capsys, *make[:3], "--transitions", 300, "--no-progress", "--if-missing")
+    assert code == 0, err
+    assert files_fingerprint(folder) == before  # not remade at the other size
+    assert_user_error(capsys, [*make, "--if-missing", "--overwrite"], "--if-missing and --overwrite: pass one of them")
+    assert files_fingerprint(folder) == before
