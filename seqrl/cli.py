@@ -375,15 +375,16 @@ def cmd_campaign_run(args) -> int:
 
     if args.dry_run:
         from seqrl.experiments import run_sweep
-        from seqrl.experiments.spec import load_spec
+        from seqrl.experiments.spec import expand, load_spec
 
         for path in campaign.campaign_specs(args.specs, args.only):
             spec = load_spec(path, list(args.overrides))
-            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True)
+            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True,
+                               skip=campaign.committed_runs(spec, expand(spec), args.results))
             print(f"{path.name}: {result.summary()}" + (f"\n{result.missing_report()}" if result.missing_datasets else ""))
         return 0
     result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
-                                   make_datasets=not args.no_make_datasets)
+                                   make_datasets=not args.no_make_datasets, results_dir=args.results)
     for line in result.failed:
         print(f"seqrl: failed: {line}", file=sys.stderr)
     return 1 if result.failed else 0
@@ -434,6 +435,8 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder, outside the repository (default: %(default)s)")
     p.add_argument("--only", nargs="+", help="only these specs (file stem or spec name, e.g. 00_calibration)")
     p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
+    p.add_argument("--results", default=str(campaign.RESULTS_DIR),
+                   help="the committed results: a run finished there is not trained again (default: %(default)s)")
     p.add_argument("--no-make-datasets", action="store_true", help="do not make the missing datasets first")
     p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
     p.set_defaults(func=cmd_campaign_run)

@@ -84,15 +84,21 @@ def run_campaign(
     overrides: list[str] | None = None,
     make_datasets: bool = True,
     log: Callable[[str], None] = print,
+    results_dir: str | Path = RESULTS_DIR,
 ) -> CampaignResult:
-    """Each spec in order: its missing datasets, its runs (``workers`` at once), its extra evaluations."""
+    """Each spec in order: its missing datasets, its runs (``workers`` at once), its extra
+    evaluations. A run whose results are committed in ``results_dir`` is not trained again, even
+    where ``root`` has lost its folder (``committed_runs``)."""
     result = CampaignResult()
     for path in campaign_specs(specs_dir, only):
         spec = load_spec(path, overrides)
         plans = expand(spec)
+        committed = committed_runs(spec, plans, results_dir)
+        if committed:
+            log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
         if make_datasets:
-            make_missing_datasets(plans, log)
-        sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log)
+            make_missing_datasets([plan for plan in plans if plan.name not in committed], log)
+        sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed)
         result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
         result.failed += [f"{spec.name}: {e}" for e in run_extra_evaluations(spec, plans, sweep_dir_of(root, spec), workers, log)]
     return result
@@ -135,15 +141,33 @@ def pending_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: 
     todo = []
     for plan in plans:
         run_dir = run_folder(sweep_dir, plan)
-        if not spec.also_evaluate or run_state(run_dir, plan) != "done":
-            continue
-        env_id = final_env_id(run_dir)
-        for entry in spec.also_evaluate:
-            job = ExtraEvaluation(run_dir, other_version(env_id, entry["env_version"]), entry.get("episodes"),
-                                  plan.config["train"]["precision"])
-            if not job.path.exists():
-                todo.append(job)
+        if spec.also_evaluate and run_state(run_dir, plan) == "done":
+            todo += [job for job in extra_evaluations(spec, plan, run_dir) if not job.path.exists()]
     return todo
+
+
+def extra_evaluations(spec: SweepSpec, plan: RunPlan, run_dir: Path) -> list[ExtraEvaluation]:
+    """The ``also_evaluate`` evaluations of a finished run, done or not."""
+    env_id = final_env_id(run_dir)
+    return [ExtraEvaluation(run_dir, other_version(env_id, entry["env_version"]), entry.get("episodes"),
+                            plan.config["train"]["precision"]) for entry in spec.also_evaluate]
+
+
+def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path = RESULTS_DIR) -> list[str]:
+    """The runs whose result files are committed: finished with the plan's config, every
+    ``also_evaluate`` evaluation included. A machine that lost its campaign folder (its
+    checkpoints and models are never committed) does not train them again."""
+    names = []
+    for plan in plans:
+        folder = committed_folder(results_dir, spec.name, plan.setting, plan.seed)
+        if run_state(folder, plan) == "done" and all(job.path.exists() for job in extra_evaluations(spec, plan, folder)):
+            names.append(plan.name)
+    return names
+
+
+def committed_folder(results_dir: str | Path, spec_name: str, setting: str, seed: int) -> Path:
+    """Where ``collect`` puts a finished run's result files."""
+    return Path(results_dir) / spec_name / setting / f"seed={seed}"
 
 
 def final_env_id(run_dir: Path) -> str:
@@ -232,7 +256,7 @@ def collect(root: str | Path = DEFAULT_ROOT, dest: str | Path = RESULTS_DIR) -> 
             run_dir = sweep_dir / run["dir"]
             if (run_dir / DONE).exists():
                 summary.runs += 1
-                summary.copied += copy_results(run_dir, dest / manifest["name"] / run["setting"] / f"seed={run['seed']}")
+                summary.copied += copy_results(run_dir, committed_folder(dest, manifest["name"], run["setting"], run["seed"]))
             elif (entry := run_progress(run_dir)) is not None:
                 progress[run["name"]] = entry
         summary.unfinished += len(progress)

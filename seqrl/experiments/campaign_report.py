@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.experiments.campaign import EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, other_version
+from seqrl.experiments.campaign import (EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder,
+                                       other_version)
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec, ran_as_planned
 from seqrl.experiments.docblocks import current_block, replace_block
@@ -91,12 +92,13 @@ def load_campaign(specs_dir: str | Path = SPECS_DIR, results_dir: str | Path = R
         spec = load_spec(path)
         folder = Path(results_dir) / spec.name
         progress = _read_json(folder / PROGRESS).get("runs", {})
-        out.append(SpecResults(path, spec, [_run_result(plan, folder, progress.get(plan.name)) for plan in expand(spec)]))
+        out.append(SpecResults(path, spec, [_run_result(plan, results_dir, spec.name, progress.get(plan.name))
+                                            for plan in expand(spec)]))
     return out
 
 
-def _run_result(plan: RunPlan, folder: Path, progress: dict[str, Any] | None) -> RunResult:
-    run_dir = folder / plan.setting / f"seed={plan.seed}"
+def _run_result(plan: RunPlan, results_dir: str | Path, spec_name: str, progress: dict[str, Any] | None) -> RunResult:
+    run_dir = committed_folder(results_dir, spec_name, plan.setting, plan.seed)
     done = _read_json(run_dir / "done.json")
     if not done:
         if progress:

@@ -52,7 +52,7 @@ BACKENDS = ("local", "ray")
 @dataclass
 class RunOutcome:
     name: str
-    status: str  # done | skipped | failed; for a dry run: pending | started | done | failed | changed
+    status: str  # done | skipped | failed; for a dry run: pending | started | done | failed | changed | committed
     run_dir: Path
     seconds: float = 0.0
     error: str | None = None
@@ -130,12 +130,14 @@ def run_sweep(
     overrides: list[str] | None = None,
     ray_address: str | None = None,
     log: Callable[[str], None] | None = print,
+    skip: list[str] | None = None,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
     ``workers`` bounds the runs at once (default: half the cores locally; with Ray, every run is
     submitted and Ray's scheduler places them by the spec's ``resources``). ``dry_run`` validates
-    and lists the runs with their state, writing nothing.
+    and lists the runs with their state, writing nothing. The runs named in ``skip`` are counted
+    as finished elsewhere and not run (the campaign's committed runs).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -147,24 +149,26 @@ def run_sweep(
     sweep_dir = Path(sweep_dir) if sweep_dir is not None else spec.default_sweep_dir()
     log = log or (lambda line: None)
     if dry_run:
-        missing = missing_datasets(plans)
+        missing = missing_datasets([plan for plan in plans if plan.name not in (skip or ())])
         needs = {run: dataset for dataset, runs in missing.items() for run in runs}
-        return SweepResult(sweep_dir, [_dry_run_outcome(sweep_dir, plan, needs.get(plan.name)) for plan in plans],
+        return SweepResult(sweep_dir, [RunOutcome(plan.name, "committed", run_folder(sweep_dir, plan))
+                                       if plan.name in (skip or ()) else
+                                       _dry_run_outcome(sweep_dir, plan, needs.get(plan.name)) for plan in plans],
                            missing)
 
     with sweep_lock(sweep_dir):
-        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log)
+        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()))
     log(result.summary())
     return result
 
 
-def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log) -> SweepResult:
+def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip) -> SweepResult:
     prepare_sweep_dir(spec, plans, sweep_dir)
     outcomes: dict[str, RunOutcome] = {}
     todo = []
     for plan in plans:
         run_dir = run_folder(sweep_dir, plan)
-        state = run_state(run_dir, plan)
+        state = "done" if plan.name in skip else run_state(run_dir, plan)
         if state == "done":
             outcomes[plan.name] = RunOutcome(plan.name, "skipped", run_dir)
         elif state == "changed":

@@ -235,6 +235,36 @@ def test_collect_picks_up_what_changed_since(collected):
     assert not (dest / "tokenization" / campaign.PROGRESS).exists()
 
 
+def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost(collected, tmp_path, monkeypatch, capsys):
+    from seqrl.experiments import runner
+
+    specs_dir, _, dest, _ = collected
+    trained, needing_data = [], []
+    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log: trained.extend(p.name for p in todo) or [
+        runner.RunOutcome(p.name, "done", runner.run_folder(sweep_dir, p)) for p in todo])
+    monkeypatch.setattr(campaign, "make_missing_datasets", lambda plans, log: needing_data.extend(p.name for p in plans))
+
+    def run_on_a_wiped_machine(*overrides):
+        trained.clear(), needing_data.clear()
+        lines = []
+        campaign.run_campaign(specs_dir, tmp_path / "wiped", only=["main_table"], overrides=list(overrides),
+                              log=lines.append, results_dir=dest)
+        return lines
+
+    lines = run_on_a_wiped_machine()
+    assert lines[0] == f"main_table: 2 runs committed in {dest} already, not trained again"
+    assert trained == [] and needing_data == []
+    assert main(["campaign", "run", "--dry-run", "--specs", str(specs_dir), "--only", "main_table",
+                 "--root", str(tmp_path / "wiped"), "--results", str(dest)]) == 0
+    assert "main_table: 2 committed" in capsys.readouterr().out
+    run_on_a_wiped_machine("train.steps=30")  # another config: not the committed runs
+    assert trained == needing_data == ["hopper-medium/seed=0", "ant-medium/seed=0"]
+    # a committed run without its v4 evaluation is trained again: that evaluation needs its model, never committed
+    (dest / "main_table/hopper-medium/seed=0/eval_envs/Hopper-v4.json").unlink()
+    run_on_a_wiped_machine()
+    assert trained == needing_data == ["hopper-medium/seed=0"]
+
+
 def test_collect_of_a_missing_root_is_a_clear_error(tmp_path, capsys):
     assert main(["campaign", "collect", "--root", str(tmp_path / "nothing"), "--dest", str(tmp_path / "d")]) == 2
     assert "no campaign folder there" in capsys.readouterr().err
