@@ -14,13 +14,15 @@
 #   first and the last; each is 100 episodes with mean and 100 with sampled actions),
 #   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), SMOKE=1 (a few updates and rounds, 2
 #   episodes: checks the wiring in minutes), DRY=1 (print the commands only). Finished runs are
-#   skipped, interrupted ones resumed. Results: python scripts/odt_ablation_table.py collect ROOT/TASK
+#   skipped (as are runs collected into docs/results/odt-ablation/TASK), interrupted ones resumed.
+#   Results: python scripts/odt_ablation_table.py collect ROOT/TASK
 set -euo pipefail
 TASK=${1:-hopper}
 SEEDS=${2:-"0 1 2"}
 ARMS=${3:-"adamw adamw_ctx5 adamw_lr1e-5 adamw_no_rollouts adamw_fixed_temperature adamw_batch256 lamb_fullctx lamb adamw_untimed lamb_untimed lamb_untimed_no_rollouts"}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 CONFIG=odt/${TASK}-medium-report002
+DEFAULT_ROOT=$([ -z "${ROOT:-}" ] && echo 1 || echo 0)
 ROOT=${ROOT:-runs/odt_ablation}/$TASK
 export OMP_NUM_THREADS=1
 COMMON=(train.num_threads=1)
@@ -70,17 +72,31 @@ pretraining() {  # KEY: the settings a pretraining (and every arm continuing it)
   echo "${settings[*]}"
 }
 
+# a run collected into the repository (python scripts/odt_ablation_table.py collect) is finished:
+# not run again, here or on a machine that lost runs/ (only for the default ROOT, never a smoke run)
+COMMITTED=$REPO/docs/results/odt-ablation/$TASK
+committed() {
+  [ "$DEFAULT_ROOT" = 1 ] && [ "${SMOKE:-0}" != 1 ] && [ -f "$COMMITTED/$1/config.yaml" ]
+}
+declare -A TODO  # seed -> the arms still to run
+for seed in $SEEDS; do
+  for a in $ARMS; do
+    if committed "${a}_seed$seed"; then echo "committed: $COMMITTED/${a}_seed$seed"; else TODO[$seed]+=" $a"; fi
+  done
+done
+[ -n "${TODO[*]}" ] || exit 0
+
 # the dataset the shipped config trains on, made from the shipped policy if this machine lacks it
 DATASET=$(sed -n 's/^ *dataset: *//p' "$REPO/seqrl/configs/$CONFIG.yaml" | head -n 1)
 if [ "${DRY:-0}" = 1 ]; then echo "python -m seqrl.cli data make $DATASET --if-missing --no-progress"
 else (cd "$REPO" && python -m seqrl.cli data make "$DATASET" --if-missing --no-progress); fi
 
 for seed in $SEEDS; do
-  for key in $(for a in $ARMS; do arm "$a" | cut -d' ' -f1; done | sort -u); do
+  for key in $(for a in ${TODO[$seed]:-}; do arm "$a" | cut -d' ' -f1; done | sort -u); do
     # shellcheck disable=SC2046
     finetune "$ROOT/pretrain_${key}_seed$seed" train.seed=$seed $(pretraining "$key") online.rounds=0
   done
-  for a in $ARMS; do
+  for a in ${TODO[$seed]:-}; do
     read -r key changes <<< "$(arm "$a")"
     # shellcheck disable=SC2046,SC2086
     finetune "$ROOT/${a}_seed$seed" train.seed=$seed $(pretraining "$key") $changes \
