@@ -12,7 +12,8 @@
 #            adamw_batch256 lamb_fullctx lamb
 #   EVAL_EVERY=25 (rounds between the arms' evaluations: the before/after comparison needs only the
 #   first and the last; each is 100 episodes with mean and 100 with sampled actions),
-#   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), SMOKE=1 (a few updates and rounds, 2
+#   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), COMMITTED_RESULTS=docs/results/odt-ablation
+#   (the collected runs, skipped), SMOKE=1 (a few updates and rounds, 2
 #   episodes: checks the wiring in minutes), DRY=1 (print the commands only). Finished runs are
 #   skipped (as are runs collected into docs/results/odt-ablation/TASK), interrupted ones resumed.
 #   Results: python scripts/odt_ablation_table.py collect ROOT/TASK
@@ -74,7 +75,7 @@ pretraining() {  # KEY: the settings a pretraining (and every arm continuing it)
 
 # a run collected into the repository (python scripts/odt_ablation_table.py collect) is finished:
 # not run again, here or on a machine that lost runs/ (only for the default ROOT, never a smoke run)
-COMMITTED=$REPO/docs/results/odt-ablation/$TASK
+COMMITTED=${COMMITTED_RESULTS:-$REPO/docs/results/odt-ablation}/$TASK
 committed() {
   [ "$DEFAULT_ROOT" = 1 ] && [ "${SMOKE:-0}" != 1 ] && [ -f "$COMMITTED/$1/config.yaml" ]
 }

@@ -136,3 +136,27 @@ def test_collect_of_a_missing_folder_is_one_line(tmp_path):
 
 def test_docs_block_is_in_step_with_the_committed_results():
     assert table_script.main(["--check"]) == 0, "run `python scripts/odt_ablation_table.py` and commit"
+
+
+def ablation_commands(tmp_path, seeds, **env):
+    """What ``DRY=1 scripts/odt_finetune_ablation.sh hopper SEEDS lamb_untimed`` would run, run folder by run folder."""
+    import os
+    import subprocess
+
+    result = subprocess.run(["bash", str(ROOT / "scripts" / "odt_finetune_ablation.sh"), "hopper", seeds, "lamb_untimed"],
+                            env={**os.environ, "DRY": "1", "COMMITTED_RESULTS": str(tmp_path / "committed"), **env},
+                            cwd=tmp_path, capture_output=True, text=True, check=True)
+    return [line.split("--run-dir ")[1].split()[0] for line in result.stdout.splitlines() if "--run-dir" in line]
+
+
+def test_the_ablation_script_does_not_run_again_what_is_collected(tmp_path):
+    collected = tmp_path / "committed" / "hopper" / "lamb_untimed_seed0"
+    collected.mkdir(parents=True)
+    (collected / "config.yaml").write_text("train:\n  optimizer: lamb\n")
+    root = "runs/odt_ablation/hopper"
+    assert ablation_commands(tmp_path, "0 1") == [f"{root}/pretrain_lamb_untimed_seed1", f"{root}/lamb_untimed_seed1"]
+    assert ablation_commands(tmp_path, "0") == []
+    # a smoke run or another ROOT is never the collected run
+    assert ablation_commands(tmp_path, "0", SMOKE="1") == [f"{root}/pretrain_lamb_untimed_seed0", f"{root}/lamb_untimed_seed0"]
+    assert ablation_commands(tmp_path, "0", ROOT="elsewhere") == ["elsewhere/hopper/pretrain_lamb_untimed_seed0",
+                                                                  "elsewhere/hopper/lamb_untimed_seed0"]
