@@ -186,12 +186,11 @@ def cmd_data_make(args) -> int:
     from seqrl.data.dataset import DatasetError
     from seqrl.data.formats import dataset_exists
 
-    if args.if_missing:
-        if args.overwrite:
-            raise DatasetError("--if-missing and --overwrite: pass one of them")
-        if dataset_exists(args.name):
-            print(f"{args.name}: already in the Minari store, left as it is")
-            return 0
+    if args.if_missing and args.overwrite:
+        raise DatasetError("--if-missing and --overwrite: pass one of them")
+    if args.if_missing and dataset_exists(args.name):
+        print(f"{args.name}: already in the Minari store, left as it is")
+        return 0
     if atari.is_atari_dataset_name(args.name):
         if args.hdf5:
             raise DatasetError("--hdf5: Atari datasets are written to Minari only (single frames, stacked at sampling time)")
@@ -207,6 +206,7 @@ def cmd_data_make(args) -> int:
         hdf5_path=args.hdf5,
         overwrite=args.overwrite,
         progress=not args.no_progress,
+        if_missing=args.if_missing,  # another process may have made it meanwhile: it waits for that one
     )
     print(f"wrote {path}")
     return 0
@@ -437,7 +437,7 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
     p.add_argument("--results", default=str(campaign.RESULTS_DIR),
                    help="the committed results: a run finished there is not trained again (default: %(default)s)")
-    p.add_argument("--no-make-datasets", action="store_true", help="do not make the missing datasets first")
+    p.add_argument("--no-make-datasets", action="store_true", help="a run whose dataset the store lacks fails, naming it, instead of making it first")
     p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
     p.set_defaults(func=cmd_campaign_run)
     p = commands.add_parser("collect", help="copy the finished runs' small result files and the local datasets' records into the repository")

@@ -35,7 +35,7 @@ from seqrl.collection import atari
 from seqrl.collection.policies import load_behaviour_policy, shipped_manifest, shipped_policy_dir
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import write_d4rl_hdf5, write_minari
-from seqrl.data.minari_store import SHORT_NAME, minari_store_root, resolve_minari_id, short_name
+from seqrl.data.minari_store import SHORT_NAME, making_lock, minari_store_root, resolve_minari_id, short_name
 from seqrl.envs import scores
 from seqrl.envs.mujoco_warnings import drop_harmless_warnings
 from seqrl.utils.io import atomic_write_json, read_json
@@ -193,42 +193,51 @@ def make_dataset(
     progress: bool = True,
     policy_dir: str | Path | None = None,
     max_episode_steps: int = 1000,
+    if_missing: bool = False,
 ) -> Path:
-    """Make dataset ``name`` (e.g. ``hopper-medium-v5``) in the local Minari store."""
+    """Make dataset ``name`` (e.g. ``hopper-medium-v5``) in the local Minari store and return its
+    folder. ``if_missing``: a stored dataset of that name is left as it is. Processes making the
+    same dataset at once make it once: the others wait for it (``making_lock``)."""
     family, level, env_id = parse_name(name)
     policy_dir = Path(policy_dir) if policy_dir is not None else shipped_policy_dir(env_id)
     manifest_path = policy_dir / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else None
     if level != "random" and manifest is None:
         raise DatasetError(f"{name}: no behaviour policy for {env_id} in {policy_dir} (only '{family}-random-v*' can be made)")
+    if if_missing and overwrite:
+        raise DatasetError("--if-missing and --overwrite: pass one of them")
     dataset_id = resolve_minari_id(name)
-    if (minari_store_root() / dataset_id).exists() and not overwrite:
-        raise DatasetError(f"{name}: already in the Minari store as {dataset_id} (pass --overwrite to make it again)")
-    if hdf5_path and Path(hdf5_path).exists() and not overwrite:
-        raise DatasetError(f"--hdf5 {hdf5_path}: exists already (pass --overwrite to replace it)")
-    segments = recipe(level, manifest, transitions)
-    dataset = collect(env_id, segments, policy_dir, seed, num_envs, max_episode_steps, progress)
-    info = scores.ENV_INFO[family]
-    policy_note = "uniform random actions" if level == "random" else ", ".join(
-        sorted({s.policy_file for s in segments if s.policy_file})
-    )
-    description = (
-        f"D4RL-style {level} dataset for {env_id}, made by seqrl from {policy_note} "
-        f"(seed {seed}, {dataset.num_transitions} steps, {dataset.num_episodes} episodes)."
-    )
-    algorithm = "uniform random" if level == "random" else f"SAC behaviour policy ({level}), seqrl"
-    path = write_minari(
-        dataset, dataset_id, env_id, algorithm_name=algorithm, ref_min_score=info.ref_min_score,
-        ref_max_score=info.ref_max_score, description=description, overwrite=overwrite,
-    )
-    atomic_write_json(path / PROVENANCE, {
-        "name": name, "level": level, "seed": seed, "transitions": dataset.num_transitions,
-        "episodes": dataset.num_episodes, "policy_files": sorted({s.policy_file for s in segments if s.policy_file}),
-        "made_at": datetime.now(UTC).isoformat(timespec="seconds"), "made_with": library_versions(),
-    })
-    if hdf5_path:
-        write_d4rl_hdf5(dataset, hdf5_path)
-    return path
+    with making_lock(dataset_id):
+        stored = minari_store_root() / dataset_id
+        if stored.exists() and if_missing:
+            return stored
+        if stored.exists() and not overwrite:
+            raise DatasetError(f"{name}: already in the Minari store as {dataset_id} (pass --overwrite to make it again)")
+        if hdf5_path and Path(hdf5_path).exists() and not overwrite:
+            raise DatasetError(f"--hdf5 {hdf5_path}: exists already (pass --overwrite to replace it)")
+        segments = recipe(level, manifest, transitions)
+        dataset = collect(env_id, segments, policy_dir, seed, num_envs, max_episode_steps, progress)
+        info = scores.ENV_INFO[family]
+        policy_note = "uniform random actions" if level == "random" else ", ".join(
+            sorted({s.policy_file for s in segments if s.policy_file})
+        )
+        description = (
+            f"D4RL-style {level} dataset for {env_id}, made by seqrl from {policy_note} "
+            f"(seed {seed}, {dataset.num_transitions} steps, {dataset.num_episodes} episodes)."
+        )
+        algorithm = "uniform random" if level == "random" else f"SAC behaviour policy ({level}), seqrl"
+        path = write_minari(
+            dataset, dataset_id, env_id, algorithm_name=algorithm, ref_min_score=info.ref_min_score,
+            ref_max_score=info.ref_max_score, description=description, overwrite=overwrite,
+        )
+        atomic_write_json(path / PROVENANCE, {
+            "name": name, "level": level, "seed": seed, "transitions": dataset.num_transitions,
+            "episodes": dataset.num_episodes, "policy_files": sorted({s.policy_file for s in segments if s.policy_file}),
+            "made_at": datetime.now(UTC).isoformat(timespec="seconds"), "made_with": library_versions(),
+        })
+        if hdf5_path:
+            write_d4rl_hdf5(dataset, hdf5_path)
+        return path
 
 
 def read_provenance(dataset_dir: str | Path) -> dict[str, Any] | None:

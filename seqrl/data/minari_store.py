@@ -145,6 +145,19 @@ def new_dataset_root(dataset_id: str, overwrite: bool) -> Path:
 
 
 @contextlib.contextmanager
+def making_lock(dataset_id: str) -> Iterator[None]:
+    """Hold the store's lock on making ``dataset_id`` for the block: a second process that makes
+    the same dataset waits for the first (and then finds it made) instead of making it twice."""
+    import fcntl
+
+    locks = minari_store_root() / ".seqrl-locks"  # hidden: Minari lists no hidden folder
+    locks.mkdir(parents=True, exist_ok=True)
+    with open(locks / f"{dataset_id.replace('/', '__')}.lock", "w") as lock_file:
+        fcntl.flock(lock_file, fcntl.LOCK_EX)  # released when the file closes, also on a crash
+        yield
+
+
+@contextlib.contextmanager
 def writing_minari(dataset_id: str, root: Path) -> Iterator[Path]:
     """Point Minari at a scratch store inside ``root`` for the block; when it succeeds, move the
     new dataset to ``root/dataset_id`` whole, so an interrupted write never leaves a partial

@@ -1,8 +1,8 @@
 """The results campaign: the sweep specs of ``seqrl/configs/campaign/`` run in order, and collected.
 
 ``run_campaign`` runs each spec (file name order) with ``run_sweep`` in ``ROOT/<spec name>``, a
-folder outside the repository (default ``/work/campaign``), after making the datasets its runs
-need; then, where a spec has ``also_evaluate``, it evaluates every finished run's final model in
+folder outside the repository (default ``/work/campaign``), each run making its dataset first
+where the store lacks it; then, where a spec has ``also_evaluate``, it evaluates every finished run's final model in
 the other environment version too (``runs/<setting>/seed=<s>/eval_envs/Hopper-v4.json``). Each
 step skips what is done, so starting it again resumes the campaign.
 
@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from seqrl.config import CONFIGS_DIR, ConfigError
-from seqrl.experiments.runner import DONE, FAILED, missing_datasets, run_folder, run_state, run_sweep
+from seqrl.experiments.runner import DONE, FAILED, run_folder, run_state, run_sweep
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
 from seqrl.utils.io import atomic_write_json
@@ -86,9 +86,10 @@ def run_campaign(
     log: Callable[[str], None] = print,
     results_dir: str | Path = RESULTS_DIR,
 ) -> CampaignResult:
-    """Each spec in order: its missing datasets, its runs (``workers`` at once), its extra
-    evaluations. A run whose results are committed in ``results_dir`` is not trained again, even
-    where ``root`` has lost its folder (``committed_runs``)."""
+    """Each spec in order: its runs (``workers`` at once; with ``make_datasets``, each makes its
+    dataset first where the store lacks it), then its extra evaluations. A run whose results are
+    committed in ``results_dir`` is not trained again, even where ``root`` has lost its folder
+    (``committed_runs``)."""
     result = CampaignResult()
     for path in campaign_specs(specs_dir, only):
         spec = load_spec(path, overrides)
@@ -96,27 +97,11 @@ def run_campaign(
         committed = committed_runs(spec, plans, results_dir)
         if committed:
             log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
-        if make_datasets:
-            make_missing_datasets([plan for plan in plans if plan.name not in committed], log)
-        sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed)
+        sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed,
+                          make_datasets=make_datasets)
         result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
         result.failed += [f"{spec.name}: {e}" for e in run_extra_evaluations(spec, plans, sweep_dir_of(root, spec), workers, log)]
     return result
-
-
-def make_missing_datasets(plans: list[RunPlan], log: Callable[[str], None]) -> None:
-    """Make (at their standard size) the datasets seqrl can make that the runs need and the store lacks."""
-    from seqrl.collection.datasets import make_dataset, standard_transitions
-
-    for dataset in missing_datasets(plans):
-        transitions = standard_transitions(dataset)
-        if transitions is None:
-            continue  # not one seqrl makes: the runs fail, naming it
-        log(f"making {dataset} ({transitions} transitions)")
-        try:
-            log(f"wrote {make_dataset(dataset, transitions=transitions, progress=False)}")
-        except Exception as exc:  # noqa: BLE001 -- its runs fail, naming the dataset; the campaign goes on
-            log(f"could not make {dataset}: {exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
 
 
 @dataclass(frozen=True)

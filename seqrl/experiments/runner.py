@@ -131,13 +131,16 @@ def run_sweep(
     ray_address: str | None = None,
     log: Callable[[str], None] | None = print,
     skip: list[str] | None = None,
+    make_datasets: bool = False,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
     ``workers`` bounds the runs at once (default: half the cores locally; with Ray, every run is
     submitted and Ray's scheduler places them by the spec's ``resources``). ``dry_run`` validates
     and lists the runs with their state, writing nothing. The runs named in ``skip`` are counted
-    as finished elsewhere and not run (the campaign's committed runs).
+    as finished elsewhere and not run (the campaign's committed runs). ``make_datasets``: a run
+    whose dataset seqrl can make and the store lacks makes it first, at its standard size (so the
+    first run trains while the later runs' datasets are not made yet).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -157,12 +160,12 @@ def run_sweep(
                            missing)
 
     with sweep_lock(sweep_dir):
-        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()))
+        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets)
     log(result.summary())
     return result
 
 
-def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip) -> SweepResult:
+def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets) -> SweepResult:
     prepare_sweep_dir(spec, plans, sweep_dir)
     outcomes: dict[str, RunOutcome] = {}
     todo = []
@@ -184,9 +187,9 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip)
             log(f"failed  {outcome.name}: {outcome.error}")
     if todo:
         if backend == "local":
-            done = run_local(sweep_dir, todo, workers or default_workers(), log)
+            done = run_local(sweep_dir, todo, workers or default_workers(), log, make_datasets=make_datasets)
         else:
-            done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log)
+            done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, make_datasets=make_datasets)
         outcomes.update({o.name: o for o in done})
     return SweepResult(sweep_dir, [outcomes[plan.name] for plan in plans])
 
@@ -293,9 +296,10 @@ def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) ->
 # One run (in a worker process or a Ray task)
 
 
-def payload_for(sweep_dir: Path, plan: RunPlan, threads: int) -> dict[str, Any]:
+def payload_for(sweep_dir: Path, plan: RunPlan, threads: int, make_dataset: bool = False) -> dict[str, Any]:
     """What a worker needs, as plain data (it crosses process and machine boundaries)."""
     return {
+        "make_dataset": make_dataset,
         "name": plan.name,
         "kind": plan.kind,
         "run_dir": str(run_folder(sweep_dir, plan).resolve()),
@@ -342,6 +346,9 @@ def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
             contextlib.redirect_stdout(log_file), contextlib.redirect_stderr(log_file):
         print(f"--- {payload['name']}: started {_now()} (pid {os.getpid()})", flush=True)
         try:
+            if payload.get("make_dataset"):
+                make_dataset_of(payload["config"])
+                start = time.perf_counter()  # the run's seconds are its training's
             result = _train(payload)
         except (KeyboardInterrupt, SystemExit):
             _write_failure(run_dir, payload["name"], "interrupted", traceback.format_exc())
@@ -364,6 +371,20 @@ def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
         })
         print(f"--- {payload['name']}: done in {seconds:.1f} s", flush=True)
     return {"name": payload["name"], "status": "done", "seconds": seconds, "error": None}
+
+
+def make_dataset_of(config: dict[str, Any]) -> None:
+    """Make a run's dataset at its standard size when seqrl can make it and the store lacks it
+    (while another process makes it, wait for that one: ``make_dataset``'s lock)."""
+    from seqrl.collection.datasets import make_dataset, standard_transitions
+    from seqrl.data.formats import dataset_exists
+
+    dataset = (config.get("data") or {}).get("dataset")
+    transitions = None if not dataset or dataset_exists(dataset) else standard_transitions(dataset)
+    if transitions is None:
+        return  # there, or not one seqrl makes (training then fails, naming it)
+    print(f"making {dataset} ({transitions} transitions) first, {_now()}", flush=True)
+    print(f"wrote {make_dataset(dataset, transitions=transitions, progress=False, if_missing=True)}, {_now()}", flush=True)
 
 
 def _train(payload: dict[str, Any]):
@@ -396,7 +417,8 @@ def outcome_from_markers(run_dir: Path, name: str, config_sha256: str, seconds: 
 # Local backend: at most `workers` processes at once, one fresh process per run
 
 
-def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable[[str], None]) -> list[RunOutcome]:
+def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable[[str], None],
+              make_datasets: bool = False) -> list[RunOutcome]:
     workers = max(1, min(workers, len(plans)))
     threads = max(1, (os.cpu_count() or 1) // workers)
     # spawn: a clean interpreter per run (no forked torch or MuJoCo state); not daemonic, so a run
@@ -409,7 +431,7 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
         while queue or running:
             while queue and len(running) < workers:
                 plan = queue.popleft()
-                process = ctx.Process(target=execute_run, args=({**payload_for(sweep_dir, plan, threads), "die_with_parent": True},),
+                process = ctx.Process(target=execute_run, args=({**payload_for(sweep_dir, plan, threads, make_datasets), "die_with_parent": True},),
                                       name=f"seqrl-run:{plan.name}")
                 process.start()
                 running[process.sentinel] = (process, plan, time.perf_counter())
@@ -455,6 +477,7 @@ def run_ray(
     max_in_flight: int | None,
     address: str | None,
     log: Callable[[str], None],
+    make_datasets: bool = False,
 ) -> list[RunOutcome]:
     """Runs as Ray tasks with the spec's ``resources`` (cpus, gpus) each.
 
@@ -479,7 +502,7 @@ def run_ray(
         while queue or in_flight:
             while queue and len(in_flight) < limit:
                 plan = queue.popleft()
-                in_flight[task.remote(payload_for(sweep_dir, plan, threads))] = (plan, time.perf_counter())
+                in_flight[task.remote(payload_for(sweep_dir, plan, threads, make_datasets))] = (plan, time.perf_counter())
                 log(f"submit  {plan.name}")
             ready, _ = ray.wait(list(in_flight), num_returns=1)
             plan, started = in_flight.pop(ready[0])

@@ -130,3 +130,33 @@ def test_bad_names_and_missing_policies_are_reported(tmp_path):
         parse_name("hopper-superb-v5")
     with pytest.raises(DatasetError, match="no behaviour policy for Walker2d-v5"):
         make_dataset("walker2d-medium-v5", policy_dir=tmp_path / "none", progress=False)
+
+
+def test_a_second_maker_waits_for_the_first_and_leaves_its_dataset_alone(policy_dir, minari_store, monkeypatch):
+    """Two campaign runs on one dataset: the second waits on the store's lock, then finds it made
+    (before the lock it collected the dataset a second time or failed with "already in the store")."""
+    import threading
+    import time
+
+    from seqrl.collection import datasets
+    from seqrl.data.minari_store import making_lock, resolve_minari_id
+
+    made = make_dataset("hopper-medium-v5", transitions=300, num_envs=2, progress=False, policy_dir=policy_dir)
+    stored = minari_store / resolve_minari_id("hopper-medium-v5")
+    parked = minari_store.parent / "parked"
+    made.rename(parked)  # the store lacks it again; the "first maker" below puts it back
+    collected = []
+    monkeypatch.setattr(datasets, "collect", lambda *args: collected.append(args))
+    second = {}
+    with making_lock(resolve_minari_id("hopper-medium-v5")):  # the first maker, still at work
+        waiter = threading.Thread(target=lambda: second.update(path=make_dataset(
+            "hopper-medium-v5", transitions=300, policy_dir=policy_dir, progress=False, if_missing=True)))
+        waiter.start()
+        time.sleep(0.5)
+        assert waiter.is_alive()  # waiting for the lock
+        parked.rename(stored)
+    waiter.join(timeout=30)
+    assert second["path"] == stored and collected == []
+    assert load_dataset("hopper-medium-v5").num_transitions == 300
+    with pytest.raises(DatasetError, match="--if-missing and --overwrite"):
+        make_dataset("hopper-medium-v5", policy_dir=policy_dir, if_missing=True, overwrite=True)

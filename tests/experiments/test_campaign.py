@@ -239,13 +239,12 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
     from seqrl.experiments import runner
 
     specs_dir, _, dest, _ = collected
-    trained, needing_data = [], []
-    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log: trained.extend(p.name for p in todo) or [
-        runner.RunOutcome(p.name, "done", runner.run_folder(sweep_dir, p)) for p in todo])
-    monkeypatch.setattr(campaign, "make_missing_datasets", lambda plans, log: needing_data.extend(p.name for p in plans))
+    trained = []
+    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log, make_datasets: trained.extend(
+        p.name for p in todo) or [runner.RunOutcome(p.name, "done", runner.run_folder(sweep_dir, p)) for p in todo])
 
     def run_on_a_wiped_machine(*overrides):
-        trained.clear(), needing_data.clear()
+        trained.clear()
         lines = []
         campaign.run_campaign(specs_dir, tmp_path / "wiped", only=["main_table"], overrides=list(overrides),
                               log=lines.append, results_dir=dest)
@@ -253,16 +252,16 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
 
     lines = run_on_a_wiped_machine()
     assert lines[0] == f"main_table: 2 runs committed in {dest} already, not trained again"
-    assert trained == [] and needing_data == []
+    assert trained == []
     assert main(["campaign", "run", "--dry-run", "--specs", str(specs_dir), "--only", "main_table",
                  "--root", str(tmp_path / "wiped"), "--results", str(dest)]) == 0
     assert "main_table: 2 committed" in capsys.readouterr().out
     run_on_a_wiped_machine("train.steps=30")  # another config: not the committed runs
-    assert trained == needing_data == ["hopper-medium/seed=0", "ant-medium/seed=0"]
+    assert trained == ["hopper-medium/seed=0", "ant-medium/seed=0"]
     # a committed run without its v4 evaluation is trained again: that evaluation needs its model, never committed
     (dest / "main_table/hopper-medium/seed=0/eval_envs/Hopper-v4.json").unlink()
     run_on_a_wiped_machine()
-    assert trained == needing_data == ["hopper-medium/seed=0"]
+    assert trained == ["hopper-medium/seed=0"]
 
 
 def test_collect_of_a_missing_root_is_a_clear_error(tmp_path, capsys):
@@ -360,17 +359,6 @@ def test_committed_results_page_matches_the_committed_results():
         "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
 
 
-def test_missing_datasets_seqrl_makes_are_made_first(monkeypatch, tmp_path):
-    from seqrl.collection import datasets
-
-    made = []
-    monkeypatch.setattr(datasets, "make_dataset", lambda name, transitions, progress: made.append((name, transitions)) or name)
-    plans = expand(load_spec({"name": "s", "settings": [{"name": "a", "data.dataset": "hopper-medium-v5"},
-                                                       {"name": "b", "data.dataset": str(tmp_path / "none.hdf5")}]}))
-    campaign.make_missing_datasets(plans, log=lambda line: None)
-    assert made == [("hopper-medium-v5", 1_000_000)]
-
-
 # ----------------------------------------------------------------------------------------------
 # End to end: seqrl campaign run -> collect -> report, on a tiny dataset
 
@@ -413,19 +401,6 @@ def test_campaign_run_collect_report_end_to_end(tmp_path, monkeypatch):
     assert "(main_table, 1 runs): 0 done, 1 finished with another config" in text  # the smoke's overrides
     assert "| hopper-medium | 3600 |" in text and "| 10 |" in text and (images / "calibration.png").exists()
     assert main(["campaign", "report", "--check", *paths]) == 0
-
-
-def test_a_dataset_that_cannot_be_made_is_logged_and_the_campaign_goes_on(monkeypatch):
-    from seqrl.collection import datasets
-    from seqrl.data.dataset import DatasetError
-
-    def fail(name, transitions, progress):
-        raise DatasetError(f"{name}: no shipped policy")
-
-    monkeypatch.setattr(datasets, "make_dataset", fail)
-    lines = []
-    campaign.make_missing_datasets(expand(load_spec({"name": "s", "base": {"data": {"dataset": "walker2d-expert-v5"}}})), lines.append)
-    assert lines[-1] == "could not make walker2d-expert-v5: DatasetError: walker2d-expert-v5: no shipped policy"
 
 
 def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):

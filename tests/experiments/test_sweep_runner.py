@@ -138,3 +138,29 @@ def test_one_sweep_at_a_time_per_folder(tmp_path):
     (tmp_path / ".lock").write_text(json.dumps({"pid": 2**22 + 12345, "host": socket.gethostname()}))
     with sweep_lock(tmp_path):
         assert json.loads((tmp_path / ".lock").read_text())["pid"] == os.getpid()
+
+
+def test_a_run_makes_its_missing_dataset_first_and_a_dataset_it_cannot_make_fails_it(tmp_path, monkeypatch):
+    """The campaign's runs make their datasets as they start (a wiped machine trains its first run
+    without waiting for every dataset of the spec); a dataset that cannot be made is that run's failure."""
+    from seqrl.collection import datasets
+    from seqrl.data.dataset import DatasetError
+    from seqrl.data.formats import load_dataset
+    from seqrl.experiments.runner import execute_run, payload_for
+
+    monkeypatch.setattr(datasets, "standard_transitions", lambda name: 300)
+    plan = expand(load_spec(tiny_spec("hopper-medium-v5")))[0]
+    result = execute_run(payload_for(tmp_path / "sweep", plan, threads=1, make_dataset=True))
+    assert result["status"] == "done", result
+    log = (run_folder(tmp_path / "sweep", plan) / "log.txt").read_text()
+    assert "making hopper-medium-v5 (300 transitions) first" in log
+    assert load_dataset("hopper-medium-v5").num_transitions == 300
+
+    def cannot(name, **kwargs):
+        raise DatasetError(f"{name}: no behaviour policy for Walker2d-v5")
+
+    monkeypatch.setattr(datasets, "make_dataset", cannot)
+    plan = expand(load_spec(tiny_spec("walker2d-expert-v5")))[0]
+    result = execute_run(payload_for(tmp_path / "other", plan, threads=1, make_dataset=True))
+    assert (result["status"], result["error"]) == ("failed", "DatasetError: walker2d-expert-v5: no behaviour policy for Walker2d-v5")
+    assert json.loads((run_folder(tmp_path / "other", plan) / "failed.json").read_text())["error"] == result["error"]
