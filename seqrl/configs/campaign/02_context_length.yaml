@@ -10,8 +10,10 @@ description: >-
   DT with context length K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), 3 seeds,
   the seed-002 report's batch 8 and 50k updates; 100 episodes per target return at the end.
 budget: >-
-  27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8 (about 15-25 minutes) and
-  2 x 100 evaluation episodes (2-10 minutes): about 6 hours with two runs at once.
+  27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8 and 2 x 100 evaluation
+  episodes. Measured: hopper K = 10 took 51 minutes in all (about 24 updates/s on one core, another
+  job on the other); longer contexts take longer. About 25 hours of one core, or 13 with two runs
+  at once.
 base: ../dt/base.yaml
 overrides:
   train.steps: 50000
