@@ -228,7 +228,8 @@ def test_make_dataset_interrupted_during_collection_writes_nothing(out, minari_s
         patch.setattr(gym.vector.SyncVectorEnv, "step", step_then_fail)
         make_dataset("hopper-random-v5", transitions=200, num_envs=2, hdf5_path=hdf5, progress=False)
     assert len(steps) == 40  # it was stopped half way through (200 steps = 100 vector steps)
-    assert not minari.list_local_datasets() and not list(minari_store.iterdir()) and not hdf5.exists()
+    assert not minari.list_local_datasets() and not hdf5.exists()
+    assert [p.name for p in minari_store.iterdir()] == [".seqrl-locks"]  # the makers' lock files, no partial dataset
     # nothing to clean up by hand: the same command simply runs again (in the test's own store)
     assert minari_store_root() == minari_store
     make_dataset("hopper-random-v5", transitions=200, num_envs=2, hdf5_path=hdf5, progress=False)
