@@ -379,9 +379,12 @@ def cmd_campaign_run(args) -> int:
 
         for path in campaign.campaign_specs(args.specs, args.only):
             spec = load_spec(path, list(args.overrides))
-            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True,
+            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True, make_datasets=not args.no_make_datasets,
                                skip=campaign.committed_runs(spec, expand(spec), args.results))
             print(f"{path.name}: {result.summary()}" + (f"\n{result.missing_report()}" if result.missing_datasets else ""))
+            for outcome in result.outcomes:
+                if outcome.status == "running":
+                    print(f"  running {outcome.name}: {outcome.error}")
         return 0
     result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
                                    make_datasets=not args.no_make_datasets, results_dir=args.results)

@@ -40,7 +40,7 @@ from seqrl.config import ConfigError
 from seqrl.experiments.spec import (RunPlan, ran_as_planned, SweepSpec, config_from_dict, dotted_overrides, expand, kind,
                                    load_spec)
 from seqrl.utils.io import atomic_write_json, atomic_write_text
-from seqrl.utils.runs import RunFolderBusy, run_lock
+from seqrl.utils.runs import RunFolderBusy, probe_lock, run_lock
 from seqrl.utils.versions import library_versions
 
 RUNS_DIR = "runs"
@@ -52,7 +52,7 @@ BACKENDS = ("local", "ray")
 @dataclass
 class RunOutcome:
     name: str
-    status: str  # done | skipped | failed; for a dry run: pending | started | done | failed | changed | committed
+    status: str  # done | skipped | failed; for a dry run: pending | started | running | done | failed | changed | committed | no dataset
     run_dir: Path
     seconds: float = 0.0
     error: str | None = None
@@ -152,12 +152,7 @@ def run_sweep(
     sweep_dir = Path(sweep_dir) if sweep_dir is not None else spec.default_sweep_dir()
     log = log or (lambda line: None)
     if dry_run:
-        missing = missing_datasets([plan for plan in plans if plan.name not in (skip or ())])
-        needs = {run: dataset for dataset, runs in missing.items() for run in runs}
-        return SweepResult(sweep_dir, [RunOutcome(plan.name, "committed", run_folder(sweep_dir, plan))
-                                       if plan.name in (skip or ()) else
-                                       _dry_run_outcome(sweep_dir, plan, needs.get(plan.name)) for plan in plans],
-                           missing)
+        return _dry_run(plans, sweep_dir, set(skip or ()), make_datasets)
 
     with sweep_lock(sweep_dir):
         result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets)
@@ -247,15 +242,58 @@ def run_state(run_dir: Path, plan: RunPlan) -> str:
     return "pending"
 
 
-def _dry_run_outcome(sweep_dir: Path, plan: RunPlan, missing_dataset: str | None = None) -> RunOutcome:
+def _dry_run(plans: list[RunPlan], sweep_dir: Path, skip: set[str], make_datasets: bool) -> SweepResult:
+    """Each run's state, writing nothing; the datasets missing that no run will make."""
+    from seqrl.collection.datasets import standard_transitions
+
+    missing = missing_datasets([plan for plan in plans if plan.name not in skip])
+    made = {dataset for dataset in missing if make_datasets and standard_transitions(dataset) is not None}
+    needs = {run: dataset for dataset, runs in missing.items() for run in runs}
+    outcomes = [RunOutcome(plan.name, "committed", run_folder(sweep_dir, plan)) if plan.name in skip else
+                _dry_run_outcome(sweep_dir, plan, needs.get(plan.name), needs.get(plan.name) in made) for plan in plans]
+    return SweepResult(sweep_dir, outcomes, {dataset: runs for dataset, runs in missing.items() if dataset not in made})
+
+
+def _dry_run_outcome(sweep_dir: Path, plan: RunPlan, missing_dataset: str | None = None,
+                     made_first: bool = False) -> RunOutcome:
     run_dir = run_folder(sweep_dir, plan)
     state = run_state(run_dir, plan)
     note = ", ".join(f"{k}={v}" for k, v in plan.overrides.items())
+    if state in ("pending", "started") and _busy(run_dir):  # a sweep's worker holds it
+        step = last_train_step(run_dir)
+        steps = (plan.config.get("train") or {}).get("steps") if plan.kind == "dt" else None
+        progress = f"at step {step}" + (f" of {steps}" if steps else "")
+        return RunOutcome(plan.name, "running", run_dir, error=progress if step is not None else "making its dataset or starting")
+    if missing_dataset and made_first and state in ("pending", "started", "failed"):
+        return RunOutcome(plan.name, state, run_dir, error=f"makes {missing_dataset} first")
     if missing_dataset and state in ("pending", "started", "failed"):
         return RunOutcome(plan.name, "no dataset", run_dir, error=f"{missing_dataset} is missing")
     if state == "failed":
         note = (_read_json(run_dir / FAILED) or {}).get("error", "")
     return RunOutcome(plan.name, state, run_dir, error=note or None)
+
+
+def _busy(run_dir: Path) -> bool:
+    try:
+        probe_lock(run_dir)
+    except RunFolderBusy:
+        return True
+    return False
+
+
+def last_train_step(run_dir: Path) -> int | None:
+    """The step of a run's last training row in ``metrics.jsonl`` (None before the first)."""
+    path = run_dir / "metrics.jsonl"
+    if not path.is_file():
+        return None
+    for line in reversed(path.read_text().splitlines()):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line being written
+        if row.get("kind") == "train" and "step" in row:
+            return int(row["step"])
+    return None
 
 
 def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> None:

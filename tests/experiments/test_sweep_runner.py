@@ -164,3 +164,26 @@ def test_a_run_makes_its_missing_dataset_first_and_a_dataset_it_cannot_make_fail
     result = execute_run(payload_for(tmp_path / "other", plan, threads=1, make_dataset=True))
     assert (result["status"], result["error"]) == ("failed", "DatasetError: walker2d-expert-v5: no behaviour policy for Walker2d-v5")
     assert json.loads((run_folder(tmp_path / "other", plan) / "failed.json").read_text())["error"] == result["error"]
+
+
+def test_dry_run_shows_a_running_runs_step_and_which_runs_make_their_dataset_first(tmp_path):
+    import fcntl
+
+    from seqrl.utils.runs import LOCK_NAME
+
+    spec = tiny_spec("hopper-medium-v5", settings=[{"name": "made"}, {"name": "file", "data.dataset": str(tmp_path / "none.hdf5")}])
+    plans = expand(load_spec(spec))
+    busy = run_folder(tmp_path / "sweep", plans[0])
+    busy.mkdir(parents=True)
+    (busy / "metrics.jsonl").write_text("\n".join(json.dumps(row) for row in [
+        {"step": 100, "kind": "train", "loss": 1.0}, {"step": 200, "kind": "train", "loss": 0.5}, {"step": 200, "kind": "eval"}]) + "\n")
+    outcomes = lambda **kw: {o.name: (o.status, o.error) for o in run_sweep(spec, tmp_path / "sweep", dry_run=True, log=None, **kw).outcomes}  # noqa: E731
+    assert outcomes(make_datasets=True) == {"made/seed=0": ("pending", "makes hopper-medium-v5 first"),
+                                            "file/seed=0": ("no dataset", f"{tmp_path / 'none.hdf5'} is missing")}
+    assert outcomes()["made/seed=0"] == ("no dataset", "hopper-medium-v5 is missing")
+    assert list(run_sweep(spec, tmp_path / "sweep", dry_run=True, log=None, make_datasets=True).missing_datasets) == [
+        str(tmp_path / "none.hdf5")]  # the one no run makes
+    with open(busy / LOCK_NAME, "w") as lock:  # a worker training it
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        assert outcomes(make_datasets=True)["made/seed=0"] == ("running", "at step 200 of 10")
+    assert outcomes(make_datasets=True)["made/seed=0"][0] == "pending"  # it stopped
