@@ -134,6 +134,11 @@ def _pm(values: np.ndarray | None, digits: int = 1) -> str:
     return "n/a" if values is None or not len(values) else f"{values.mean():.{digits}f} ± {values.std():.{digits}f}"
 
 
+def _across_seeds(means: np.ndarray, digits: int = 1) -> str:
+    """Mean ± std of the seeds' means; one seed has no spread to show."""
+    return f"{means.mean():.{digits}f}" if len(means) == 1 else _pm(means, digits)
+
+
 def _se(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std() / np.sqrt(len(values)):.1f}"
 
@@ -305,8 +310,8 @@ def settings_section(s: SpecResults) -> list[str]:
             means = np.array([g["returns"].mean() for g in groups])
             spreads = np.array([g["returns"].std() for g in groups])
             normalized = None if any(g["normalized"] is None for g in groups) else np.array([g["normalized"].mean() for g in groups])
-            out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)} | {_pm(means)} "
-                       f"| {spreads.mean():.1f} | {_pm(normalized)} |")
+            out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)} | {_across_seeds(means)} "
+                       f"| {spreads.mean():.1f} | {_across_seeds(normalized)} |")
     return out + ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return.", ""]
 
 
@@ -346,7 +351,7 @@ def offline_online_section(context: SpecResults, odt_dir: Path) -> list[str]:
                 cells = ["0", "pending", "", ""]
             else:
                 means, spreads = np.array([r.mean() for r in returns]), np.array([r.std() for r in returns])
-                cells = [str(len(returns)), _pm(means, 0), f"{spreads.mean():.0f}", _pm(np.concatenate(returns), 0)]
+                cells = [str(len(returns)), _across_seeds(means, 0), f"{spreads.mean():.0f}", _pm(np.concatenate(returns), 0)]
             out.append(f"| {task}-medium | {phase} | {target:g} | " + " | ".join(cells) + f" | {report} |")
     return out + ["", "The report's rows are one run each on D4RL's data (another behaviour policy, other "
                   "episodes), for orientation only; its Table 13 lists the pretrained rows at the exploration "

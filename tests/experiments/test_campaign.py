@@ -445,7 +445,7 @@ def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_run
     block, _ = report.make_block(specs_dir, root, tmp_path / "results.md", tmp_path / "images", tmp_path / "odt")
     # offline: one seed, 1000 and 3000; pretrained: seed means 200, 500 (episode stds 100, 0), all four
     # 100, 300, 500, 500: 350 ± 166; finetuned: means 400, 700 (stds 0, 100), all 400, 400, 600, 800: 550 ± 166
-    assert "| hopper-medium | offline DT | 3600 | 1 | 2000 ± 0 | 1000 | 2000 ± 1000 | 1866.7 ± 220.0 |" in block
+    assert "| hopper-medium | offline DT | 3600 | 1 | 2000 | 1000 | 2000 ± 1000 | 1866.7 ± 220.0 |" in block
     assert "| hopper-medium | ODT pretrained | 3600 | 2 | 350 ± 150 | 50 | 350 ± 166 | 1903.0 ± 179.1 |" in block
     assert "| hopper-medium | ODT finetuned | 3600 | 2 | 550 ± 150 | 50 | 550 ± 166 | 1998.0 ± 289.0 |" in block
     assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in block
