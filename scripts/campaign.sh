@@ -30,6 +30,8 @@ case "${1:-}" in
     if running; then kill -TERM -- "-$(cat "$PIDFILE")"; echo "stopped the campaign (pid $(cat "$PIDFILE"))"; else echo "the campaign is not running"; fi ;;
   status)
     if running; then echo "running (pid $(cat "$PIDFILE"))"; else echo "not running"; fi
-    tail -n 5 "$ROOT/campaign.log" 2>/dev/null || true ;;
+    tail -n 5 "$ROOT/campaign.log" 2>/dev/null || true
+    # the runs a worker is training, at their last logged step
+    (cd "$REPO" && OMP_NUM_THREADS=1 "${PYTHON:-python}" -m seqrl.cli campaign run --dry-run --root "$ROOT" | grep "^  running") || true ;;
   *) echo "usage: scripts/campaign.sh start [--only SPEC ...] | stop | status" >&2; exit 2 ;;
 esac
