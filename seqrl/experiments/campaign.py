@@ -2,9 +2,10 @@
 
 ``run_campaign`` runs each spec (file name order) with ``run_sweep`` in ``ROOT/<spec name>``, a
 folder outside the repository (default ``/work/campaign``), each run making its dataset first
-where the store lacks it; then, where a spec has ``also_evaluate``, it evaluates every finished run's final model in
-the other environment version too (``runs/<setting>/seed=<s>/eval_envs/Hopper-v4.json``). Each
-step skips what is done, so starting it again resumes the campaign.
+where the store lacks it and, where a spec has ``also_evaluate``, evaluating its final model in the
+other environment version too as soon as it finishes (``runs/<setting>/seed=<s>/eval_envs/Hopper-v4.json``,
+``seqrl.experiments.other_envs``). Each step skips what is done, so starting it again resumes the
+campaign.
 
 ``collect`` copies the small result files of every finished run (``RESULT_FILES``,
 ``RESULT_GLOBS``: config, metrics, markers, every evaluation with its episodes) to
@@ -17,27 +18,23 @@ turns those files into the campaign part of ``docs/results.md``.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from seqrl.config import CONFIGS_DIR, ConfigError
-from seqrl.experiments.runner import DONE, FAILED, run_folder, run_state, run_sweep
+from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
+from seqrl.experiments.runner import DONE, FAILED, run_state, run_sweep
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
-from seqrl.utils.io import atomic_write_json
 from seqrl.utils.logger import read_jsonl
 
 SPECS_DIR = CONFIGS_DIR / "campaign"
 DEFAULT_ROOT = Path("/work/campaign")
 RESULTS_DIR = Path("results/campaign")
 DEFAULT_WORKERS = 2
-EXTRA_EVAL_DIR = "eval_envs"  # a run's evaluations in other environment versions: <ENV_ID>.json
 RESULT_FILES = ("config.yaml", "metrics.jsonl", "run.json", DONE)
 RESULT_GLOBS = ("eval/*.json", f"{EXTRA_EVAL_DIR}/*.json")
 PROGRESS = "progress.json"
@@ -86,8 +83,9 @@ def run_campaign(
     log: Callable[[str], None] = print,
     results_dir: str | Path = RESULTS_DIR,
 ) -> CampaignResult:
-    """Each spec in order: its runs (``workers`` at once; with ``make_datasets``, each makes its
-    dataset first where the store lacks it), then its extra evaluations. A run whose results are
+    """Each spec in order, with ``run_sweep``: its runs, ``workers`` at once (with
+    ``make_datasets``, each makes its dataset first where the store lacks it; each finished run is
+    evaluated in the spec's ``also_evaluate`` environments at once). A run whose results are
     committed in ``results_dir`` is not trained again, even where ``root`` has lost its folder
     (``committed_runs``)."""
     result = CampaignResult()
@@ -100,42 +98,8 @@ def run_campaign(
         sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed,
                           make_datasets=make_datasets)
         result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
-        result.failed += [f"{spec.name}: {e}" for e in run_extra_evaluations(spec, plans, sweep_dir_of(root, spec), workers, log)]
+        result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]
     return result
-
-
-@dataclass(frozen=True)
-class ExtraEvaluation:
-    run_dir: Path
-    env_id: str  # e.g. Hopper-v4
-    episodes: int | None  # None: the run's eval.episodes
-    precision: str
-
-    @property
-    def path(self) -> Path:
-        return self.run_dir / EXTRA_EVAL_DIR / f"{self.env_id}.json"
-
-
-def other_version(env_id: str, version: int) -> str:
-    """'Hopper-v5', 4 -> 'Hopper-v4'."""
-    return re.sub(r"-v\d+$", "", env_id) + f"-v{version}"
-
-
-def pending_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> list[ExtraEvaluation]:
-    """The ``also_evaluate`` evaluations of the finished runs that have none yet."""
-    todo = []
-    for plan in plans:
-        run_dir = run_folder(sweep_dir, plan)
-        if spec.also_evaluate and run_state(run_dir, plan) == "done":
-            todo += [job for job in extra_evaluations(spec, plan, run_dir) if not job.path.exists()]
-    return todo
-
-
-def extra_evaluations(spec: SweepSpec, plan: RunPlan, run_dir: Path) -> list[ExtraEvaluation]:
-    """The ``also_evaluate`` evaluations of a finished run, done or not."""
-    env_id = final_env_id(run_dir)
-    return [ExtraEvaluation(run_dir, other_version(env_id, entry["env_version"]), entry.get("episodes"),
-                            plan.config["train"]["precision"]) for entry in spec.also_evaluate]
 
 
 def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path = RESULTS_DIR) -> list[str]:
@@ -145,7 +109,8 @@ def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Pat
     names = []
     for plan in plans:
         folder = committed_folder(results_dir, spec.name, plan.setting, plan.seed)
-        if run_state(folder, plan) == "done" and all(job.path.exists() for job in extra_evaluations(spec, plan, folder)):
+        if run_state(folder, plan) == "done" and all(
+                job.path.exists() for job in extra_evaluations(spec.also_evaluate, plan.config, folder)):
             names.append(plan.name)
     return names
 
@@ -153,66 +118,6 @@ def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Pat
 def committed_folder(results_dir: str | Path, spec_name: str, setting: str, seed: int) -> Path:
     """Where ``collect`` puts a finished run's result files."""
     return Path(results_dir) / spec_name / setting / f"seed={seed}"
-
-
-def final_env_id(run_dir: Path) -> str:
-    """The environment of a run's evaluations (its last ``eval/step_*.json``)."""
-    paths = sorted((run_dir / "eval").glob("step_*.json"))
-    if not paths:
-        raise ConfigError(f"{run_dir}: a finished run without an evaluation (eval/step_*.json)")
-    return json.loads(paths[-1].read_text())["env_id"]
-
-
-def run_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path, workers: int,
-                          log: Callable[[str], None]) -> list[str]:
-    """Run the pending extra evaluations, ``workers`` at once; returns the errors ("<run>: <error>")."""
-    todo = pending_extra_evaluations(spec, plans, sweep_dir)
-    if not todo:
-        return []
-    log(f"{spec.name}: {len(todo)} evaluations in other environment versions")
-    errors = []
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=get_context("spawn")) as pool:
-        for job, outcome in zip(todo, pool.map(evaluate_elsewhere, todo), strict=True):
-            where = f"{job.run_dir.relative_to(sweep_dir)} in {job.env_id}"
-            log(f"{'failed ' if outcome else 'done   '} {where}{': ' + outcome if outcome else ''}")
-            if outcome:
-                errors.append(f"{where}: {outcome}")
-    return errors
-
-
-def evaluate_elsewhere(job: ExtraEvaluation) -> str | None:
-    """Evaluate a run's final model in ``job.env_id`` and write ``job.path``; the error's line, or None.
-
-    A model whose observation size the environment does not have (Ant-v5's 105 against Ant-v4's
-    27) is recorded as skipped, with the reason, in the same file.
-    """
-    import torch
-
-    torch.set_num_threads(1)
-    try:
-        atomic_write_json(job.path, _evaluation_elsewhere(job))
-    except Exception as exc:  # noqa: BLE001 -- reported by the campaign, retried on its next start
-        return f"{exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-    return None
-
-
-def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
-    import gymnasium as gym
-
-    from seqrl.offline import evaluate_checkpoint
-    from seqrl.training.checkpoint import load_model
-
-    model, info = load_model(job.run_dir / "model")
-    done = json.loads((job.run_dir / DONE).read_text())
-    wanted = tuple(model.config.observation_shape)
-    env = gym.make(job.env_id)
-    shape = tuple(env.observation_space.shape)
-    env.close()
-    common = {"env_id": job.env_id, "trained_env_id": info.get("env_id"), "step": done.get("final_step")}
-    if shape != wanted:
-        return {**common, "skipped": f"{job.env_id} observations have shape {list(shape)}, the model's {list(wanted)}"}
-    result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
-    return {**result.to_dict(), **common}
 
 
 # ----------------------------------------------------------------------------------------------

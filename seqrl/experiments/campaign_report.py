@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.experiments.campaign import (EXTRA_EVAL_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder,
-                                       other_version)
+from seqrl.experiments.campaign import PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder
+from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec, ran_as_planned
 from seqrl.experiments.docblocks import current_block, replace_block

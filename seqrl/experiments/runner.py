@@ -39,6 +39,7 @@ import yaml
 from seqrl.config import ConfigError
 from seqrl.experiments.spec import (RunPlan, ran_as_planned, SweepSpec, config_from_dict, dotted_overrides, expand, kind,
                                    load_spec)
+from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere, extra_evaluations
 from seqrl.utils.io import atomic_write_json, atomic_write_text
 from seqrl.utils.runs import RunFolderBusy, probe_lock, run_lock
 from seqrl.utils.versions import library_versions
@@ -63,6 +64,7 @@ class SweepResult:
     sweep_dir: Path
     outcomes: list[RunOutcome]
     missing_datasets: dict[str, list[str]] = field(default_factory=dict)  # dry run: dataset -> runs needing it
+    extra_failed: list[str] = field(default_factory=list)  # "<run> in <env>: <error>" of also_evaluate
 
     def count(self, status: str) -> int:
         return sum(o.status == status for o in self.outcomes)
@@ -140,7 +142,9 @@ def run_sweep(
     and lists the runs with their state, writing nothing. The runs named in ``skip`` are counted
     as finished elsewhere and not run (the campaign's committed runs). ``make_datasets``: a run
     whose dataset seqrl can make and the store lacks makes it first, at its standard size (so the
-    first run trains while the later runs' datasets are not made yet).
+    first run trains while the later runs' datasets are not made yet). A spec's ``also_evaluate``
+    evaluates each run's final model in another environment version as soon as it finishes, and
+    first catches up on the finished runs that lack such an evaluation (``seqrl.experiments.other_envs``).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -162,6 +166,8 @@ def run_sweep(
 
 def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets) -> SweepResult:
     prepare_sweep_dir(spec, plans, sweep_dir)
+    extra_failed = run_extra_evaluations(spec, [plan for plan in plans if plan.name not in skip], sweep_dir, workers or 1, log)
+    options = {"make_dataset": make_datasets, "also_evaluate": list(spec.also_evaluate)}
     outcomes: dict[str, RunOutcome] = {}
     todo = []
     for plan in plans:
@@ -182,11 +188,13 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip,
             log(f"failed  {outcome.name}: {outcome.error}")
     if todo:
         if backend == "local":
-            done = run_local(sweep_dir, todo, workers or default_workers(), log, make_datasets=make_datasets)
+            done = run_local(sweep_dir, todo, workers or default_workers(), log, options)
         else:
-            done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, make_datasets=make_datasets)
+            done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, options)
         outcomes.update({o.name: o for o in done})
-    return SweepResult(sweep_dir, [outcomes[plan.name] for plan in plans])
+        # a worker's evaluation that failed is tried once more here, where its error is reported
+        extra_failed += run_extra_evaluations(spec, todo, sweep_dir, workers or 1, log)
+    return SweepResult(sweep_dir, [outcomes[plan.name] for plan in plans], extra_failed=extra_failed)
 
 
 @contextlib.contextmanager
@@ -334,10 +342,11 @@ def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) ->
 # One run (in a worker process or a Ray task)
 
 
-def payload_for(sweep_dir: Path, plan: RunPlan, threads: int, make_dataset: bool = False) -> dict[str, Any]:
-    """What a worker needs, as plain data (it crosses process and machine boundaries)."""
+def payload_for(sweep_dir: Path, plan: RunPlan, threads: int, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What a worker needs, as plain data (it crosses process and machine boundaries); ``options``:
+    ``make_dataset`` (bool) and ``also_evaluate`` (the spec's entries)."""
     return {
-        "make_dataset": make_dataset,
+        **(options or {}),
         "name": plan.name,
         "kind": plan.kind,
         "run_dir": str(run_folder(sweep_dir, plan).resolve()),
@@ -408,7 +417,39 @@ def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
             "versions": library_versions(),  # what the results depend on (seqrl.utils.versions)
         })
         print(f"--- {payload['name']}: done in {seconds:.1f} s", flush=True)
+        for job in extra_evaluations(payload.get("also_evaluate"), payload["config"], run_dir):
+            error = evaluate_elsewhere(job)  # while the model is on this machine (its folder may not survive)
+            print(f"--- evaluated in {job.env_id}: {error or job.path.name}", flush=True)
     return {"name": payload["name"], "status": "done", "seconds": seconds, "error": None}
+
+
+def pending_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> list[ExtraEvaluation]:
+    """The ``also_evaluate`` evaluations of the finished runs that have none yet."""
+    todo = []
+    for plan in plans:
+        run_dir = run_folder(sweep_dir, plan)
+        if spec.also_evaluate and run_state(run_dir, plan) == "done":
+            todo += [job for job in extra_evaluations(spec.also_evaluate, plan.config, run_dir) if not job.path.exists()]
+    return todo
+
+
+def run_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path, workers: int,
+                          log: Callable[[str], None]) -> list[str]:
+    """Run the pending extra evaluations of ``plans``, ``workers`` at once; the errors ("<run> in <env>: <error>")."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    todo = pending_extra_evaluations(spec, plans, sweep_dir)
+    if not todo:
+        return []
+    log(f"{spec.name}: {len(todo)} evaluations in other environment versions")
+    errors = []
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn")) as pool:
+        for job, error in zip(todo, pool.map(evaluate_elsewhere, todo), strict=True):
+            where = f"{job.run_dir.relative_to(sweep_dir)} in {job.env_id}"
+            log(f"{'failed ' if error else 'done   '} {where}{': ' + error if error else ''}")
+            if error:
+                errors.append(f"{where}: {error}")
+    return errors
 
 
 def make_dataset_of(config: dict[str, Any]) -> None:
@@ -456,7 +497,7 @@ def outcome_from_markers(run_dir: Path, name: str, config_sha256: str, seconds: 
 
 
 def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable[[str], None],
-              make_datasets: bool = False) -> list[RunOutcome]:
+              options: dict[str, Any] | None = None) -> list[RunOutcome]:
     workers = max(1, min(workers, len(plans)))
     threads = max(1, (os.cpu_count() or 1) // workers)
     # spawn: a clean interpreter per run (no forked torch or MuJoCo state); not daemonic, so a run
@@ -469,7 +510,7 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
         while queue or running:
             while queue and len(running) < workers:
                 plan = queue.popleft()
-                process = ctx.Process(target=execute_run, args=({**payload_for(sweep_dir, plan, threads, make_datasets), "die_with_parent": True},),
+                process = ctx.Process(target=execute_run, args=({**payload_for(sweep_dir, plan, threads, options), "die_with_parent": True},),
                                       name=f"seqrl-run:{plan.name}")
                 process.start()
                 running[process.sentinel] = (process, plan, time.perf_counter())
@@ -515,7 +556,7 @@ def run_ray(
     max_in_flight: int | None,
     address: str | None,
     log: Callable[[str], None],
-    make_datasets: bool = False,
+    options: dict[str, Any] | None = None,
 ) -> list[RunOutcome]:
     """Runs as Ray tasks with the spec's ``resources`` (cpus, gpus) each.
 
@@ -540,7 +581,7 @@ def run_ray(
         while queue or in_flight:
             while queue and len(in_flight) < limit:
                 plan = queue.popleft()
-                in_flight[task.remote(payload_for(sweep_dir, plan, threads, make_datasets))] = (plan, time.perf_counter())
+                in_flight[task.remote(payload_for(sweep_dir, plan, threads, options))] = (plan, time.perf_counter())
                 log(f"submit  {plan.name}")
             ready, _ = ray.wait(list(in_flight), num_returns=1)
             plan, started = in_flight.pop(ready[0])

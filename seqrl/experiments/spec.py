@@ -14,7 +14,7 @@ A spec names a base config, the settings to compare, the seeds and the evaluatio
     evaluation: {every: 10000, target_returns: [12000, 6000], episodes: 100}
     resources: {cpus: 1, gpus: 0}           # per run, for --backend ray
     budget: "15 runs x 100k steps"          # free text, for the reader
-    also_evaluate: [{env_version: 4}]       # seqrl campaign only: each finished run's model again in Hopper-v4 etc.
+    also_evaluate: [{env_version: 4}]       # each finished run's model again in Hopper-v4 etc. (eval_envs/)
 
 A run's config is the base, then ``overrides``, ``evaluation``, the setting's keys, the seed
 (``train.seed``) and last any overrides given on the command line. Every run's config is checked
@@ -107,7 +107,7 @@ class SweepSpec:
     output_dir: str | None = None
     description: str = ""
     budget: str = ""
-    also_evaluate: tuple[dict[str, int], ...] = ()  # read by seqrl.experiments.campaign, not by run_sweep
+    also_evaluate: tuple[dict[str, int], ...] = ()  # run_sweep: each finished run's model in these versions too
     raw: dict[str, Any] = field(default_factory=dict)  # the spec as written
 
     @property

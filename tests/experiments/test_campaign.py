@@ -92,8 +92,10 @@ def test_cli_unknown_spec_is_one_line_and_exit_code_2(capsys):
 
 
 def test_other_version():
-    assert campaign.other_version("Hopper-v5", 4) == "Hopper-v4"
-    assert campaign.other_version("HalfCheetah-v5", 4) == "HalfCheetah-v4"
+    from seqrl.experiments.other_envs import other_version
+
+    assert other_version("Hopper-v5", 4) == "Hopper-v4"
+    assert other_version("HalfCheetah-v5", 4) == "HalfCheetah-v4"
 
 
 def test_plateau_step_is_the_first_checkpoint_within_noise_of_the_later_ones():
@@ -395,12 +397,16 @@ def test_campaign_run_collect_report_end_to_end(tmp_path, monkeypatch):
     assert sorted(p.name for p in (dest / "calibration/hopper-medium/seed=0/eval").iterdir()) == [
         "step_00000010.json", "step_00000020.json"]
     doc, images = doc_with_block(tmp_path / "docs/results.md"), tmp_path / "docs/images/campaign"
-    paths = ["--specs", str(specs), "--results", str(dest), "--doc", str(doc), "--images", str(images)]
+    datasets_doc = tmp_path / "docs/datasets.md"  # never the repository's (this test once rewrote it from its tiny store)
+    datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.END}\n")
+    paths = ["--specs", str(specs), "--results", str(dest), "--doc", str(doc), "--images", str(images),
+             "--datasets-doc", str(datasets_doc)]
     assert main(["campaign", "report", *paths]) == 0
     text = doc.read_text()
     assert "(main_table, 1 runs): 0 done, 1 finished with another config" in text  # the smoke's overrides
     assert "| hopper-medium | 3600 |" in text and "| 10 |" in text and (images / "calibration.png").exists()
     assert main(["campaign", "report", "--check", *paths]) == 0
+    assert "| seqrl hopper-medium-v5 | 6 | 2000 |" in datasets_doc.read_text()  # the 2000 steps made above
 
 
 def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):

@@ -150,7 +150,7 @@ def test_a_run_makes_its_missing_dataset_first_and_a_dataset_it_cannot_make_fail
 
     monkeypatch.setattr(datasets, "standard_transitions", lambda name: 300)
     plan = expand(load_spec(tiny_spec("hopper-medium-v5")))[0]
-    result = execute_run(payload_for(tmp_path / "sweep", plan, threads=1, make_dataset=True))
+    result = execute_run(payload_for(tmp_path / "sweep", plan, threads=1, options={"make_dataset": True}))
     assert result["status"] == "done", result
     log = (run_folder(tmp_path / "sweep", plan) / "log.txt").read_text()
     assert "making hopper-medium-v5 (300 transitions) first" in log
@@ -161,7 +161,7 @@ def test_a_run_makes_its_missing_dataset_first_and_a_dataset_it_cannot_make_fail
 
     monkeypatch.setattr(datasets, "make_dataset", cannot)
     plan = expand(load_spec(tiny_spec("walker2d-expert-v5")))[0]
-    result = execute_run(payload_for(tmp_path / "other", plan, threads=1, make_dataset=True))
+    result = execute_run(payload_for(tmp_path / "other", plan, threads=1, options={"make_dataset": True}))
     assert (result["status"], result["error"]) == ("failed", "DatasetError: walker2d-expert-v5: no behaviour policy for Walker2d-v5")
     assert json.loads((run_folder(tmp_path / "other", plan) / "failed.json").read_text())["error"] == result["error"]
 
@@ -187,3 +187,24 @@ def test_dry_run_shows_a_running_runs_step_and_which_runs_make_their_dataset_fir
         fcntl.flock(lock, fcntl.LOCK_EX)
         assert outcomes(make_datasets=True)["made/seed=0"] == ("running", "at step 200 of 10")
     assert outcomes(make_datasets=True)["made/seed=0"][0] == "pending"  # it stopped
+
+
+def test_each_run_is_evaluated_in_the_other_version_as_it_finishes(tmp_path, hopper_file):
+    """also_evaluate runs in the worker, right after training: a run folder that does not survive
+    until the sweep's end (a wiped machine) has its v4 evaluation already (before, the evaluations
+    waited for the whole sweep, and a lost folder meant training the run again)."""
+    spec = tiny_spec(hopper_file, grid={"model.context_length": [4, 5]}, also_evaluate=[{"env_version": 4}])
+    result = run_sweep(spec, tmp_path / "sweep", workers=1, log=None)
+    assert [o.status for o in result.outcomes] == ["done", "done"] and result.extra_failed == []
+    first, second = (run_folder(tmp_path / "sweep", plan) for plan in expand(load_spec(spec)))
+    v4 = json.loads((first / "eval_envs/Hopper-v4.json").read_text())
+    assert (v4["env_id"], v4["trained_env_id"], v4["step"], len(v4["episodes"])) == ("Hopper-v4", "Hopper-v5", 10, 4)
+    assert "--- evaluated in Hopper-v4: Hopper-v4.json" in (first / "log.txt").read_text()
+    # written before the second run started (its config is the first file it writes)
+    assert (first / "eval_envs/Hopper-v4.json").stat().st_mtime_ns < (second / "config.yaml").stat().st_mtime_ns
+    # a finished run without it (the file lost) is caught up on the next start, before any run
+    (second / "eval_envs/Hopper-v4.json").unlink()
+    lines = []
+    run_sweep(spec, tmp_path / "sweep", workers=1, log=lines.append)
+    assert (second / "eval_envs/Hopper-v4.json").exists()
+    assert lines[0] == "tiny: 1 evaluations in other environment versions"

@@ -1,0 +1,85 @@
+"""A finished run's final model evaluated in another version of its environment (a spec's
+``also_evaluate``): the seed-001 report trains on one simulator version and evaluates on another.
+
+Each evaluation goes to ``<run>/eval_envs/<ENV_ID>.json`` (e.g. ``Hopper-v4.json``), with the same
+episodes and seeds as the run's own final evaluation. A model whose observation size the other
+version lacks (Ant-v5's 105 against Ant-v4's 27) is recorded there as skipped, with the reason.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from seqrl.config import ConfigError
+from seqrl.utils.io import atomic_write_json
+
+EXTRA_EVAL_DIR = "eval_envs"
+
+
+@dataclass(frozen=True)
+class ExtraEvaluation:
+    run_dir: Path
+    env_id: str  # e.g. Hopper-v4
+    episodes: int | None  # None: the run's eval.episodes
+    precision: str
+
+    @property
+    def path(self) -> Path:
+        return self.run_dir / EXTRA_EVAL_DIR / f"{self.env_id}.json"
+
+
+def other_version(env_id: str, version: int) -> str:
+    """'Hopper-v5', 4 -> 'Hopper-v4'."""
+    return re.sub(r"-v\d+$", "", env_id) + f"-v{version}"
+
+
+def final_evaluation(run_dir: Path) -> dict[str, Any]:
+    """A run's last evaluation (``eval/step_*.json``)."""
+    paths = sorted((run_dir / "eval").glob("step_*.json"))
+    if not paths:
+        raise ConfigError(f"{run_dir}: a finished run without an evaluation (eval/step_*.json)")
+    return json.loads(paths[-1].read_text())
+
+
+def extra_evaluations(also_evaluate, config: dict[str, Any], run_dir: Path) -> list[ExtraEvaluation]:
+    """The ``also_evaluate`` evaluations (entries ``{env_version, episodes}``) of a finished run
+    with ``config``, done or not."""
+    if not also_evaluate:
+        return []
+    env_id = final_evaluation(run_dir)["env_id"]
+    return [ExtraEvaluation(run_dir, other_version(env_id, entry["env_version"]), entry.get("episodes"),
+                            config["train"]["precision"]) for entry in also_evaluate]
+
+
+def evaluate_elsewhere(job: ExtraEvaluation) -> str | None:
+    """Evaluate a run's final model in ``job.env_id`` and write ``job.path``; the error's line, or None."""
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        atomic_write_json(job.path, _evaluation_elsewhere(job))
+    except Exception as exc:  # noqa: BLE001 -- reported by the sweep, retried on its next start
+        return f"{exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+    return None
+
+
+def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
+    import gymnasium as gym
+
+    from seqrl.offline import evaluate_checkpoint
+    from seqrl.training.checkpoint import load_model
+
+    model, info = load_model(job.run_dir / "model")
+    wanted = tuple(model.config.observation_shape)
+    env = gym.make(job.env_id)
+    shape = tuple(env.observation_space.shape)
+    env.close()
+    common = {"env_id": job.env_id, "trained_env_id": info.get("env_id"), "step": final_evaluation(job.run_dir).get("step")}
+    if shape != wanted:
+        return {**common, "skipped": f"{job.env_id} observations have shape {list(shape)}, the model's {list(wanted)}"}
+    result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
+    return {**result.to_dict(), **common}
