@@ -6,7 +6,8 @@
 # CAMPAIGN_ROOT (default /work/campaign, outside the work tree) holds the sweeps, campaign.log and
 # campaign.pid. NICE (default 19) is the niceness of the job and of its scheduler autogroup, so
 # that it only soaks up the time the foreground leaves (DEVELOPMENT.md, "Sharing the two cores").
-# PYTHON (default python) is the interpreter. `seqrl campaign run` skips finished runs and resumes unfinished ones from their checkpoints.
+# PYTHON (default python) is the interpreter. `seqrl campaign run` skips finished runs and resumes unfinished ones from their checkpoints;
+# --collect copies each finished run's result files into results/campaign/ at once (uncommitted changes outlive a lost machine).
 set -euo pipefail
 ROOT=${CAMPAIGN_ROOT:-/work/campaign}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
@@ -21,7 +22,7 @@ case "${1:-}" in
     cd "$REPO"
     # setsid: a new session, hence a new autogroup, whose niceness is set too (as scripts/sac_launch.sh)
     setsid nohup bash -c 'echo "${NICE:-19}" > /proc/self/autogroup 2>/dev/null; exec "$@"' _ \
-      nice -n "${NICE:-19}" "${PYTHON:-python}" -m seqrl.cli campaign run --root "$ROOT" "$@" \
+      nice -n "${NICE:-19}" "${PYTHON:-python}" -m seqrl.cli campaign run --root "$ROOT" --collect "$@" \
       >> "$ROOT/campaign.log" 2>&1 < /dev/null &
     echo $! > "$PIDFILE"
     echo "started the campaign (pid $!): sweeps in $ROOT, log $ROOT/campaign.log" ;;

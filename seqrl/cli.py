@@ -387,7 +387,8 @@ def cmd_campaign_run(args) -> int:
                     print(f"  running {outcome.name}: {outcome.error}")
         return 0
     result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
-                                   make_datasets=not args.no_make_datasets, results_dir=args.results)
+                                   make_datasets=not args.no_make_datasets, results_dir=args.results,
+                                   collect_finished=args.collect)
     for line in result.failed:
         print(f"seqrl: failed: {line}", file=sys.stderr)
     return 1 if result.failed else 0
@@ -440,6 +441,8 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
     p.add_argument("--results", default=str(campaign.RESULTS_DIR),
                    help="the committed results: a run finished there is not trained again (default: %(default)s)")
+    p.add_argument("--collect", action="store_true",
+                   help="copy each run's result files to --results as it finishes (what `campaign collect` copies)")
     p.add_argument("--no-make-datasets", action="store_true", help="a run whose dataset the store lacks fails, naming it, instead of making it first")
     p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
     p.set_defaults(func=cmd_campaign_run)

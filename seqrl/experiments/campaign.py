@@ -26,7 +26,7 @@ from typing import Any
 
 from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
-from seqrl.experiments.runner import DONE, FAILED, run_state, run_sweep
+from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
 from seqrl.utils.logger import read_jsonl
@@ -82,12 +82,14 @@ def run_campaign(
     make_datasets: bool = True,
     log: Callable[[str], None] = print,
     results_dir: str | Path = RESULTS_DIR,
+    collect_finished: bool = False,
 ) -> CampaignResult:
     """Each spec in order, with ``run_sweep``: its runs, ``workers`` at once (with
     ``make_datasets``, each makes its dataset first where the store lacks it; each finished run is
     evaluated in the spec's ``also_evaluate`` environments at once). A run whose results are
     committed in ``results_dir`` is not trained again, even where ``root`` has lost its folder
-    (``committed_runs``)."""
+    (``committed_runs``). ``collect_finished``: each run's result files are copied to
+    ``results_dir`` as soon as it finishes (what ``collect`` copies), so that they outlive ``root``."""
     result = CampaignResult()
     for path in campaign_specs(specs_dir, only):
         spec = load_spec(path, overrides)
@@ -96,10 +98,24 @@ def run_campaign(
         if committed:
             log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
         sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed,
-                          make_datasets=make_datasets)
+                          make_datasets=make_datasets,
+                          on_finished=_collector(spec, plans, results_dir, log) if collect_finished else None)
         result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
         result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]
     return result
+
+
+def _collector(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path, log: Callable[[str], None]):
+    by_name = {plan.name: plan for plan in plans}
+
+    def collect_run(outcome: RunOutcome) -> None:
+        if outcome.status == "done":
+            plan = by_name[outcome.name]
+            folder = committed_folder(results_dir, spec.name, plan.setting, plan.seed)
+            copy_results(outcome.run_dir, folder)
+            log(f"collected {outcome.name} into {folder}")
+
+    return collect_run
 
 
 def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path = RESULTS_DIR) -> list[str]:

@@ -134,6 +134,7 @@ def run_sweep(
     log: Callable[[str], None] | None = print,
     skip: list[str] | None = None,
     make_datasets: bool = False,
+    on_finished: Callable[[RunOutcome], None] | None = None,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
@@ -145,6 +146,7 @@ def run_sweep(
     first run trains while the later runs' datasets are not made yet). A spec's ``also_evaluate``
     evaluates each run's final model in another environment version as soon as it finishes, and
     first catches up on the finished runs that lack such an evaluation (``seqrl.experiments.other_envs``).
+    ``on_finished`` is called with each run's outcome as it ends (the campaign copies its files).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -159,12 +161,13 @@ def run_sweep(
         return _dry_run(plans, sweep_dir, set(skip or ()), make_datasets)
 
     with sweep_lock(sweep_dir):
-        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets)
+        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
+                            on_finished)
     log(result.summary())
     return result
 
 
-def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets) -> SweepResult:
+def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets, on_finished) -> SweepResult:
     prepare_sweep_dir(spec, plans, sweep_dir)
     extra_failed = run_extra_evaluations(spec, [plan for plan in plans if plan.name not in skip], sweep_dir, workers or 1, log)
     options = {"make_dataset": make_datasets, "also_evaluate": list(spec.also_evaluate)}
@@ -188,9 +191,9 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip,
             log(f"failed  {outcome.name}: {outcome.error}")
     if todo:
         if backend == "local":
-            done = run_local(sweep_dir, todo, workers or default_workers(), log, options)
+            done = run_local(sweep_dir, todo, workers or default_workers(), log, options, on_finished)
         else:
-            done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, options)
+            done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, options, on_finished)
         outcomes.update({o.name: o for o in done})
         # a worker's evaluation that failed is tried once more here, where its error is reported
         extra_failed += run_extra_evaluations(spec, todo, sweep_dir, workers or 1, log)
@@ -497,7 +500,7 @@ def outcome_from_markers(run_dir: Path, name: str, config_sha256: str, seconds: 
 
 
 def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable[[str], None],
-              options: dict[str, Any] | None = None) -> list[RunOutcome]:
+              options: dict[str, Any] | None = None, on_finished: Callable[[RunOutcome], None] | None = None) -> list[RunOutcome]:
     workers = max(1, min(workers, len(plans)))
     threads = max(1, (os.cpu_count() or 1) // workers)
     # spawn: a clean interpreter per run (no forked torch or MuJoCo state); not daemonic, so a run
@@ -522,6 +525,8 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
                                                time.perf_counter() - started, _exit_note(process.exitcode))
                 outcomes.append(outcome)
                 _log_outcome(log, outcome, len(outcomes), len(plans))
+                if on_finished:
+                    on_finished(outcome)
     except BaseException:
         for process, _, _ in running.values():
             process.terminate()
@@ -557,6 +562,7 @@ def run_ray(
     address: str | None,
     log: Callable[[str], None],
     options: dict[str, Any] | None = None,
+    on_finished: Callable[[RunOutcome], None] | None = None,
 ) -> list[RunOutcome]:
     """Runs as Ray tasks with the spec's ``resources`` (cpus, gpus) each.
 
@@ -594,6 +600,8 @@ def run_ray(
             outcome = outcome_from_markers(run_dir, plan.name, plan.config_sha256, time.perf_counter() - started, note)
             outcomes.append(outcome)
             _log_outcome(log, outcome, len(outcomes), len(plans))
+            if on_finished:
+                on_finished(outcome)
         return outcomes
     finally:
         if started_here:

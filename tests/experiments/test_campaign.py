@@ -242,7 +242,7 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
 
     specs_dir, _, dest, _ = collected
     trained = []
-    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log, make_datasets: trained.extend(
+    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log, options, on_finished: trained.extend(
         p.name for p in todo) or [runner.RunOutcome(p.name, "done", runner.run_folder(sweep_dir, p)) for p in todo])
 
     def run_on_a_wiped_machine(*overrides):
@@ -264,6 +264,39 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
     (dest / "main_table/hopper-medium/seed=0/eval_envs/Hopper-v4.json").unlink()
     run_on_a_wiped_machine()
     assert trained == ["hopper-medium/seed=0"]
+
+
+def test_each_finished_run_is_collected_as_it_finishes(tmp_path, monkeypatch):
+    """--collect: a run's files reach the results folder (the repository's, uncommitted changes
+    outlive an interrupted session) when it ends, not at the next `campaign collect`."""
+    from seqrl.experiments import runner
+
+    specs_dir, results = tiny_specs(tmp_path / "specs"), tmp_path / "results"
+    seen_at_second_start = []
+
+    def fake_run_local(sweep_dir, todo, workers, log, options, on_finished):
+        outcomes = []
+        for plan in todo:  # the worker writes the run's folder, v4 evaluation included
+            seen_at_second_start.append(sorted(p.name for p in (results / "main_table").glob("*")) if outcomes else None)
+            env = "Hopper" if plan.setting.startswith("hopper") else "Ant"
+            write_run(runner.run_folder(sweep_dir, plan), plan, [evaluation(f"{env}-v5", {3600: [1000.0]}, 20)],
+                      {f"{env}-v4": evaluation(f"{env}-v4", {3600: [900.0]}, 20)})
+            outcomes.append(runner.RunOutcome(plan.name, "done", runner.run_folder(sweep_dir, plan)))
+            on_finished(outcomes[-1])
+        return outcomes
+
+    monkeypatch.setattr(runner, "run_local", fake_run_local)
+    lines = []
+    campaign.run_campaign(specs_dir, tmp_path / "root", only=["main_table"], log=lines.append, results_dir=results,
+                          collect_finished=True)
+    assert seen_at_second_start == [None, ["hopper-medium"]]
+    assert f"collected hopper-medium/seed=0 into {results / 'main_table/hopper-medium/seed=0'}" in lines
+    assert sorted(p.relative_to(results / "main_table/ant-medium/seed=0").as_posix()
+                  for p in (results / "main_table/ant-medium/seed=0").rglob("*") if p.is_file()) == [
+        "config.yaml", "done.json", "eval/step_00000020.json", "eval_envs/Ant-v4.json", "metrics.jsonl", "run.json"]
+    assert campaign.committed_runs(load_spec(specs_dir / "01_main_table.yaml"),
+                                   expand(load_spec(specs_dir / "01_main_table.yaml")), results) == [
+        "hopper-medium/seed=0", "ant-medium/seed=0"]
 
 
 def test_collect_of_a_missing_root_is_a_clear_error(tmp_path, capsys):
