@@ -15,7 +15,8 @@
 #   ROOT=runs/odt_ablation (runs go to ROOT/TASK/...), COMMITTED_RESULTS=docs/results/odt-ablation
 #   (the collected runs, skipped), SMOKE=1 (a few updates and rounds, 2
 #   episodes: checks the wiring in minutes), DRY=1 (print the commands only). Finished runs are
-#   skipped (as are runs collected into docs/results/odt-ablation/TASK), interrupted ones resumed.
+#   skipped (as are runs collected into docs/results/odt-ablation/TASK), interrupted ones resumed;
+#   with the default ROOT, each finished arm is collected into docs/results/odt-ablation at once.
 #   Results: python scripts/odt_ablation_table.py collect ROOT/TASK
 set -euo pipefail
 TASK=${1:-hopper}
@@ -79,6 +80,14 @@ COMMITTED=${COMMITTED_RESULTS:-$REPO/docs/results/odt-ablation}/$TASK
 committed() {
   [ "$DEFAULT_ROOT" = 1 ] && [ "${SMOKE:-0}" != 1 ] && [ -f "$COMMITTED/$1/config.yaml" ]
 }
+# each finished arm goes into the repository at once (uncommitted changes outlive a lost machine)
+collect_now() {
+  [ "$DEFAULT_ROOT" = 1 ] && [ "${SMOKE:-0}" != 1 ] || return 0
+  local cmd=(python scripts/odt_ablation_table.py collect "$ROOT")
+  echo "${cmd[*]}"
+  [ "${DRY:-0}" = 1 ] || (cd "$REPO" && "${cmd[@]}")
+}
+
 declare -A TODO  # seed -> the arms still to run
 for seed in $SEEDS; do
   for a in $ARMS; do
@@ -102,5 +111,6 @@ for seed in $SEEDS; do
     # shellcheck disable=SC2046,SC2086
     finetune "$ROOT/${a}_seed$seed" train.seed=$seed $(pretraining "$key") $changes \
       online.start_from="$ROOT/pretrain_${key}_seed$seed" online.eval_every="${EVAL_EVERY:-25}"
+    collect_now
   done
 done

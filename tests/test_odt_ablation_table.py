@@ -146,7 +146,8 @@ def ablation_commands(tmp_path, seeds, **env):
     result = subprocess.run(["bash", str(ROOT / "scripts" / "odt_finetune_ablation.sh"), "hopper", seeds, "lamb_untimed"],
                             env={**os.environ, "DRY": "1", "COMMITTED_RESULTS": str(tmp_path / "committed"), **env},
                             cwd=tmp_path, capture_output=True, text=True, check=True)
-    return [line.split("--run-dir ")[1].split()[0] for line in result.stdout.splitlines() if "--run-dir" in line]
+    return [line.split("--run-dir ")[1].split()[0] if "--run-dir" in line else "collect"
+            for line in result.stdout.splitlines() if "--run-dir" in line or "odt_ablation_table.py collect" in line]
 
 
 def test_the_ablation_script_does_not_run_again_what_is_collected(tmp_path):
@@ -154,9 +155,10 @@ def test_the_ablation_script_does_not_run_again_what_is_collected(tmp_path):
     collected.mkdir(parents=True)
     (collected / "config.yaml").write_text("train:\n  optimizer: lamb\n")
     root = "runs/odt_ablation/hopper"
-    assert ablation_commands(tmp_path, "0 1") == [f"{root}/pretrain_lamb_untimed_seed1", f"{root}/lamb_untimed_seed1"]
+    # each finished arm is collected at once
+    assert ablation_commands(tmp_path, "0 1") == [f"{root}/pretrain_lamb_untimed_seed1", f"{root}/lamb_untimed_seed1", "collect"]
     assert ablation_commands(tmp_path, "0") == []
-    # a smoke run or another ROOT is never the collected run
+    # a smoke run or another ROOT is never the collected run, nor collected
     assert ablation_commands(tmp_path, "0", SMOKE="1") == [f"{root}/pretrain_lamb_untimed_seed0", f"{root}/lamb_untimed_seed0"]
     assert ablation_commands(tmp_path, "0", ROOT="elsewhere") == ["elsewhere/hopper/pretrain_lamb_untimed_seed0",
                                                                   "elsewhere/hopper/lamb_untimed_seed0"]
