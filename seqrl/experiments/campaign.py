@@ -18,7 +18,6 @@ turns those files into the campaign part of ``docs/results.md``.
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,7 @@ from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
 from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
+from seqrl.utils.io import atomic_write_bytes
 from seqrl.utils.logger import read_jsonl
 
 SPECS_DIR = CONFIGS_DIR / "campaign"
@@ -181,10 +181,11 @@ def copy_results(run_dir: Path, out_dir: Path) -> list[Path]:
     written = []
     for source in result_files(run_dir):
         target = out_dir / source.relative_to(run_dir)
-        if target.exists() and target.read_bytes() == source.read_bytes():
+        data = source.read_bytes()
+        if target.exists() and target.read_bytes() == data:
             continue
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(source, target)
+        atomic_write_bytes(target, data)  # an interrupted copy never leaves a cut file to be committed
         written.append(target)
     return written
 

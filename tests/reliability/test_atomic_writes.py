@@ -234,3 +234,30 @@ def test_make_dataset_interrupted_during_collection_writes_nothing(out, minari_s
     assert minari_store_root() == minari_store
     make_dataset("hopper-random-v5", transitions=200, num_envs=2, hdf5_path=hdf5, progress=False)
     assert load_dataset("hopper-random-v5").num_transitions == 200 == load_dataset(hdf5).num_transitions
+
+
+def test_collecting_a_run_interrupted_keeps_the_collected_files_whole(out, monkeypatch):
+    """`campaign collect` (and run --collect) writes into the repository: a copy cut short by a
+    lost machine must not leave a cut file there to be committed."""
+    import shutil
+
+    from seqrl.experiments.campaign import copy_results
+
+    run, dest = out / "run", out / "results"
+    (run / "eval").mkdir(parents=True)
+    (run / "config.yaml").write_text("train: {steps: 20}\n")
+    (run / "eval" / "step_00000020.json").write_text(json.dumps({"step": 20, "episodes": [1.0] * 500}))
+    copy_results(run, dest)
+    before = (dest / "eval" / "step_00000020.json").read_bytes()
+    (run / "eval" / "step_00000020.json").write_text(json.dumps({"step": 20, "episodes": [2.0] * 500}))
+
+    def copy_half_then_fail(source, target, **kwargs):  # whichever way the bytes are written
+        pathlib.Path(target).write_bytes(pathlib.Path(source).read_bytes()[:100])
+        raise Interrupted(str(target))
+
+    with monkeypatch.context() as patch, pytest.raises(Interrupted):
+        patch.setattr(pathlib.Path, "write_bytes", half_then_fail(pathlib.Path.write_bytes))
+        patch.setattr(shutil, "copyfile", copy_half_then_fail)
+        copy_results(run, dest)
+    assert (dest / "eval" / "step_00000020.json").read_bytes() == before
+    assert visible_files(dest) == ["config.yaml", "eval", "eval/step_00000020.json"]
