@@ -5,7 +5,8 @@
 ``make_dataset`` recorded beside it, seed, policy files and library versions); ``render`` puts
 them beside D4RL's v2 figures; ``seqrl campaign collect`` and ``seqrl campaign report`` call these.
 A record is rewritten only when its content changes, so collecting on another machine with the
-same datasets changes nothing; a record carries the fingerprint of the files it was made from
+same datasets changes nothing (a dataset made again, the same but for when, keeps its record:
+``same_dataset_remade``); a record carries the fingerprint of the files it was made from
 (``files_fingerprint``), and a dataset whose files still have it is not loaded again.
 """
 
@@ -94,12 +95,23 @@ def collect_datasets(dest: str | Path) -> list[Path]:
         if record is None:
             continue
         text = json.dumps(record, indent=1, sort_keys=True) + "\n"
-        if path.exists() and path.read_text() == text:
+        if path.exists() and (path.read_text() == text or same_dataset_remade(json.loads(path.read_text()), record)):
             continue
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text)
         written.append(path)
     return written
+
+
+def same_dataset_remade(old: dict[str, Any], new: dict[str, Any]) -> bool:
+    """Whether ``new`` records the dataset ``old`` does, made again (a wiped machine remakes its
+    datasets every session): the same statistics and provenance but for the time it was made. The
+    committed record then keeps its first ``made_at`` instead of changing with every remake."""
+    def timeless(provenance):
+        return None if provenance is None else {k: v for k, v in provenance.items() if k != "made_at"}
+
+    return (old.get("statistics") == new["statistics"] and old.get("provenance") is not None
+            and timeless(old["provenance"]) == timeless(new["provenance"]))
 
 
 def load_records(folder: str | Path) -> dict[str, dict[str, Any]]:

@@ -56,6 +56,11 @@ def test_collect_records_the_stores_datasets_and_the_report_round_trips(tmp_path
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr("seqrl.data.formats.load_dataset", no_loading)
         assert report.collect_datasets(dest) == []
+    # the same dataset made again later (a wiped machine, every session): the record is kept
+    make_dataset("hopper-random-v5", seed=4, transitions=300, num_envs=2, progress=False, overwrite=True)
+    provenance = report.dataset_folder("hopper-random-v5")[1] / "provenance.json"
+    provenance.write_text(json.dumps({**json.loads(provenance.read_text()), "made_at": "2027-01-01T00:00:00+00:00"}))
+    assert report.collect_datasets(dest) == [] and json.loads(path.read_text()) == record
     make_dataset("hopper-random-v5", seed=5, transitions=400, num_envs=2, progress=False, overwrite=True)
     [again] = report.collect_datasets(dest)  # remade: its files changed, so it is read again
     assert json.loads(again.read_text())["statistics"]["transitions"] == 400
