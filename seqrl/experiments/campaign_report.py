@@ -19,7 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.experiments.campaign import PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder
+from seqrl.experiments.campaign import DATASETS_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder
+from seqrl.envs.scores import normalized_score
+from seqrl.experiments.dataset_report import D4RL_RETURNS, load_records
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec, ran_as_planned
@@ -255,22 +257,36 @@ def budget_lines(calibration: SpecResults, found: list[tuple[int, float, float] 
             "Steps per run: " + ", ".join(budgets) + ".", ""]
 
 
-def main_table_section(main: SpecResults, seeds: SpecResults | None) -> list[str]:
+def data_mean_cell(dataset: str, env_id: str, records: dict[str, dict[str, Any]]) -> str:
+    """The normalized mean return of the episodes a run learned from, seqrl's dataset / D4RL's v2
+    one of that level: the level a DT that only imitated its data would reach."""
+    record = records.get(dataset)
+    mine = "–" if record is None else f"{normalized_score(env_id, record['statistics']['return_mean']):.1f}"
+    d4rl = D4RL_RETURNS.get(dataset.rsplit("-v", 1)[0])
+    return f"{mine} / {'–' if d4rl is None else f'{normalized_score(env_id, d4rl[2]):.1f}'}"
+
+
+def main_table_section(main: SpecResults, seeds: SpecResults | None, records: dict[str, dict[str, Any]]) -> list[str]:
     out = [f"### Main table (`{main.path.name}`)", ""]
     runs = main.finished()
     if not runs:
         return out + ["No finished runs committed yet.", ""]
     others = [] if seeds is None else seeds.finished()
-    out += ["| dataset | target | v5, seed 0 | v4, seed 0 | seeds 0-2 | DT paper (D4RL v2) | CORL last / best (D4RL v2) |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    out += ["| dataset | target | v5, seed 0 | v4, seed 0 | seeds 0-2 | data's mean: seqrl / D4RL v2 "
+            "| DT paper (D4RL v2) | CORL last / best (D4RL v2) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in runs:
         for i, (target, groups) in enumerate(by_target(final(r)).items()):
             published = PUBLISHED.get(r.plan.setting, ("", "")) if i == 0 else ("", "")
+            data = data_mean_cell(r.plan.config["data"]["dataset"], final(r)["env_id"], records) if i == 0 else ""
             out.append(f"| {r.plan.setting} | {target:g} | {_pm(groups['normalized'])} | {_v4_cell(r, target)} "
-                       f"| {_seeds_cell([r, *(o for o in others if o.plan.setting == r.plan.setting)], target)} | {published[0]} | {published[1]} |")
+                       f"| {_seeds_cell([r, *(o for o in others if o.plan.setting == r.plan.setting)], target)} | {data} "
+                       f"| {published[0]} | {published[1]} |")
     out += ["", "D4RL-normalized scores (0 = random, 100 = expert, D4RL's reference returns) of the final model; "
             "v5 and v4: mean ± std over the episodes of seed 0 (the same episode seeds in both); seeds 0-2: "
             "mean ± std across the seeds' means, where seeds 1 and 2 are done (`06_main_table_seeds.yaml`). "
+            "Data's mean: the normalized mean return of the dataset's episodes (seqrl's from its committed record, "
+            "D4RL's from the seed-001 report's Table 2), what imitating the data would score. "
             "The published columns are on D4RL's v2 datasets (other data, made with other behaviour policies "
             "in the v2 environments), for orientation only.", ""]
     return out
@@ -367,9 +383,11 @@ def _episodes(runs: list[RunResult]) -> str:
 # The block, the page, the plots
 
 
-def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Path = ODT_RESULTS) -> str:
+def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Path = ODT_RESULTS,
+           records: dict[str, dict[str, Any]] | None = None) -> str:
     """The markdown between the markers; ``calibration_image``: the link to the calibration plot (shown
-    with its data); ``odt_dir``: the collected ODT runs the offline-vs-online table reads."""
+    with its data); ``odt_dir``: the collected ODT runs the offline-vs-online table reads;
+    ``records``: the dataset records (``seqrl.experiments.dataset_report``), by dataset name."""
     by_name = {s.spec.name: s for s in specs}
     out = ["## Results campaign (issue 20)", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
@@ -380,7 +398,7 @@ def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Pat
         if s.spec.name == CALIBRATION:
             out += calibration_section(s, calibration_image, specs)
         elif s.spec.name == MAIN:
-            out += main_table_section(s, by_name.get(MAIN_SEEDS))
+            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {})
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
             out += settings_section(s)
         if s.spec.name == CONTEXT:
@@ -421,7 +439,8 @@ def image_link(doc: Path, images: Path) -> str:
 def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES,
                odt_dir=ODT_RESULTS) -> tuple[str, list[SpecResults]]:
     specs = load_campaign(specs_dir, results_dir)
-    return render(specs, image_link(Path(doc), Path(images)), odt_dir), specs
+    records = load_records(Path(results_dir) / DATASETS_DIR)
+    return render(specs, image_link(Path(doc), Path(images)), odt_dir, records), specs
 
 
 def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> list[Path]:

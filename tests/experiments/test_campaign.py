@@ -316,6 +316,9 @@ def doc_with_block(path):
 
 def test_report_of_collected_results(collected, tmp_path):
     specs_dir, _, dest, _ = collected
+    (dest / "datasets").mkdir()
+    (dest / "datasets" / "hopper-medium-v5.json").write_text(json.dumps({"name": "hopper-medium-v5", "statistics": {
+        "return_mean": 1600.0}}))  # what the main table's "data's mean" reads of a dataset record
     doc, images = doc_with_block(tmp_path / "docs" / "results.md"), tmp_path / "docs" / "images" / "campaign"
     plots = report.write_report(specs_dir, dest, doc, images)
     text = doc.read_text()
@@ -330,9 +333,11 @@ def test_report_of_collected_results(collected, tmp_path):
     v4 = np.array([normalized_score("Hopper-v4", r) for r in (100.0, 200.0, 300.0)])
     seed_means = np.array([v5.mean(), normalized_score("Hopper-v5", 1500.0)])
     row = (f"| hopper-medium | 3600 | {v5.mean():.1f} ± {v5.std():.1f} | {v4.mean():.1f} ± {v4.std():.1f} "
-           f"| {seed_means.mean():.1f} ± {seed_means.std():.1f} (2 seeds) | 67.6 ± 1.0 | 65.10 / 69.42 |")
+           f"| {seed_means.mean():.1f} ± {seed_means.std():.1f} (2 seeds) "
+           f"| {normalized_score('Hopper-v5', 1600.0):.1f} / {normalized_score('Hopper-v5', 1422.1):.1f} "
+           "| 67.6 ± 1.0 | 65.10 / 69.42 |")
     assert row in text
-    assert "| ant-medium | 6000 |" in text and "skipped (Ant-v4 observations have shape [27], the model's [105])" in text
+    assert "| ant-medium | 6000 |" in text and "| – / – |" in text  # no record, no D4RL Ant dataset and "skipped (Ant-v4 observations have shape [27], the model's [105])" in text
     # the calibration: every step, the plot
     first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
     assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
