@@ -337,7 +337,8 @@ def test_report_of_collected_results(collected, tmp_path):
            f"| {normalized_score('Hopper-v5', 1600.0):.1f} / {normalized_score('Hopper-v5', 1422.1):.1f} "
            "| 67.6 ± 1.0 | 65.10 / 69.42 |")
     assert row in text
-    assert "| ant-medium | 6000 |" in text and "| – / – |" in text  # no record, no D4RL Ant dataset and "skipped (Ant-v4 observations have shape [27], the model's [105])" in text
+    assert "| ant-medium | 6000 |" in text and "skipped (Ant-v4 observations have shape [27], the model's [105])" in text
+    assert "| – / – |" in text  # ant-medium: no record, no D4RL Ant dataset
     # the calibration: every step, the plot
     first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
     assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
