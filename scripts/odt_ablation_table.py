@@ -57,7 +57,7 @@ def first_and_last(folder: Path) -> list[Path]:
 
 
 def collect_run(run: Path, dest: Path) -> None:
-    """``run``'s small result files into ``dest`` (replaced as a whole)."""
+    """``run``'s small result files into ``dest`` (replaced as a whole, unless only their timing differs)."""
     staging = dest.with_name(dest.name + ".partial")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
@@ -68,8 +68,27 @@ def collect_run(run: Path, dest: Path) -> None:
         for path in first_and_last(run / kind):
             (staging / kind).mkdir(exist_ok=True)
             (staging / kind / path.name).write_text(json.dumps(json.loads(path.read_text()), separators=(",", ":")))
+    if dest.is_dir() and _timeless(staging) == _timeless(dest):
+        shutil.rmtree(staging)  # the same run again (a rerun on a wiped machine): keep what is committed
+        return
     shutil.rmtree(dest, ignore_errors=True)
     staging.rename(dest)
+
+
+TIMING_KEYS = ("seconds", "steps_per_s")  # what a rerun of the same run changes
+
+
+def _timeless(folder: Path) -> dict[str, list]:
+    """A collected run's files as JSON values without their timing, by file."""
+    def strip(value):
+        return {k: v for k, v in value.items() if k not in TIMING_KEYS} if isinstance(value, dict) else value
+
+    out = {}
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        text = path.read_text()
+        rows = [json.loads(line) for line in text.splitlines()] if path.suffix in (".json", ".jsonl") else [text]
+        out[str(path.relative_to(folder))] = [strip(row) for row in rows]
+    return out
 
 
 def collect(runs_root: Path, results: Path = RESULTS) -> list[str]:

@@ -84,6 +84,20 @@ def test_collect_again_replaces_a_run_and_leaves_no_partial_folder(collected):
     assert not list((results / "hopper").glob("*.partial"))
 
 
+def test_the_same_run_again_keeps_the_collected_files(collected):
+    """A run trained again from scratch (a wiped machine) differs only in its timing: not rewritten."""
+    names, runs, results = collected
+    run, kept = runs / "adamw_seed1", results / "hopper" / "adamw_seed1"
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    (run / "metrics.jsonl").write_text("".join(json.dumps({**r, "steps_per_s": 7.5}) + "\n" for r in rows))
+    for path in (run / "eval").glob("*.json"):
+        path.write_text(json.dumps({**json.loads(path.read_text()), "seconds": 99.0}))
+    before = {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()}
+    table_script.collect(runs, results)
+    assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == before
+    assert not list((results / "hopper").glob("*.partial"))
+
+
 def test_table_rows_and_the_acceptance_verdict(collected):
     _, _, results = collected
     lines = table_script.table(results).splitlines()
