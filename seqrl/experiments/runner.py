@@ -420,10 +420,21 @@ def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
             "versions": library_versions(),  # what the results depend on (seqrl.utils.versions)
         })
         print(f"--- {payload['name']}: done in {seconds:.1f} s", flush=True)
-        for job in extra_evaluations(payload.get("also_evaluate"), payload["config"], run_dir):
-            error = evaluate_elsewhere(job)  # while the model is on this machine (its folder may not survive)
-            print(f"--- evaluated in {job.env_id}: {error or job.path.name}", flush=True)
+        _evaluate_elsewhere_now(payload, run_dir)
     return {"name": payload["name"], "status": "done", "seconds": seconds, "error": None}
+
+
+def _evaluate_elsewhere_now(payload: dict[str, Any], run_dir: Path) -> None:
+    """The run's ``also_evaluate`` evaluations, while its model is on this machine (its folder
+    may not survive until the sweep's end); a failure is logged and retried by the sweep."""
+    try:
+        jobs = extra_evaluations(payload.get("also_evaluate"), payload["config"], run_dir)
+    except ConfigError as exc:
+        print(f"--- no evaluation in other environment versions: {exc}", flush=True)
+        return
+    for job in jobs:
+        error = evaluate_elsewhere(job)
+        print(f"--- evaluated in {job.env_id}: {error or job.path.name}", flush=True)
 
 
 def pending_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> list[ExtraEvaluation]:

@@ -208,3 +208,12 @@ def test_each_run_is_evaluated_in_the_other_version_as_it_finishes(tmp_path, hop
     run_sweep(spec, tmp_path / "sweep", workers=1, log=lines.append)
     assert (second / "eval_envs/Hopper-v4.json").exists()
     assert lines[0] == "tiny: 1 evaluations in other environment versions"
+
+
+def test_a_finished_run_without_evaluations_is_not_evaluated_elsewhere_and_the_worker_goes_on(tmp_path, capsys):
+    from seqrl.experiments.runner import _evaluate_elsewhere_now
+
+    (tmp_path / "run").mkdir()
+    _evaluate_elsewhere_now({"also_evaluate": [{"env_version": 4}], "config": {"train": {"precision": "fp32"}}}, tmp_path / "run")
+    assert "--- no evaluation in other environment versions: " in capsys.readouterr().out
+    assert not (tmp_path / "run" / "eval_envs").exists()
