@@ -289,7 +289,29 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
             "D4RL's from the seed-001 report's Table 2), what imitating the data would score. "
             "The published columns are on D4RL's v2 datasets (other data, made with other behaviour policies "
             "in the v2 environments), for orientation only.", ""]
+    pairs = [line for r in runs if (line := versions_compared(r))]
+    if pairs:
+        out += ["v4 against v5, episode by episode (the same episode seeds):", "", *pairs, "",
+                "Gymnasium's v5 Hopper, Walker2d and Ant stopped paying the healthy reward on the step that ends "
+                "an episode by a fall (its v5 changelog); in MuJoCo 4.2.0 the two versions otherwise play the "
+                "same episodes, so a gap of 1.0 is that reward.", ""]
     return out
+
+
+def versions_compared(run: RunResult) -> str | None:
+    """How a run's v4 episodes differ from its v5 ones, matched by episode seed and target."""
+    env_id = other_version(final(run)["env_id"], 4)
+    other = run.extra.get(env_id)
+    if other is None or "skipped" in other:
+        return None
+    mine = {(e["seed"], e["target_return"]): e for e in final(run)["episodes"]}
+    matched = [(mine[key], e) for e in other["episodes"] if (key := (e["seed"], e["target_return"])) in mine]
+    if not matched:
+        return None
+    same_length = sum(a["length"] == b["length"] for a, b in matched)
+    gap = max(abs(a["return"] - b["return"]) for a, b in matched)
+    return (f"- {run.plan.setting}: the same length in {same_length} of {len(matched)} episodes; "
+            f"returns differ by at most {gap:.1f}")
 
 
 def _v4_cell(run: RunResult, target: float) -> str:

@@ -339,6 +339,9 @@ def test_report_of_collected_results(collected, tmp_path):
     assert row in text
     assert "| ant-medium | 6000 |" in text and "skipped (Ant-v4 observations have shape [27], the model's [105])" in text
     assert "| – / – |" in text  # ant-medium: no record, no D4RL Ant dataset
+    # v4 against v5 by episode seed (the fake v4 returns are 900-2700 lower; ant-medium's v4 was skipped)
+    assert "- hopper-medium: the same length in 3 of 3 episodes; returns differ by at most 2700.0" in text
+    assert "- ant-medium:" not in text
     # the calibration: every step, the plot
     first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
     assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
