@@ -300,8 +300,7 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
 
 def versions_compared(run: RunResult) -> str | None:
     """How a run's v4 episodes differ from its v5 ones, matched by episode seed and target."""
-    env_id = other_version(final(run)["env_id"], 4)
-    other = run.extra.get(env_id)
+    other = v4_evaluation(run)
     if other is None or "skipped" in other:
         return None
     mine = {(e["seed"], e["target_return"]): e for e in final(run)["episodes"]}
@@ -314,9 +313,13 @@ def versions_compared(run: RunResult) -> str | None:
             f"returns differ by at most {gap:.1f}")
 
 
+def v4_evaluation(run: RunResult) -> dict[str, Any] | None:
+    """The run's evaluation in the v4 version of its environment (``eval_envs/``), if it has one."""
+    return run.extra.get(other_version(final(run)["env_id"], 4))
+
+
 def _v4_cell(run: RunResult, target: float) -> str:
-    env_id = other_version(final(run)["env_id"], 4)
-    data = run.extra.get(env_id)
+    data = v4_evaluation(run)
     if data is None:
         return "pending"
     if "skipped" in data:
