@@ -57,13 +57,23 @@ def dataset_folder(name: str) -> tuple[str, Path]:
 
 
 def files_fingerprint(folder: Path) -> str:
-    """A digest of a stored dataset's files: its Minari metadata and provenance in full, and the
-    size of each data file (a remade dataset changes at least one of them)."""
+    """A digest of a stored dataset's files: its Minari metadata and provenance but for when it was
+    made (``made_at``), and the size of each data file. A dataset made differently changes at least
+    one of them; the same dataset made again keeps the fingerprint, so it is not loaded again."""
+    from seqrl.collection.datasets import PROVENANCE
+
     digest = hashlib.sha256()
     for path in sorted(p for p in folder.rglob("*") if p.is_file()):
         digest.update(str(path.relative_to(folder)).encode())
-        digest.update(path.read_bytes() if path.suffix == ".json" else str(path.stat().st_size).encode())
+        if path.name == PROVENANCE:
+            digest.update(json.dumps(_timeless(json.loads(path.read_text())), sort_keys=True).encode())
+        else:
+            digest.update(path.read_bytes() if path.suffix == ".json" else str(path.stat().st_size).encode())
     return digest.hexdigest()
+
+
+def _timeless(provenance: dict[str, Any] | None) -> dict[str, Any] | None:
+    return None if provenance is None else {k: v for k, v in provenance.items() if k != "made_at"}
 
 
 def dataset_record(name: str) -> dict[str, Any] | None:
@@ -95,7 +105,12 @@ def collect_datasets(dest: str | Path) -> list[Path]:
         if record is None:
             continue
         text = json.dumps(record, indent=1, sort_keys=True) + "\n"
-        if path.exists() and (path.read_text() == text or same_dataset_remade(json.loads(path.read_text()), record)):
+        if path.exists() and same_dataset_remade(old := json.loads(path.read_text()), record):
+            if old.get("files_fingerprint") == record["files_fingerprint"]:
+                continue
+            # a record from before the fingerprint left out made_at: keep when it was first made
+            text = json.dumps({**record, "provenance": old["provenance"]}, indent=1, sort_keys=True) + "\n"
+        if path.exists() and path.read_text() == text:
             continue
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text)
@@ -107,11 +122,8 @@ def same_dataset_remade(old: dict[str, Any], new: dict[str, Any]) -> bool:
     """Whether ``new`` records the dataset ``old`` does, made again (a wiped machine remakes its
     datasets every session): the same statistics and provenance but for the time it was made. The
     committed record then keeps its first ``made_at`` instead of changing with every remake."""
-    def timeless(provenance):
-        return None if provenance is None else {k: v for k, v in provenance.items() if k != "made_at"}
-
     return (old.get("statistics") == new["statistics"] and old.get("provenance") is not None
-            and timeless(old["provenance"]) == timeless(new["provenance"]))
+            and _timeless(old["provenance"]) == _timeless(new["provenance"]))
 
 
 def load_records(folder: str | Path) -> dict[str, dict[str, Any]]:

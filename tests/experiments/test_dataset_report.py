@@ -60,7 +60,14 @@ def test_collect_records_the_stores_datasets_and_the_report_round_trips(tmp_path
     make_dataset("hopper-random-v5", seed=4, transitions=300, num_envs=2, progress=False, overwrite=True)
     provenance = report.dataset_folder("hopper-random-v5")[1] / "provenance.json"
     provenance.write_text(json.dumps({**json.loads(provenance.read_text()), "made_at": "2027-01-01T00:00:00+00:00"}))
-    assert report.collect_datasets(dest) == [] and json.loads(path.read_text()) == record
+    with pytest.MonkeyPatch.context() as patch:  # nor loaded again to find that out
+        patch.setattr("seqrl.data.formats.load_dataset", no_loading)
+        assert report.collect_datasets(dest) == [] and json.loads(path.read_text()) == record
+    # a record written before the fingerprint left out made_at gets today's fingerprint once, and
+    # keeps when the dataset was first made
+    path.write_text(json.dumps({**record, "files_fingerprint": "from-an-older-seqrl"}))
+    [updated] = report.collect_datasets(dest)
+    assert json.loads(updated.read_text()) == record and report.collect_datasets(dest) == []
     make_dataset("hopper-random-v5", seed=5, transitions=400, num_envs=2, progress=False, overwrite=True)
     [again] = report.collect_datasets(dest)  # remade: its files changed, so it is read again
     assert json.loads(again.read_text())["statistics"]["transitions"] == 400
