@@ -110,6 +110,7 @@ def evaluate_checkpoint(
     deterministic: bool | None = None,
     context_length: int | None = None,
     overrides: list[str] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> EvalResult:
     """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
 
@@ -117,7 +118,8 @@ def evaluate_checkpoint(
     model without one, such as an imported one), then ``overrides`` (``"eval.episodes=100"``), then
     the keyword arguments that are not None (``deterministic=None``: as the run's
     ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
-    when it says nothing).
+    when it says nothing). ``env_kwargs``: ``env_factory`` keyword arguments over the run's own
+    (e.g. ``{"observe_as": "Ant-v5"}`` to play Ant-v4 with a model trained on Ant-v5).
     """
     check_eval_options(episodes, max_episode_steps, seed, vector_env, precision)
     check_device(device, "--device")
@@ -133,7 +135,8 @@ def evaluate_checkpoint(
     if not env_id:
         raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
     check_env_id(env_id)
-    check_model_fits_env(model.config, env_id, info.get("env_kwargs") or {}, path)
+    info["env_kwargs"] = {**(info.get("env_kwargs") or {}), **(env_kwargs or {})}
+    check_model_fits_env(model.config, env_id, info["env_kwargs"], path)
     check_eval_context(settings, model.config)
     if state_mean is not None:
         info["state_mean"], info["state_std"] = state_mean, state_std

@@ -309,8 +309,11 @@ def versions_compared(run: RunResult) -> str | None:
         return None
     same_length = sum(a["length"] == b["length"] for a, b in matched)
     gap = max(abs(a["return"] - b["return"]) for a, b in matched)
+    observed = (other.get("env_kwargs") or {}).get("observe_as")
+    how = "" if observed is None else (f" ({other['env_id']} observed as {observed}: with its contact forces, "
+                                       "the world body's, always zero, left out; `seqrl.envs.versions`)")
     return (f"- {run.plan.setting}: the same length in {same_length} of {len(matched)} episodes; "
-            f"returns differ by at most {gap:.1f}")
+            f"returns differ by at most {gap:.1f}{how}")
 
 
 def v4_evaluation(run: RunResult) -> dict[str, Any] | None:

@@ -2,8 +2,10 @@
 ``also_evaluate``): the seed-001 report trains on one simulator version and evaluates on another.
 
 Each evaluation goes to ``<run>/eval_envs/<ENV_ID>.json`` (e.g. ``Hopper-v4.json``), with the same
-episodes and seeds as the run's own final evaluation. A model whose observation size the other
-version lacks (Ant-v5's 105 against Ant-v4's 27) is recorded there as skipped, with the reason.
+episodes and seeds as the run's own final evaluation. A model whose observations the other
+version gives otherwise plays it observing as its own version where ``seqrl.envs.versions`` knows
+how (Ant-v4 as Ant-v5: ``"env_kwargs": {"observe_as": "Ant-v5"}`` in the file); elsewhere it is
+recorded as skipped, with the reason.
 """
 
 from __future__ import annotations
@@ -70,16 +72,21 @@ def evaluate_elsewhere(job: ExtraEvaluation) -> str | None:
 def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
     import gymnasium as gym
 
+    from seqrl.envs.versions import observed_as_versions
     from seqrl.offline import evaluate_checkpoint
     from seqrl.training.checkpoint import load_model
 
     model, info = load_model(job.run_dir / "model")
-    wanted = tuple(model.config.observation_shape)
+    wanted, trained_env_id = tuple(model.config.observation_shape), info.get("env_id")
     env = gym.make(job.env_id)
     shape = tuple(env.observation_space.shape)
     env.close()
-    common = {"env_id": job.env_id, "trained_env_id": info.get("env_id"), "step": final_evaluation(job.run_dir).get("step")}
+    common = {"env_id": job.env_id, "trained_env_id": trained_env_id, "step": final_evaluation(job.run_dir).get("step")}
+    env_kwargs = {}
     if shape != wanted:
-        return {**common, "skipped": f"{job.env_id} observations have shape {list(shape)}, the model's {list(wanted)}"}
-    result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
+        if (job.env_id, trained_env_id) not in observed_as_versions():
+            return {**common, "skipped": f"{job.env_id} observations have shape {list(shape)}, the model's {list(wanted)}"}
+        env_kwargs = common["env_kwargs"] = {"observe_as": trained_env_id}
+    result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision,
+                                 env_kwargs=env_kwargs)
     return {**result.to_dict(), **common}

@@ -24,7 +24,7 @@ evaluation:
   every: 0                    # only at the end
   episodes: 100
 also_evaluate:
-  - {env_version: 4}          # Hopper-v4 etc., same episodes and seeds; Ant-v4's observation (27) differs from Ant-v5's (105): recorded as skipped
+  - {env_version: 4}          # Hopper-v4 etc., same episodes and seeds; Ant-v4 observed as Ant-v5 (seqrl/envs/versions.py)
 settings:                     # target returns: each environment's DT-paper pair (seqrl/envs/scores.py)
   - {name: hopper-random, data.dataset: hopper-random-v5}
   - {name: hopper-medium, data.dataset: hopper-medium-v5}

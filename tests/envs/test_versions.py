@@ -1,0 +1,70 @@
+"""One environment version observed as another (``seqrl.envs.versions``): Ant-v4 as Ant-v5, and a
+model trained on Ant-v5 evaluated in Ant-v4 by a spec's ``also_evaluate``."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from seqrl.envs.make import env_factory
+from seqrl.envs.registry import EnvError
+from seqrl.envs.versions import DropObservationEntries
+
+
+def test_dropping_entries_of_a_flat_observation():
+    env = gym.make("Pendulum-v1")  # observes (cos, sin, angular velocity)
+    wrapped = DropObservationEntries(env, 1, 2)
+    observation, _ = wrapped.reset(seed=0)
+    full = env.unwrapped._get_obs()
+    assert wrapped.observation_space.shape == (2,)
+    np.testing.assert_array_equal(observation, full[[0, 2]])
+    np.testing.assert_array_equal(wrapped.observation_space.high, env.observation_space.high[[0, 2]])
+
+
+def test_ant_v4_observed_as_v5_plays_as_ant_v5_step_by_step():
+    v5 = gym.make("Ant-v5")
+    v4 = env_factory("Ant-v4", max_episode_steps=1000, observe_as="Ant-v5")()
+    assert v4.observation_space.shape == v5.observation_space.shape == (105,)
+    np.testing.assert_array_equal(v4.reset(seed=3)[0], v5.reset(seed=3)[0])
+    actions = np.random.default_rng(0).uniform(-1, 1, (120, 8)).astype(np.float32)
+    largest_force = 0.0
+    for action in actions:
+        o4, r4, *_ = v4.step(action)
+        o5, r5, *_ = v5.step(action)
+        np.testing.assert_array_equal(o4, o5)
+        assert r4 == r5  # the contact cost included in both
+        largest_force = max(largest_force, np.abs(o5[27:]).max())
+    assert largest_force > 0  # the contact forces were compared, not zeros only
+
+
+def test_an_unknown_pair_is_named_when_the_factory_is_made():
+    with pytest.raises(EnvError, match=r"observe_as=Hopper-v5: seqrl cannot observe Hopper-v4 as Hopper-v5 "
+                                       r"\(it can: Ant-v4 as Ant-v5\)"):
+        env_factory("Hopper-v4", observe_as="Hopper-v5")
+
+
+def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
+    """Before, the campaign recorded every Ant run's v4 evaluation as skipped (105 against 27)."""
+    from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere
+    from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+    from seqrl.offline import evaluate_checkpoint
+    from seqrl.training.checkpoint import save_model
+
+    torch.manual_seed(0)
+    model = DecisionTransformer(DTConfig(observation_shape=(105,), act_dim=8, embed_dim=16, n_layer=1, n_head=1,
+                                         context_length=3, dropout=0.0, timestep_table_size=50))
+    info = {"env_id": "Ant-v5", "return_scale": 1000.0, "target_returns": [6000.0],
+            "experiment": {"eval": {"episodes": 2, "max_episode_steps": 15}}}
+    run = tmp_path / "run"
+    save_model(run / "model", model, info)
+    own = evaluate_checkpoint(run, device="cpu", precision="fp32")
+    (run / "eval").mkdir()
+    (run / "eval" / "step_00000010.json").write_text(json.dumps({**own.to_dict(), "step": 10}))
+    assert evaluate_elsewhere(ExtraEvaluation(run, "Ant-v4", None, "fp32")) is None
+    v4 = json.loads((run / "eval_envs" / "Ant-v4.json").read_text())
+    assert (v4["env_id"], v4["trained_env_id"], v4["env_kwargs"], v4["step"]) == ("Ant-v4", "Ant-v5", {"observe_as": "Ant-v5"}, 10)
+    assert "skipped" not in v4 and len(v4["episodes"]) == 2
+    # the same seeds, the same observations and rewards until an episode ends: the same returns here
+    assert [e["return"] for e in v4["episodes"]] == [e["return"] for e in own.to_dict()["episodes"]]
