@@ -116,6 +116,7 @@ def cmd_eval(args) -> int:
         progress=not args.no_progress,
         deterministic={"mean": True, "sample": False, None: None}[args.actions],
         overrides=list(args.overrides),
+        env_kwargs=None if args.observe_as is None else {"observe_as": args.observe_as},
     )
     if args.output:
         result.save(args.output)
@@ -505,6 +506,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", help="a run folder, its model/ folder, or a checkpoints/step_* folder")
     p.add_argument("overrides", nargs="*", help="eval.key=value overrides, e.g. eval.episodes=100 eval.seed=0")
     p.add_argument("--env", help="environment id (eval.env_id; default: the one the checkpoint was trained for)")
+    p.add_argument("--observe-as", metavar="ENV_ID", help="play --env observing as this version does, for a model "
+                   "trained there (seqrl.envs.versions: Ant-v4 as Ant-v5)")
     p.add_argument("--targets", type=float, nargs="+", help="target returns (eval.target_returns; default: the checkpoint's)")
     p.add_argument("--episodes", type=int, help="episodes per target return (eval.episodes; default: the run's)")
     p.add_argument("--max-episode-steps", "--max-episode-len", dest="max_episode_steps", type=int,

@@ -181,6 +181,7 @@ def check_model_fits_env(model_config: DTConfig, env_id: str, env_kwargs: dict[s
     import gymnasium as gym
 
     from seqrl.envs.make import env_factory
+    from seqrl.envs.versions import observed_as_versions
 
     env = env_factory(env_id, **env_kwargs)()
     try:
@@ -188,8 +189,9 @@ def check_model_fits_env(model_config: DTConfig, env_id: str, env_kwargs: dict[s
     finally:
         env.close()
     if obs_shape != model_config.observation_shape:
+        hint = "".join(f" (--observe-as {b} plays it observed as {b})" for a, b in observed_as_versions() if a == env_id)
         raise ConfigError(f"--env {env_id}: observations have shape {obs_shape}, the model in {path} takes "
-                          f"{model_config.observation_shape}")
+                          f"{model_config.observation_shape}{hint}")
     discrete = isinstance(space, gym.spaces.Discrete)
     size = int(space.n) if discrete else int(space.shape[0])
     if discrete != model_config.discrete_actions or size != model_config.act_dim:

@@ -45,11 +45,9 @@ def test_an_unknown_pair_is_named_when_the_factory_is_made():
         env_factory("Hopper-v4", observe_as="Hopper-v5")
 
 
-def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
-    """Before, the campaign recorded every Ant run's v4 evaluation as skipped (105 against 27)."""
-    from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere
+def ant_v5_run(folder):
+    """A run folder with an untrained Ant-v5 model whose episodes stop at 15 steps."""
     from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
-    from seqrl.offline import evaluate_checkpoint
     from seqrl.training.checkpoint import save_model
 
     torch.manual_seed(0)
@@ -57,8 +55,16 @@ def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
                                          context_length=3, dropout=0.0, timestep_table_size=50))
     info = {"env_id": "Ant-v5", "return_scale": 1000.0, "target_returns": [6000.0],
             "experiment": {"eval": {"episodes": 2, "max_episode_steps": 15}}}
-    run = tmp_path / "run"
-    save_model(run / "model", model, info)
+    save_model(folder / "model", model, info)
+    return folder
+
+
+def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
+    """Before, the campaign recorded every Ant run's v4 evaluation as skipped (105 against 27)."""
+    from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere
+    from seqrl.offline import evaluate_checkpoint
+
+    run = ant_v5_run(tmp_path / "run")
     own = evaluate_checkpoint(run, device="cpu", precision="fp32")
     (run / "eval").mkdir()
     (run / "eval" / "step_00000010.json").write_text(json.dumps({**own.to_dict(), "step": 10}))
@@ -68,3 +74,15 @@ def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
     assert "skipped" not in v4 and len(v4["episodes"]) == 2
     # the same seeds, the same observations and rewards until an episode ends: the same returns here
     assert [e["return"] for e in v4["episodes"]] == [e["return"] for e in own.to_dict()["episodes"]]
+
+
+def test_seqrl_eval_in_ant_v4_says_how_and_then_does_it(tmp_path, capsys):
+    from seqrl.cli import main
+
+    run = ant_v5_run(tmp_path / "run")
+    args = ["eval", str(run), "--env", "Ant-v4", "--precision", "fp32", "--no-progress"]
+    assert main(args) == 2
+    assert "--env Ant-v4: observations have shape (27,)" in (err := capsys.readouterr().err)
+    assert "(--observe-as Ant-v5 plays it observed as Ant-v5)" in err
+    assert main([*args, "--observe-as", "Ant-v5", "--output", str(tmp_path / "v4.json")]) == 0
+    assert json.loads((tmp_path / "v4.json").read_text())["env_id"] == "Ant-v4"
