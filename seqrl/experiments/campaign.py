@@ -178,15 +178,22 @@ def result_files(run_dir: Path) -> list[Path]:
 
 
 def copy_results(run_dir: Path, out_dir: Path) -> list[Path]:
-    written = []
+    """Make ``out_dir`` hold a finished run's result files, and only those: a file left there by an
+    earlier run of the setting (say an evaluation step the new run does not have) would be read as
+    this run's. Returns the files written or removed."""
+    written, wanted = [], set()
     for source in result_files(run_dir):
         target = out_dir / source.relative_to(run_dir)
+        wanted.add(target)
         data = source.read_bytes()
         if target.exists() and target.read_bytes() == data:
             continue
         target.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(target, data)  # an interrupted copy never leaves a cut file to be committed
         written.append(target)
+    for left in sorted(p for p in out_dir.rglob("*") if p.is_file() and p not in wanted):
+        left.unlink()
+        written.append(left)
     return written
 
 

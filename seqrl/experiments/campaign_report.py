@@ -266,7 +266,8 @@ def data_mean_cell(dataset: str, env_id: str, records: dict[str, dict[str, Any]]
     return f"{mine} / {'–' if d4rl is None else f'{normalized_score(env_id, d4rl[2]):.1f}'}"
 
 
-def main_table_section(main: SpecResults, seeds: SpecResults | None, records: dict[str, dict[str, Any]]) -> list[str]:
+def main_table_section(main: SpecResults, seeds: SpecResults | None, records: dict[str, dict[str, Any]],
+                       curves_image: str | None = None) -> list[str]:
     out = [f"### Main table (`{main.path.name}`)", ""]
     runs = main.finished()
     if not runs:
@@ -289,6 +290,7 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
             "D4RL's from the seed-001 report's Table 2), what imitating the data would score. "
             "The published columns are on D4RL's v2 datasets (other data, made with other behaviour policies "
             "in the v2 environments), for orientation only.", ""]
+    out += curves_lines(runs, curves_image)
     pairs = [line for r in runs if (line := versions_compared(r))]
     if pairs:
         out += ["v4 against v5, episode by episode (the same episode seeds):", "", *pairs, "",
@@ -296,6 +298,62 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
                 "an episode by a fall (its v5 changelog); in MuJoCo 4.2.0 the two versions otherwise play the "
                 "same episodes, so a gap of 1.0 is that reward.", ""]
     return out
+
+
+def with_curve(runs: list[RunResult]) -> list[RunResult]:
+    """The runs evaluated more than once (the main table evaluates every 5000 steps)."""
+    return [r for r in runs if len(r.record.evaluations) > 1]
+
+
+def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
+    """The main table's learning curves: each run's score per evaluation step at its first (higher)
+    target return, mean ± standard error over the episodes, and the plot of them."""
+    runs = with_curve(runs)
+    if not runs:
+        return []
+    steps = sorted({int(e["step"]) for r in runs for e in r.record.evaluations})
+    out = ["Learning curves (the seed-001 report's Figures 3-5): D4RL-normalized score at each evaluation, "
+           "mean ± standard error over its episodes, at the environment's higher target return, seed 0.", "",
+           "| dataset | target | " + " | ".join(f"step {s}" for s in steps) + " |",
+           "| --- | ---: |" + " ---: |" * len(steps)]
+    for r in runs:
+        target = next(iter(by_target(final(r))))
+        cells = {int(e["step"]): _se(g["normalized"]) for e in r.record.evaluations
+                 if (g := by_target(e).get(target)) is not None and g["normalized"] is not None}
+        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(cells.get(s, "") for s in steps) + " |")
+    out += [""]
+    if image:
+        out += [f"![Main table: normalized score vs. training step]({image})", ""]
+    return out
+
+
+def plot_curves(s: SpecResults, path: Path) -> Path | None:
+    """The main table's curves: a panel per environment, a line per dataset level at the higher
+    target return (± standard error over episodes)."""
+    import matplotlib
+
+    from seqrl.experiments.report import _STYLE, _figure, _save
+
+    runs = with_curve(s.finished())
+    if not runs:
+        return None
+    families = list(dict.fromkeys(r.plan.setting.split("-", 1)[0] for r in runs))
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _figure(len(families), ncols=min(len(families), 2))
+        for ax, family in zip(axes, families, strict=True):
+            for run in (r for r in runs if r.plan.setting.split("-", 1)[0] == family):
+                target = next(iter(by_target(final(run))))
+                points = [(int(e["step"]), g["normalized"]) for e in run.record.evaluations
+                          if (g := by_target(e).get(target)) is not None and g["normalized"] is not None]
+                steps = np.array([p[0] for p in points])
+                mean = np.array([p[1].mean() for p in points])
+                se = np.array([p[1].std() / np.sqrt(p[1].size) for p in points])
+                ax.plot(steps, mean, marker="o", markersize=3, label=run.plan.setting.split("-", 1)[1])
+                ax.fill_between(steps, mean - se, mean + se, alpha=0.2, linewidth=0)
+            ax.set(title=f"{family} (target {target:g})", xlabel="training step", ylabel="D4RL-normalized score")
+            ax.legend(frameon=False)
+        fig.suptitle("Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
+        return _save(fig, path)
 
 
 def versions_compared(run: RunResult) -> str | None:
@@ -412,10 +470,11 @@ def _episodes(runs: list[RunResult]) -> str:
 
 
 def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Path = ODT_RESULTS,
-           records: dict[str, dict[str, Any]] | None = None) -> str:
-    """The markdown between the markers; ``calibration_image``: the link to the calibration plot (shown
-    with its data); ``odt_dir``: the collected ODT runs the offline-vs-online table reads;
-    ``records``: the dataset records (``seqrl.experiments.dataset_report``), by dataset name."""
+           records: dict[str, dict[str, Any]] | None = None, curves_image: str | None = None) -> str:
+    """The markdown between the markers; ``calibration_image``, ``curves_image``: the links to the
+    calibration and main-table plots (shown with their data); ``odt_dir``: the collected ODT runs
+    the offline-vs-online table reads; ``records``: the dataset records
+    (``seqrl.experiments.dataset_report``), by dataset name."""
     by_name = {s.spec.name: s for s in specs}
     out = ["## Results campaign (issue 20)", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
@@ -426,7 +485,7 @@ def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Pat
         if s.spec.name == CALIBRATION:
             out += calibration_section(s, calibration_image, specs)
         elif s.spec.name == MAIN:
-            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {})
+            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, curves_image)
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
             out += settings_section(s)
         if s.spec.name == CONTEXT:
@@ -460,15 +519,19 @@ def plot_calibration(s: SpecResults, path: Path) -> Path | None:
         return _save(fig, path)
 
 
-def image_link(doc: Path, images: Path) -> str:
-    return Path(os.path.relpath(images / "calibration.png", doc.parent)).as_posix()
+CALIBRATION_PLOT, CURVES_PLOT = "calibration.png", "main_table_curves.png"
+
+
+def image_link(doc: Path, images: Path, name: str = CALIBRATION_PLOT) -> str:
+    return Path(os.path.relpath(images / name, doc.parent)).as_posix()
 
 
 def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES,
                odt_dir=ODT_RESULTS) -> tuple[str, list[SpecResults]]:
     specs = load_campaign(specs_dir, results_dir)
     records = load_records(Path(results_dir) / DATASETS_DIR)
-    return render(specs, image_link(Path(doc), Path(images)), odt_dir, records), specs
+    doc, images = Path(doc), Path(images)
+    return render(specs, image_link(doc, images), odt_dir, records, image_link(doc, images, CURVES_PLOT)), specs
 
 
 def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> list[Path]:
@@ -476,9 +539,10 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
     doc = Path(doc)
     atomic_write_text(doc, replace_block(doc.read_text(), block, BEGIN, END, str(doc)))
-    calibration = next((s for s in specs if s.spec.name == CALIBRATION), None)
-    plot = plot_calibration(calibration, Path(images) / "calibration.png") if calibration else None
-    return [plot] if plot else []
+    by_name = {s.spec.name: s for s in specs}
+    plots = [plot_calibration(by_name[CALIBRATION], Path(images) / CALIBRATION_PLOT) if CALIBRATION in by_name else None,
+             plot_curves(by_name[MAIN], Path(images) / CURVES_PLOT) if MAIN in by_name else None]
+    return [p for p in plots if p]
 
 
 def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> bool:

@@ -38,8 +38,10 @@ def test_campaign_specs_run_in_order_with_the_fast_settings():
             assert (train["precision"], train["num_threads"]) == ("bf16", 1), plan.name
             if path.stem == "00_calibration":
                 assert (train["steps"] >= 50000, train["eval_every"], evaluation["episodes"]) == (True, 5000, 20)
-            else:
+            elif path.stem == "02_context_length":  # the seed-002 report's figures: final evaluations only
                 assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"]) == (0, True, 100), plan.name
+            else:  # the seed-001 report's figures are learning curves
+                assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"]) == (5000, True, 100), plan.name
 
 
 def test_main_table_covers_every_v5_dataset_and_is_also_evaluated_in_v4():
@@ -165,6 +167,7 @@ def tiny_specs(folder):
 
 
 RETURNS = {"hopper-medium/seed=0": [1000.0, 2000.0, 3000.0], "hopper-medium/seed=1": [1500.0, 1500.0, 1500.0]}
+CURVE_START = [400.0, 600.0, 800.0]  # the main table's hopper-medium at its first evaluation, step 10
 
 
 def fake_campaign_root(root, specs_dir):
@@ -178,7 +181,7 @@ def fake_campaign_root(root, specs_dir):
                  for step, r3600, r1800 in ((30, 1400.0, 800.0), (40, 1200.0, 700.0), (50, 1600.0, 900.0)))])
     hopper, ant = plans["main_table"]
     write_run(root / "main_table/runs/hopper-medium/seed=0", hopper,
-              [evaluation("Hopper-v5", {3600: RETURNS["hopper-medium/seed=0"]}, 20)],
+              [evaluation("Hopper-v5", {3600: CURVE_START}, 10), evaluation("Hopper-v5", {3600: RETURNS["hopper-medium/seed=0"]}, 20)],
               {"Hopper-v4": evaluation("Hopper-v4", {3600: [100.0, 200.0, 300.0]}, 20)})
     write_run(root / "main_table/runs/ant-medium/seed=0", ant, [evaluation("Ant-v5", {6000: [1000.0]}, 20)],
               {"Ant-v4": {"env_id": "Ant-v4", "skipped": "Ant-v4 observations have shape [27], the model's [105]"}})
@@ -214,7 +217,8 @@ def test_collect_copies_only_the_small_result_files_and_is_idempotent(collected)
     files = sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file())
     hopper = "main_table/hopper-medium/seed=0/"
     assert [f for f in files if f.startswith(hopper)] == [hopper + f for f in (
-        "config.yaml", "done.json", "eval/step_00000020.json", "eval_envs/Hopper-v4.json", "metrics.jsonl", "run.json")]
+        "config.yaml", "done.json", "eval/step_00000010.json", "eval/step_00000020.json", "eval_envs/Hopper-v4.json",
+        "metrics.jsonl", "run.json")]
     assert not any(part in f for f in files for part in ("checkpoints", "model", "tensorboard", "log.txt"))
     source = root / "main_table/runs" / hopper.split("/", 1)[1]
     assert (dest / hopper / "eval/step_00000020.json").read_bytes() == (source / "eval/step_00000020.json").read_bytes()
@@ -235,6 +239,19 @@ def test_collect_picks_up_what_changed_since(collected):
     copied = campaign.collect(root, dest).copied
     assert {p.relative_to(dest).parts[:3] for p in copied} == {("tokenization", "token_order=SAR", "seed=1")}
     assert not (dest / "tokenization" / campaign.PROGRESS).exists()
+
+
+def test_a_run_trained_again_replaces_the_collected_files_of_the_one_before(collected):
+    """The main table's runs were first evaluated only at the end, then trained again with learning
+    curves: had the earlier run evaluated at a step the later does not, its file would have stayed
+    among the later run's and been read as one of its evaluations."""
+    specs_dir, root, dest, _ = collected
+    folder = dest / "main_table/hopper-medium/seed=0"
+    (folder / "eval/step_00000015.json").write_text("{}")  # the run before's
+    copied = campaign.collect(root, dest).copied
+    assert folder / "eval/step_00000015.json" in copied and not (folder / "eval/step_00000015.json").exists()
+    assert sorted(p.name for p in (folder / "eval").iterdir()) == ["step_00000010.json", "step_00000020.json"]
+    assert campaign.collect(root, dest).copied == []
 
 
 def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost(collected, tmp_path, monkeypatch, capsys):
@@ -354,7 +371,16 @@ def test_report_of_collected_results(collected, tmp_path):
     assert f"- hopper-medium, target 3600: 30 (later level {level:.1f} ± {noise:.1f})" in text
     assert "- hopper-medium, target 1800: 20 (" in text
     assert "Latest plateau: step 30." in text and "`01_main_table.yaml` 20 (below the latest plateau)" in text
-    assert plots == [images / "calibration.png"] and plots[0].read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    assert plots == [images / "calibration.png", images / "main_table_curves.png"]
+    assert all(plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for plot in plots)
+    # the main table's learning curves: hopper-medium's two evaluations (ant-medium has one: no curve)
+    def se(returns):
+        scores = np.array([normalized_score("Hopper-v5", r) for r in returns])
+        return f"{scores.mean():.1f} ± {scores.std() / np.sqrt(scores.size):.1f}"
+
+    assert "| dataset | target | step 10 | step 20 |\n| --- | ---: | ---: | ---: |\n" \
+           f"| hopper-medium | 3600 | {se(CURVE_START)} | {se(RETURNS['hopper-medium/seed=0'])} |\n\n" in text
+    assert "![Main table: normalized score vs. training step](images/campaign/main_table_curves.png)" in text
     # a spec without a finished run says so; seeds spec has no section of its own
     assert "### Tokenization (`04_tokenization.yaml`)\n\nToken orders.\n\nNo finished runs committed yet." in text
     assert "### Main table seeds" not in text

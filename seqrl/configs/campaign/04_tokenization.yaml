@@ -3,7 +3,8 @@
 # orders of return-to-go (R), state (S) and action (A) tokens (RSA is the original; orders starting
 # with A get a learned begin token), and information integration off/on (both arms train the state
 # and return heads with loss weight 1, without which the variant changes nothing). Two seeds, bf16
-# autocast, one torch thread per run, 100 episodes per target return at the end. (Step 3 of the
+# autocast, one torch thread per run, 100 episodes per target return every 5000 steps (the
+# report's Figures 10-11 are learning curves). (Step 3 of the
 # campaign, offline vs online with ODT, comes later.)
 #
 #   seqrl campaign run --only 04_tokenization
@@ -12,8 +13,8 @@ description: >-
   DT on halfcheetah-medium-v5: the six token orders and information integration off/on, 2 seeds.
 budget: >-
   16 runs (8 settings x 2 seeds); each 20k steps (about 55 minutes; the integration arms a little
-  more) and 2 x 100 HalfCheetah episodes of 1000 steps (about 5-10 minutes): about 8.5 hours with
-  two runs at once.
+  more) and 4 evaluations of 2 x 100 HalfCheetah episodes of 1000 steps (2-3 minutes each): about
+  17 hours of one core.
 base: ../dt/base.yaml
 overrides:
   data.dataset: halfcheetah-medium-v5
@@ -22,7 +23,7 @@ overrides:
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:
-  every: 0
+  every: 5000                 # learning curves, as 01_main_table.yaml
   episodes: 100
 settings:
   - {name: token_order=RSA, model.token_order: RSA}

@@ -2,7 +2,7 @@
 # The DT paper's gym config (configs/dt/base.yaml: embedding 128, 3 layers, 1 head, batch 64) on
 # halfcheetah-medium-v5, one value changed at a time: hidden size 32-512, layers 1-6, heads 1-8,
 # batch size 16-256. One seed, bf16 autocast, one torch thread per run, 100 episodes per target
-# return at the end.
+# return every 5000 steps (the report's Figures 6-9 are learning curves).
 #
 #   seqrl campaign run --only 05_architecture
 name: architecture
@@ -22,7 +22,7 @@ overrides:
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:
-  every: 0
+  every: 5000                 # learning curves, as 01_main_table.yaml
   episodes: 100
 settings:
   - {name: baseline}

@@ -5,7 +5,7 @@
 name: main_table_seeds
 description: >-
   Seeds 1 and 2 of the main table's medium and expert rows (DT paper config, 100 episodes per
-  target return in v5 and in v4).
+  target return every 5000 steps in v5, and at the end in v4).
 budget: >-
   16 runs (4 environments x medium, expert x 2 seeds); each as a main-table run (about 60-70
   minutes): about 9 hours with two runs at once.
@@ -16,7 +16,7 @@ overrides:
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:
-  every: 0
+  every: 5000                 # as 01_main_table.yaml
   episodes: 100
 also_evaluate:
   - {env_version: 4}
