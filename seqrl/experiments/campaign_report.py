@@ -300,6 +300,13 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
     return out
 
 
+CALIBRATION_PLOT = "calibration.png"
+
+
+def curves_plot(spec_name: str) -> str:
+    return f"{spec_name}_curves.png"
+
+
 def with_curve(runs: list[RunResult]) -> list[RunResult]:
     """The runs evaluated more than once (the main table evaluates every 5000 steps)."""
     return [r for r in runs if len(r.record.evaluations) > 1]
@@ -327,33 +334,64 @@ def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
     return out
 
 
-def plot_curves(s: SpecResults, path: Path) -> Path | None:
-    """The main table's curves: a panel per environment, a line per dataset level at the higher
-    target return (± standard error over episodes)."""
+def _scores(evaluation: dict[str, Any], target: float) -> np.ndarray | None:
+    groups = by_target(evaluation).get(target)
+    return None if groups is None else groups["normalized"] if groups["normalized"] is not None else groups["returns"]
+
+
+def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, title: str) -> Path:
+    """A panel per entry of ``panels``, a line per label: the score at each evaluation step (its
+    runs' episodes pooled: one run, or the seeds of a setting) ± standard error, at the runs'
+    first (higher) target return."""
     import matplotlib
 
     from seqrl.experiments.report import _STYLE, _figure, _save
 
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _figure(len(panels), ncols=min(len(panels), 2))
+        for ax, (panel, lines) in zip(axes, panels.items(), strict=True):
+            for label, runs in lines.items():
+                target = next(iter(by_target(final(runs[0]))))
+                pooled: dict[int, list[np.ndarray]] = {}
+                for run in runs:
+                    for e in run.record.evaluations:
+                        if (scores := _scores(e, target)) is not None:
+                            pooled.setdefault(int(e["step"]), []).append(scores)
+                steps = np.array(sorted(pooled))
+                values = [np.concatenate(pooled[step]) for step in steps]
+                mean = np.array([v.mean() for v in values])
+                se = np.array([v.std() / np.sqrt(v.size) for v in values])
+                ax.plot(steps, mean, marker="o", markersize=3, label=label)
+                ax.fill_between(steps, mean - se, mean + se, alpha=0.2, linewidth=0)
+            normalized = by_target(final(runs[0]))[target]["normalized"] is not None
+            ax.set(title=f"{panel} (target {target:g})", xlabel="training step",
+                   ylabel="D4RL-normalized score" if normalized else "return")
+            ax.legend(frameon=False, fontsize="small")
+        fig.suptitle(title)
+        return _save(fig, path)
+
+
+def plot_curves(s: SpecResults, path: Path) -> Path | None:
+    """The main table's curves: a panel per environment, a line per dataset level."""
     runs = with_curve(s.finished())
     if not runs:
         return None
-    families = list(dict.fromkeys(r.plan.setting.split("-", 1)[0] for r in runs))
-    with matplotlib.rc_context(_STYLE):
-        fig, axes = _figure(len(families), ncols=min(len(families), 2))
-        for ax, family in zip(axes, families, strict=True):
-            for run in (r for r in runs if r.plan.setting.split("-", 1)[0] == family):
-                target = next(iter(by_target(final(run))))
-                points = [(int(e["step"]), g["normalized"]) for e in run.record.evaluations
-                          if (g := by_target(e).get(target)) is not None and g["normalized"] is not None]
-                steps = np.array([p[0] for p in points])
-                mean = np.array([p[1].mean() for p in points])
-                se = np.array([p[1].std() / np.sqrt(p[1].size) for p in points])
-                ax.plot(steps, mean, marker="o", markersize=3, label=run.plan.setting.split("-", 1)[1])
-                ax.fill_between(steps, mean - se, mean + se, alpha=0.2, linewidth=0)
-            ax.set(title=f"{family} (target {target:g})", xlabel="training step", ylabel="D4RL-normalized score")
-            ax.legend(frameon=False)
-        fig.suptitle("Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
-        return _save(fig, path)
+    panels: dict[str, dict[str, list[RunResult]]] = {}
+    for run in runs:
+        family, level = run.plan.setting.split("-", 1)
+        panels.setdefault(family, {})[level] = [run]
+    return _draw_curves(panels, path, "Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
+
+
+def plot_study_curves(s: SpecResults, path: Path) -> Path | None:
+    """A study's curves: one panel, a line per setting (its seeds' episodes pooled)."""
+    runs = with_curve(s.finished())
+    if not runs:
+        return None
+    lines = {setting: [r for r in runs if r.plan.setting == setting] for setting in dict.fromkeys(r.plan.setting for r in runs)}
+    seeds = sorted({r.plan.seed for r in runs})
+    return _draw_curves({s.spec.name.replace("_", " "): lines}, path,
+                        f"{s.path.name}: mean ± standard error over the episodes of seeds {', '.join(map(str, seeds))}")
 
 
 def versions_compared(run: RunResult) -> str | None:
@@ -395,8 +433,9 @@ def _seeds_cell(runs: list[RunResult], target: float) -> str:
     return "" if len(means) < 2 else f"{_pm(np.array(means))} ({len(means)} seeds)"
 
 
-def settings_section(s: SpecResults) -> list[str]:
-    """One row per setting and target: the seeds' final evaluations."""
+def settings_section(s: SpecResults, curves_image: str | None = None) -> list[str]:
+    """One row per setting and target: the seeds' final evaluations; the plot of their learning
+    curves where the runs evaluated during training."""
     out = [f"### {s.spec.name.replace('_', ' ').capitalize()} (`{s.path.name}`)", ""]
     out += [s.spec.description, ""] if s.spec.description else []
     runs = s.finished()
@@ -414,7 +453,10 @@ def settings_section(s: SpecResults) -> list[str]:
             normalized = None if any(g["normalized"] is None for g in groups) else np.array([g["normalized"].mean() for g in groups])
             out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)} | {_across_seeds(means)} "
                        f"| {spreads.mean():.1f} | {_across_seeds(normalized)} |")
-    return out + ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return.", ""]
+    out += ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return.", ""]
+    if curves_image and with_curve(runs):
+        out += [f"![{s.path.name}: score vs. training step]({curves_image})", ""]
+    return out
 
 
 def odt_evaluations(folder: Path, arm: str = ODT_ARM) -> list[tuple[dict[str, Any], dict[str, Any]]]:
@@ -469,12 +511,15 @@ def _episodes(runs: list[RunResult]) -> str:
 # The block, the page, the plots
 
 
-def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Path = ODT_RESULTS,
-           records: dict[str, dict[str, Any]] | None = None, curves_image: str | None = None) -> str:
-    """The markdown between the markers; ``calibration_image``, ``curves_image``: the links to the
-    calibration and main-table plots (shown with their data); ``odt_dir``: the collected ODT runs
-    the offline-vs-online table reads; ``records``: the dataset records
+def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RESULTS,
+           records: dict[str, dict[str, Any]] | None = None) -> str:
+    """The markdown between the markers; ``images``: the link to the plots' folder from the page
+    (each plot shown with its data; None: no plots); ``odt_dir``: the collected ODT runs the
+    offline-vs-online table reads; ``records``: the dataset records
     (``seqrl.experiments.dataset_report``), by dataset name."""
+    def link(name: str) -> str | None:
+        return None if images is None else f"{images}/{name}"
+
     by_name = {s.spec.name: s for s in specs}
     out = ["## Results campaign (issue 20)", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
@@ -483,11 +528,11 @@ def render(specs: list[SpecResults], calibration_image: str | None, odt_dir: Pat
     out += status_section(specs)
     for s in specs:
         if s.spec.name == CALIBRATION:
-            out += calibration_section(s, calibration_image, specs)
+            out += calibration_section(s, link(CALIBRATION_PLOT), specs)
         elif s.spec.name == MAIN:
-            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, curves_image)
+            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
-            out += settings_section(s)
+            out += settings_section(s, link(curves_plot(s.spec.name)))
         if s.spec.name == CONTEXT:
             out += offline_online_section(s, Path(odt_dir))
     return "\n".join(out).rstrip() + "\n"
@@ -519,19 +564,15 @@ def plot_calibration(s: SpecResults, path: Path) -> Path | None:
         return _save(fig, path)
 
 
-CALIBRATION_PLOT, CURVES_PLOT = "calibration.png", "main_table_curves.png"
-
-
-def image_link(doc: Path, images: Path, name: str = CALIBRATION_PLOT) -> str:
-    return Path(os.path.relpath(images / name, doc.parent)).as_posix()
+def image_link(doc: Path, images: Path) -> str:
+    return Path(os.path.relpath(images, doc.parent)).as_posix()
 
 
 def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES,
                odt_dir=ODT_RESULTS) -> tuple[str, list[SpecResults]]:
     specs = load_campaign(specs_dir, results_dir)
     records = load_records(Path(results_dir) / DATASETS_DIR)
-    doc, images = Path(doc), Path(images)
-    return render(specs, image_link(doc, images), odt_dir, records, image_link(doc, images, CURVES_PLOT)), specs
+    return render(specs, image_link(Path(doc), Path(images)), odt_dir, records), specs
 
 
 def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> list[Path]:
@@ -539,9 +580,14 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
     doc = Path(doc)
     atomic_write_text(doc, replace_block(doc.read_text(), block, BEGIN, END, str(doc)))
-    by_name = {s.spec.name: s for s in specs}
-    plots = [plot_calibration(by_name[CALIBRATION], Path(images) / CALIBRATION_PLOT) if CALIBRATION in by_name else None,
-             plot_curves(by_name[MAIN], Path(images) / CURVES_PLOT) if MAIN in by_name else None]
+    plots = []
+    for s in specs:
+        if s.spec.name == CALIBRATION:
+            plots.append(plot_calibration(s, Path(images) / CALIBRATION_PLOT))
+        elif s.spec.name == MAIN:
+            plots.append(plot_curves(s, Path(images) / curves_plot(MAIN)))
+        elif s.spec.name != MAIN_SEEDS:
+            plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name)))
     return [p for p in plots if p]
 
 

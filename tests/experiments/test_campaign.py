@@ -523,3 +523,26 @@ def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_run
     assert "| hopper-medium | ODT pretrained | 3600 | 2 | 350 ± 150 | 50 | 350 ± 166 | 1903.0 ± 179.1 |" in block
     assert "| hopper-medium | ODT finetuned | 3600 | 2 | 550 ± 150 | 50 | 550 ± 166 | 1998.0 ± 289.0 |" in block
     assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in block
+
+
+def test_a_study_evaluated_during_training_shows_its_curves(tmp_path):
+    """Tokenization and architecture evaluate every 5000 steps (the seed-001 report's Figures 6-11
+    are learning curves): their section links the plot, whose lines pool each setting's seeds."""
+    from seqrl.experiments.report import RunRecord
+
+    specs_dir = tiny_specs(tmp_path / "specs")
+    spec = load_spec(specs_dir / "04_tokenization.yaml")
+
+    def finished(plan, steps):
+        evaluations = [evaluation("Hopper-v5", {3600: [1000.0 + step + plan.seed]}, step) for step in steps]
+        record = RunRecord(plan.name, plan.setting, plan.seed, "done", None, evaluations, [], plan.config)
+        return report.RunResult(plan, "done", record=record)
+
+    curved = report.SpecResults(specs_dir / "04_tokenization.yaml", spec, [finished(p, (10, 20)) for p in expand(spec)])
+    lines = report.settings_section(curved, "images/campaign/tokenization_curves.png")
+    assert "![04_tokenization.yaml: score vs. training step](images/campaign/tokenization_curves.png)" in lines
+    plot = report.plot_study_curves(curved, tmp_path / "curves.png")
+    assert plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    final_only = report.SpecResults(curved.path, spec, [finished(p, (20,)) for p in expand(spec)])
+    assert not any(line.startswith("![") for line in report.settings_section(final_only, "x.png"))
+    assert report.plot_study_curves(final_only, tmp_path / "none.png") is None
