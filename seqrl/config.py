@@ -124,6 +124,9 @@ class TrainConfig:
 class EvalConfig:
     env_id: str | None = None  # None: the dataset's environment
     episodes: int = 10  # per target return (the papers use 100)
+    # per target return at the train.eval_every evaluations before the last step (a learning curve
+    # for less than the final evaluation's cost); None: as many as `episodes`
+    interim_episodes: int | None = None
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
     max_episode_steps: int = 1000  # an evaluation episode ends after this many steps
     seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
@@ -143,6 +146,8 @@ class EvalConfig:
         check_finite_fields(self, "eval")
         if self.episodes < 1:
             raise ConfigError(f"eval.episodes must be >= 1, got {self.episodes}")
+        if self.interim_episodes is not None and self.interim_episodes < 1:
+            raise ConfigError(f"eval.interim_episodes must be >= 1 or null, got {self.interim_episodes}")
         if self.max_episode_steps < 1:
             raise ConfigError(f"eval.max_episode_steps must be >= 1, got {self.max_episode_steps}")
         if self.context_length is not None and self.context_length < 1:
@@ -203,6 +208,7 @@ RENAMED_KEYS = {
 # assumed, since a new setting may change what runs.
 ADDED_KEYS = {
     "model.timestep_embedding": True,
+    "eval.interim_episodes": None,
 }
 
 

@@ -70,7 +70,7 @@ def _train(setup: RunSetup, run_dir: Path, resume: bool, progress: bool,
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
         agent = setup.agent(tr.model, tr.device, config.eval.deterministic, setup.evaluation_precision())
-        result = setup.evaluate(agent, progress=progress)
+        result = setup.evaluate(agent, progress=progress, interim=tr.step < config.train.steps)
         result.extra["step"] = tr.step
         result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
         tr.logger.log(tr.step, "eval", result.metrics())

@@ -187,10 +187,12 @@ class RunSetup:
         return make_agent(model, self.model_info, device, deterministic, precision, self.config.eval.context_length,
                           generator)
 
-    def evaluate(self, agent: DTAgent, progress: bool = False) -> EvalResult:
-        """``agent`` at every target return, as the config's ``eval`` section says."""
+    def evaluate(self, agent: DTAgent, progress: bool = False, interim: bool = False) -> EvalResult:
+        """``agent`` at every target return, as the config's ``eval`` section says; ``interim``: an
+        evaluation before the last step, with ``eval.interim_episodes`` where it is set."""
         cfg = self.config.eval
-        return evaluate(agent, self.env_id, self.targets, cfg.episodes, cfg.max_episode_steps, cfg.seed, cfg.vector_env,
+        episodes = cfg.interim_episodes if interim and cfg.interim_episodes is not None else cfg.episodes
+        return evaluate(agent, self.env_id, self.targets, episodes, cfg.max_episode_steps, cfg.seed, cfg.vector_env,
                         progress=progress, env_kwargs=self.model_info.get("env_kwargs"), slots=cfg.slots)
 
     def evaluation_precision(self) -> str:

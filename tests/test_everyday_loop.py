@@ -120,3 +120,18 @@ def test_eval_help_says_when_pipelined_pays_and_where_defaults_come_from():
     text = " ".join(seqrl("eval", "--help").stdout.split())
     assert "pipelined" in text and "pays only with a spare core (on one core it is slower than sync)" in text
     assert "the run's own eval section" in text and "--episodes EPISODES episodes per target return (eval.episodes; default: the run's)" in text
+
+
+def test_interim_evaluations_play_fewer_episodes_than_the_final_one(tmp_path, hopper_hdf5):
+    """eval.interim_episodes: a learning curve (train.eval_every) for less than the final
+    evaluation's cost; the last step keeps eval.episodes. Before, every evaluation played as many."""
+    from seqrl.cli import main
+
+    run_dir = tmp_path / "run"
+    assert main(["train", f"data.dataset={hopper_hdf5}", *TINY_MODEL, "train.steps=8", "train.eval_every=4",
+                 "eval.episodes=3", "eval.interim_episodes=1", "eval.target_returns=[100]",
+                 "eval.max_episode_steps=5", "--run-dir", str(run_dir), "--no-progress"]) == 0
+    episodes = {p.name: len(json.loads(p.read_text())["episodes"]) for p in sorted((run_dir / "eval").iterdir())}
+    assert episodes == {"step_00000004.json": 1, "step_00000008.json": 3}
+    assert main(["train", f"data.dataset={hopper_hdf5}", *TINY_MODEL, "eval.interim_episodes=0",
+                 "--run-dir", str(tmp_path / "bad"), "--no-progress"]) == 2

@@ -47,7 +47,8 @@ KIND_DEFAULTS = {
 
 SPEC_KEYS = ("name", "description", "kind", "base", "overrides", "grid", "settings", "seeds", "evaluation",
              "resources", "output_dir", "budget", "also_evaluate")
-EVALUATION_KEYS = {"every": "train.eval_every", "target_returns": "eval.target_returns", "episodes": "eval.episodes"}
+EVALUATION_KEYS = {"every": "train.eval_every", "target_returns": "eval.target_returns", "episodes": "eval.episodes",
+                   "interim_episodes": "eval.interim_episodes"}
 ALSO_EVALUATE_KEYS = ("env_version", "episodes")  # episodes: default the run's eval.episodes
 
 

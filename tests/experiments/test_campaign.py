@@ -41,7 +41,8 @@ def test_campaign_specs_run_in_order_with_the_fast_settings():
             elif path.stem == "02_context_length":  # the seed-002 report's figures: final evaluations only
                 assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"]) == (0, True, 100), plan.name
             else:  # the seed-001 report's figures are learning curves
-                assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"]) == (5000, True, 100), plan.name
+                assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"], evaluation["interim_episodes"]) \
+                    == (5000, True, 100, 20), plan.name
 
 
 def test_main_table_covers_every_v5_dataset_and_is_also_evaluated_in_v4():

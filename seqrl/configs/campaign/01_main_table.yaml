@@ -1,21 +1,21 @@
 # Results campaign, step 1: the main table. The DT paper's gym config
 # (configs/dt/base.yaml) on all 20 v5 datasets seqrl makes (hopper, halfcheetah, walker2d, ant x
 # random, medium, medium-replay, medium-expert, expert), seed 0, bf16 autocast, one torch thread
-# per run; evaluated every 5000 steps with 100 episodes per target return (each environment's
-# DT-paper pair) in the v5 environment the data comes from: the learning curves of the seed-001
-# report's Figures 3-5; the final model by `seqrl campaign run` also in its v4 version
+# per run; evaluated every 5000 steps (20 episodes per target return, each environment's DT-paper
+# pair; 100 at the end) in the v5 environment the data comes from: the learning curves of the
+# seed-001 report's Figures 3-5; the final model by `seqrl campaign run` also in its v4 version
 # (also_evaluate: eval_envs/Hopper-v4.json beside eval/). Seeds 1 and 2 of the medium and expert
 # rows: 06_main_table_seeds.yaml.
 #
 #   seqrl campaign run --only 01_main_table
 name: main_table
 description: >-
-  DT (paper config) on the 20 v5 datasets, seed 0; 100 episodes per target return every 5000
-  steps in v5, and at the end in v4.
+  DT (paper config) on the 20 v5 datasets, seed 0; evaluated every 5000 steps in v5 (20 episodes
+  per target return, 100 at the end), and at the end in v4 (100).
 budget: >-
   20 runs; each 20k steps (about 55 minutes at 0.16 s per step, two runs side by side: the
-  calibration's rate), 4 evaluations of 100 episodes per target in v5 and one in v4 (1-3 minutes
-  each; HalfCheetah's episodes always run 1000 steps), and its dataset made first when missing
+  calibration's rate), 3 evaluations of 20 episodes per target and the final 100 in v5, 100 in v4
+  (1-3 minutes per 100; HalfCheetah's episodes always run 1000 steps), its dataset made first when missing
   (4-6 minutes): about 65-75 minutes of a core per run (hopper-medium, evaluated only at the end:
   63 minutes), about 23 hours of one core in all.
 base: ../dt/base.yaml
@@ -27,6 +27,7 @@ overrides:
 evaluation:
   every: 5000                 # the learning curve; the last is the final model's evaluation
   episodes: 100
+  interim_episodes: 20         # before the last step (the calibration's 20): the curve; the final keeps 100
 also_evaluate:
   - {env_version: 4}          # Hopper-v4 etc., same episodes and seeds; Ant-v4 observed as Ant-v5 (seqrl/envs/versions.py)
 settings:                     # target returns: each environment's DT-paper pair (seqrl/envs/scores.py)

@@ -3,8 +3,8 @@
 # orders of return-to-go (R), state (S) and action (A) tokens (RSA is the original; orders starting
 # with A get a learned begin token), and information integration off/on (both arms train the state
 # and return heads with loss weight 1, without which the variant changes nothing). Two seeds, bf16
-# autocast, one torch thread per run, 100 episodes per target return every 5000 steps (the
-# report's Figures 10-11 are learning curves). (Step 3 of the
+# autocast, one torch thread per run, evaluated every 5000 steps (20 episodes per target return,
+# 100 at the end: the report's Figures 10-11 are learning curves). (Step 3 of the
 # campaign, offline vs online with ODT, comes later.)
 #
 #   seqrl campaign run --only 04_tokenization
@@ -13,8 +13,8 @@ description: >-
   DT on halfcheetah-medium-v5: the six token orders and information integration off/on, 2 seeds.
 budget: >-
   16 runs (8 settings x 2 seeds); each 20k steps (about 55 minutes; the integration arms a little
-  more) and 4 evaluations of 2 x 100 HalfCheetah episodes of 1000 steps (2-3 minutes each): about
-  17 hours of one core.
+  more), 3 evaluations of 2 x 20 HalfCheetah episodes of 1000 steps and the final 2 x 100 (2-3
+  minutes): about 16 hours of one core.
 base: ../dt/base.yaml
 overrides:
   data.dataset: halfcheetah-medium-v5
@@ -25,6 +25,7 @@ overrides:
 evaluation:
   every: 5000                 # learning curves, as 01_main_table.yaml
   episodes: 100
+  interim_episodes: 20         # before the last step (the calibration's 20): the curve; the final keeps 100
 settings:
   - {name: token_order=RSA, model.token_order: RSA}
   - {name: token_order=RAS, model.token_order: RAS}

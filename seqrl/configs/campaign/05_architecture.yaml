@@ -2,7 +2,7 @@
 # The DT paper's gym config (configs/dt/base.yaml: embedding 128, 3 layers, 1 head, batch 64) on
 # halfcheetah-medium-v5, one value changed at a time: hidden size 32-512, layers 1-6, heads 1-8,
 # batch size 16-256. One seed, bf16 autocast, one torch thread per run, 100 episodes per target
-# return every 5000 steps (the report's Figures 6-9 are learning curves).
+# return at the end, 20 every 5000 steps before it (the report's Figures 6-9 are learning curves).
 #
 #   seqrl campaign run --only 05_architecture
 name: architecture
@@ -24,6 +24,7 @@ overrides:
 evaluation:
   every: 5000                 # learning curves, as 01_main_table.yaml
   episodes: 100
+  interim_episodes: 20         # before the last step (the calibration's 20): the curve; the final keeps 100
 settings:
   - {name: baseline}
   - {name: embed_dim=32, model.embed_dim: 32}

@@ -4,8 +4,8 @@
 #   seqrl campaign run --only 06_main_table_seeds
 name: main_table_seeds
 description: >-
-  Seeds 1 and 2 of the main table's medium and expert rows (DT paper config, 100 episodes per
-  target return every 5000 steps in v5, and at the end in v4).
+  Seeds 1 and 2 of the main table's medium and expert rows (DT paper config, evaluated as the
+  main table: every 5000 steps in v5, 100 episodes per target at the end in v5 and in v4).
 budget: >-
   16 runs (4 environments x medium, expert x 2 seeds); each as a main-table run (about 60-70
   minutes): about 9 hours with two runs at once.
@@ -18,6 +18,7 @@ overrides:
 evaluation:
   every: 5000                 # as 01_main_table.yaml
   episodes: 100
+  interim_episodes: 20         # before the last step (the calibration's 20): the curve; the final keeps 100
 also_evaluate:
   - {env_version: 4}
 settings:
