@@ -339,10 +339,10 @@ def _scores(evaluation: dict[str, Any], target: float) -> np.ndarray | None:
     return None if groups is None else groups["normalized"] if groups["normalized"] is not None else groups["returns"]
 
 
-def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, title: str) -> Path:
+def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, title: str, band: str = "se") -> Path:
     """A panel per entry of ``panels``, a line per label: the score at each evaluation step (its
-    runs' episodes pooled: one run, or the seeds of a setting) ± standard error, at the runs'
-    first (higher) target return."""
+    runs' episodes pooled: one run, or the seeds of a setting) ± its standard error (``band``
+    "se") or the episodes' standard deviation ("std"), at the runs' first (higher) target return."""
     import matplotlib
 
     from seqrl.experiments.report import _STYLE, _figure, _save
@@ -360,9 +360,9 @@ def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, titl
                 steps = np.array(sorted(pooled))
                 values = [np.concatenate(pooled[step]) for step in steps]
                 mean = np.array([v.mean() for v in values])
-                se = np.array([v.std() / np.sqrt(v.size) for v in values])
+                half = np.array([v.std() / (np.sqrt(v.size) if band == "se" else 1.0) for v in values])
                 ax.plot(steps, mean, marker="o", markersize=3, label=label)
-                ax.fill_between(steps, mean - se, mean + se, alpha=0.2, linewidth=0)
+                ax.fill_between(steps, mean - half, mean + half, alpha=0.2 if band == "se" else 0.12, linewidth=0)
             normalized = by_target(final(runs[0]))[target]["normalized"] is not None
             ax.set(title=f"{panel} (target {target:g})", xlabel="training step",
                    ylabel="D4RL-normalized score" if normalized else "return")
@@ -383,15 +383,17 @@ def plot_curves(s: SpecResults, path: Path) -> Path | None:
     return _draw_curves(panels, path, "Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
 
 
-def plot_study_curves(s: SpecResults, path: Path) -> Path | None:
-    """A study's curves: one panel, a line per setting (its seeds' episodes pooled)."""
+def plot_study_curves(s: SpecResults, path: Path, band: str = "se") -> Path | None:
+    """A study's curves: a panel per dataset, a line per setting (its seeds' episodes pooled)."""
     runs = with_curve(s.finished())
     if not runs:
         return None
-    lines = {setting: [r for r in runs if r.plan.setting == setting] for setting in dict.fromkeys(r.plan.setting for r in runs)}
-    seeds = sorted({r.plan.seed for r in runs})
-    return _draw_curves({s.spec.name.replace("_", " "): lines}, path,
-                        f"{s.path.name}: mean ± standard error over the episodes of seeds {', '.join(map(str, seeds))}")
+    panels: dict[str, dict[str, list[RunResult]]] = {}
+    for run in runs:
+        panels.setdefault(run.plan.config["data"]["dataset"], {}).setdefault(run.plan.setting, []).append(run)
+    seeds = ", ".join(map(str, sorted({r.plan.seed for r in runs})))
+    what = "standard error" if band == "se" else "standard deviation"
+    return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of seeds {seeds}", band)
 
 
 def versions_compared(run: RunResult) -> str | None:
@@ -586,8 +588,9 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
             plots.append(plot_calibration(s, Path(images) / CALIBRATION_PLOT))
         elif s.spec.name == MAIN:
             plots.append(plot_curves(s, Path(images) / curves_plot(MAIN)))
-        elif s.spec.name != MAIN_SEEDS:
-            plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name)))
+        elif s.spec.name != MAIN_SEEDS:  # the context-length figures show the episodes' spread
+            band = "std" if s.spec.name == CONTEXT else "se"
+            plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name), band))
     return [p for p in plots if p]
 
 

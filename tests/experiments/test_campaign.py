@@ -38,11 +38,10 @@ def test_campaign_specs_run_in_order_with_the_fast_settings():
             assert (train["precision"], train["num_threads"]) == ("bf16", 1), plan.name
             if path.stem == "00_calibration":
                 assert (train["steps"] >= 50000, train["eval_every"], evaluation["episodes"]) == (True, 5000, 20)
-            elif path.stem == "02_context_length":  # the seed-002 report's figures: final evaluations only
-                assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"]) == (0, True, 100), plan.name
-            else:  # the seed-001 report's figures are learning curves
+            else:  # the reports' figures are learning curves (seed-002's along the DT code's 10k-update iterations)
+                every = 10000 if path.stem == "02_context_length" else 5000
                 assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"], evaluation["interim_episodes"]) \
-                    == (5000, True, 100, 20), plan.name
+                    == (every, True, 100, 20), plan.name
 
 
 def test_main_table_covers_every_v5_dataset_and_is_also_evaluated_in_v4():
@@ -542,8 +541,9 @@ def test_a_study_evaluated_during_training_shows_its_curves(tmp_path):
     curved = report.SpecResults(specs_dir / "04_tokenization.yaml", spec, [finished(p, (10, 20)) for p in expand(spec)])
     lines = report.settings_section(curved, "images/campaign/tokenization_curves.png")
     assert "![04_tokenization.yaml: score vs. training step](images/campaign/tokenization_curves.png)" in lines
-    plot = report.plot_study_curves(curved, tmp_path / "curves.png")
-    assert plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    for band in ("se", "std"):  # the context-length study shows the episodes' spread, as its report's figures
+        plot = report.plot_study_curves(curved, tmp_path / f"curves_{band}.png", band)
+        assert plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     final_only = report.SpecResults(curved.path, spec, [finished(p, (20,)) for p in expand(spec)])
     assert not any(line.startswith("![") for line in report.settings_section(final_only, "x.png"))
     assert report.plot_study_curves(final_only, tmp_path / "none.png") is None

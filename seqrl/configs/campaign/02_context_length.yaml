@@ -1,14 +1,16 @@
 # Results campaign, step 2: context length (docs/experiments.md lists the study it repeats). Offline DT with K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), three
 # seeds, with the report's training settings (its Table 2: 3 layers, 1 head, embedding 128, ReLU,
 # lr 1e-4, batch 8, "5 epochs" read as the DT code's 5 x 10k updates; the rest is the DT gym
-# code's, configs/dt/base.yaml), bf16 autocast and one torch thread per run; evaluated at the end
-# with 100 episodes per target return (each environment's DT-paper pair).
+# code's, configs/dt/base.yaml), bf16 autocast and one torch thread per run; evaluated after each
+# 10k updates as the DT code does (the report's Figures 7-9 show return mean and std along them):
+# 20 episodes per target return before the last, 100 at the end (each environment's DT-paper pair).
 #
 #   seqrl campaign run --only 02_context_length
 name: context_length
 description: >-
   DT with context length K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), 3 seeds,
-  the seed-002 report's batch 8 and 50k updates; 100 episodes per target return at the end.
+  the seed-002 report's batch 8 and 50k updates; evaluated every 10k updates (20 episodes per
+  target return, 100 at the end).
 budget: >-
   27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8 and 2 x 100 evaluation
   episodes. Measured: hopper K = 10 took 51 minutes in all (about 24 updates/s on one core, another
@@ -22,8 +24,9 @@ overrides:
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:
-  every: 0
+  every: 10000                # the DT code's iterations
   episodes: 100
+  interim_episodes: 20
 settings:
   - {name: hopper, data.dataset: hopper-medium-v5}
   - {name: halfcheetah, data.dataset: halfcheetah-medium-v5}
