@@ -108,8 +108,10 @@ def _run_result(plan: RunPlan, results_dir: str | Path, spec_name: str, progress
         return RunResult(plan, "pending")
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
-    state = "done" if ran_as_planned(run_dir, done, plan) else "stale"
-    return RunResult(plan, state, record=record, extra=extra)
+    if ran_as_planned(run_dir, done, plan):
+        return RunResult(plan, "done", record=record, extra=extra)
+    # committed with an older config; the step its new run reached, if one is training
+    return RunResult(plan, "stale", (progress or {}).get("step"), record=record, extra=extra)
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -193,10 +195,15 @@ def status_section(specs: list[SpecResults]) -> list[str]:
             parts.append(f"{len(counts['failed'])} failed ({', '.join(r.plan.name for r in counts['failed'])})")
         if counts["stale"]:
             parts.append(f"{len(counts['stale'])} finished with another config than the spec's now "
-                         f"({', '.join(r.plan.name for r in counts['stale'])})")
+                         f"({', '.join(r.plan.name + _again(r) for r in counts['stale'])})")
         parts.append(f"{len(counts['pending'])} pending")
         out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}")
     return out + [""]
+
+
+def _again(run: RunResult) -> str:
+    """A stale run's new run, where one is training: ': trained again, at step 2500 of 20000'."""
+    return "" if run.step is None else f": trained again, at step {run.step} of {run.plan.config['train']['steps']}"
 
 
 def _so_far(run: RunResult) -> str:

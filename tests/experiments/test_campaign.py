@@ -547,3 +547,16 @@ def test_a_study_evaluated_during_training_shows_its_curves(tmp_path):
     final_only = report.SpecResults(curved.path, spec, [finished(p, (20,)) for p in expand(spec)])
     assert not any(line.startswith("![") for line in report.settings_section(final_only, "x.png"))
     assert report.plot_study_curves(final_only, tmp_path / "none.png") is None
+
+
+def test_a_stale_run_being_trained_again_shows_its_step(tmp_path):
+    """A spec changed after a run finished: the page shows the committed run as stale, and the
+    step its new run has reached (before, the new run's progress was not shown at all)."""
+    specs_dir = tiny_specs(tmp_path / "specs")
+    spec = load_spec(specs_dir / "01_main_table.yaml")
+    hopper, ant = expand(spec)
+    runs = [report.RunResult(hopper, "stale", 12), report.RunResult(ant, "stale")]
+    [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "01_main_table.yaml", spec, runs)])
+              if x.startswith("- ")]
+    assert line.endswith("0 done, 2 finished with another config than the spec's now "
+                         "(hopper-medium/seed=0: trained again, at step 12 of 20, ant-medium/seed=0), 0 pending")
