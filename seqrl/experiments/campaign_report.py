@@ -346,10 +346,13 @@ def _scores(evaluation: dict[str, Any], target: float) -> np.ndarray | None:
     return None if groups is None else groups["normalized"] if groups["normalized"] is not None else groups["returns"]
 
 
-def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, title: str, band: str = "se") -> Path:
-    """A panel per entry of ``panels``, a line per label: the score at each evaluation step (its
-    runs' episodes pooled: one run, or the seeds of a setting) ± its standard error (``band``
-    "se") or the episodes' standard deviation ("std"), at the runs' first (higher) target return."""
+Line = tuple[list[RunResult], float]  # the runs whose episodes a line pools, and its target return
+
+
+def _draw_curves(panels: dict[str, dict[str, Line]], path: Path, title: str, band: str = "se") -> Path:
+    """A panel per entry of ``panels`` (its title), a line per label: the score at each evaluation
+    step at the line's target return (its runs' episodes pooled: one run, or the seeds of a
+    setting) ± its standard error (``band`` "se") or the episodes' standard deviation ("std")."""
     import matplotlib
 
     from seqrl.experiments.report import _STYLE, _figure, _save
@@ -357,8 +360,7 @@ def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, titl
     with matplotlib.rc_context(_STYLE):
         fig, axes = _figure(len(panels), ncols=min(len(panels), 2))
         for ax, (panel, lines) in zip(axes, panels.items(), strict=True):
-            for label, runs in lines.items():
-                target = next(iter(by_target(final(runs[0]))))
+            for label, (runs, target) in lines.items():
                 pooled: dict[int, list[np.ndarray]] = {}
                 for run in runs:
                     for e in run.record.evaluations:
@@ -371,33 +373,40 @@ def _draw_curves(panels: dict[str, dict[str, list[RunResult]]], path: Path, titl
                 ax.plot(steps, mean, marker="o", markersize=3, label=label)
                 ax.fill_between(steps, mean - half, mean + half, alpha=0.2 if band == "se" else 0.12, linewidth=0)
             normalized = by_target(final(runs[0]))[target]["normalized"] is not None
-            ax.set(title=f"{panel} (target {target:g})", xlabel="training step",
-                   ylabel="D4RL-normalized score" if normalized else "return")
-            ax.legend(frameon=False, fontsize="small")
+            ax.set(title=panel, xlabel="training step", ylabel="D4RL-normalized score" if normalized else "return")
+            ax.legend(frameon=False)
         fig.suptitle(title)
         return _save(fig, path)
 
 
+def _first_target(run: RunResult) -> float:
+    return next(iter(by_target(final(run))))
+
+
 def plot_curves(s: SpecResults, path: Path) -> Path | None:
-    """The main table's curves: a panel per environment, a line per dataset level."""
+    """The main table's curves: a panel per environment, a line per dataset level, at the higher target."""
     runs = with_curve(s.finished())
     if not runs:
         return None
-    panels: dict[str, dict[str, list[RunResult]]] = {}
+    panels: dict[str, dict[str, Line]] = {}
     for run in runs:
         family, level = run.plan.setting.split("-", 1)
-        panels.setdefault(family, {})[level] = [run]
+        panels.setdefault(f"{family} (target {_first_target(run):g})", {})[level] = ([run], _first_target(run))
     return _draw_curves(panels, path, "Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
 
 
 def plot_study_curves(s: SpecResults, path: Path, band: str = "se") -> Path | None:
-    """A study's curves: a panel per dataset, a line per setting (its seeds' episodes pooled)."""
+    """A study's curves: a panel per dataset, a line per setting (its seeds' episodes pooled), at
+    the higher target."""
     runs = with_curve(s.finished())
     if not runs:
         return None
-    panels: dict[str, dict[str, list[RunResult]]] = {}
+    by_dataset: dict[str, dict[str, list[RunResult]]] = {}
     for run in runs:
-        panels.setdefault(run.plan.config["data"]["dataset"], {}).setdefault(run.plan.setting, []).append(run)
+        by_dataset.setdefault(run.plan.config["data"]["dataset"], {}).setdefault(run.plan.setting, []).append(run)
+    panels = {f"{dataset} (target {_first_target(next(iter(lines.values()))[0]):g})":
+              {setting: (mine, _first_target(mine[0])) for setting, mine in lines.items()}
+              for dataset, lines in by_dataset.items()}
     seeds = ", ".join(map(str, sorted({r.plan.seed for r in runs})))
     what = "standard error" if band == "se" else "standard deviation"
     return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of seeds {seeds}", band)
@@ -549,28 +558,13 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
 
 def plot_calibration(s: SpecResults, path: Path) -> Path | None:
     """Normalized score vs. step, a panel per dataset, a line per target (± standard error over episodes)."""
-    import matplotlib
-
-    from seqrl.experiments.report import _STYLE, _figure, _save
-
     runs = s.finished()
     if not runs:
         return None
-    with matplotlib.rc_context(_STYLE):
-        fig, axes = _figure(len(runs))
-        for ax, run in zip(axes, runs, strict=True):
-            for target in dict.fromkeys(t for e in run.record.evaluations for t in by_target(e)):
-                points = [(int(e["step"]), g["normalized"]) for e in run.record.evaluations
-                          if (g := by_target(e).get(target)) is not None and g["normalized"] is not None]
-                steps = np.array([p[0] for p in points])
-                mean = np.array([p[1].mean() for p in points])
-                se = np.array([p[1].std() / np.sqrt(p[1].size) for p in points])
-                ax.plot(steps, mean, marker="o", markersize=3, label=f"target {target:g}")
-                ax.fill_between(steps, mean - se, mean + se, alpha=0.2, linewidth=0)
-            ax.set(title=run.plan.setting, xlabel="training step", ylabel="D4RL-normalized score")
-            ax.legend(frameon=False)
-        fig.suptitle("Budget calibration: mean ± standard error over episodes, seed 0")
-        return _save(fig, path)
+    panels = {run.plan.setting: {f"target {target:g}": ([run], target)
+                                 for target in dict.fromkeys(t for e in run.record.evaluations for t in by_target(e))}
+              for run in runs}
+    return _draw_curves(panels, path, "Budget calibration: mean ± standard error over episodes, seed 0")
 
 
 def image_link(doc: Path, images: Path) -> str:
