@@ -1,7 +1,23 @@
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+
 import numpy as np
 import pytest
+
+
+def pytest_configure(config):
+    """One JAX compilation cache for the whole run, shared with the subprocesses tests start: the
+    SAC tests start a dozen processes that each compiled the same steps (3 of their 8 seconds)."""
+    config._jax_cache = tempfile.mkdtemp(prefix="seqrl-tests-jax-")
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", config._jax_cache)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(getattr(config, "_jax_cache", ""), ignore_errors=True)
 
 
 def random_hopper_arrays(n_steps: int = 3000, seed: int = 0, max_episode_steps: int = 1000) -> dict[str, np.ndarray]:
