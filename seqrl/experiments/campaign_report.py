@@ -169,11 +169,22 @@ def plateau_step(steps: list[int], scores: list[float],
     return None
 
 
+def _scores(evaluation: dict[str, Any], target: float) -> np.ndarray | None:
+    """One evaluation's episodes at a target return: normalized scores, or returns where the
+    environment has no reference scores."""
+    groups = by_target(evaluation).get(target)
+    return None if groups is None else groups["normalized"] if groups["normalized"] is not None else groups["returns"]
+
+
+def scores_by_step(run: RunResult, target: float) -> dict[int, np.ndarray]:
+    """A run's episode scores at each evaluation step, at one target return (``_scores``)."""
+    return {int(e["step"]): scores for e in run.record.evaluations if (scores := _scores(e, target)) is not None}
+
+
 def curve(run: RunResult, target: float) -> tuple[list[int], list[float]]:
-    """A run's mean normalized score per evaluation step, at one target return."""
-    points = [(int(e["step"]), g["normalized"].mean()) for e in run.record.evaluations
-              if (g := by_target(e).get(target)) is not None and g["normalized"] is not None]
-    return [p[0] for p in points], [float(p[1]) for p in points]
+    """A run's mean score per evaluation step, at one target return."""
+    scores = scores_by_step(run, target)
+    return list(scores), [float(v.mean()) for v in scores.values()]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -227,11 +238,7 @@ def calibration_section(s: SpecResults, image: str | None, specs: list[SpecResul
     out += ["| step | " + " | ".join(f"{r.plan.setting}, target {t:g}" for r, t in columns) + " |",
             "| ---: | " + " | ".join("---:" for _ in columns) + " |"]
     for step in steps:
-        cells = []
-        for r, target in columns:
-            evaluation = next((e for e in r.record.evaluations if int(e["step"]) == step), None)
-            groups = by_target(evaluation).get(target) if evaluation else None
-            cells.append("" if groups is None or groups["normalized"] is None else _se(groups["normalized"]))
+        cells = [_se(scores[step]) if step in (scores := scores_by_step(r, target)) else "" for r, target in columns]
         out.append(f"| {step} | " + " | ".join(cells) + " |")
     out += ["", "D4RL-normalized score, mean ± standard error over the evaluation's episodes (seed 0)."]
     if image:
@@ -332,18 +339,12 @@ def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
            "| --- | ---: |" + " ---: |" * len(steps)]
     for r in runs:
         target = next(iter(by_target(final(r))))
-        cells = {int(e["step"]): _se(g["normalized"]) for e in r.record.evaluations
-                 if (g := by_target(e).get(target)) is not None and g["normalized"] is not None}
-        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(cells.get(s, "") for s in steps) + " |")
+        scores = scores_by_step(r, target)
+        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(_se(scores[s]) if s in scores else "" for s in steps) + " |")
     out += [""]
     if image:
         out += [f"![Main table: normalized score vs. training step]({image})", ""]
     return out
-
-
-def _scores(evaluation: dict[str, Any], target: float) -> np.ndarray | None:
-    groups = by_target(evaluation).get(target)
-    return None if groups is None else groups["normalized"] if groups["normalized"] is not None else groups["returns"]
 
 
 Line = tuple[list[RunResult], float]  # the runs whose episodes a line pools, and its target return
@@ -363,9 +364,8 @@ def _draw_curves(panels: dict[str, dict[str, Line]], path: Path, title: str, ban
             for label, (runs, target) in lines.items():
                 pooled: dict[int, list[np.ndarray]] = {}
                 for run in runs:
-                    for e in run.record.evaluations:
-                        if (scores := _scores(e, target)) is not None:
-                            pooled.setdefault(int(e["step"]), []).append(scores)
+                    for step, scores in scores_by_step(run, target).items():
+                        pooled.setdefault(step, []).append(scores)
                 steps = np.array(sorted(pooled))
                 values = [np.concatenate(pooled[step]) for step in steps]
                 mean = np.array([v.mean() for v in values])
