@@ -72,6 +72,7 @@ class RunResult:
     normalized: dict[str, dict[str, float]] = field(default_factory=dict)  # started: step -> target -> score so far
     record: RunRecord | None = None
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)  # env id -> eval_envs/<env id>.json
+    seconds: float | None = None  # done: the run's wall time (done.json)
 
 
 @dataclass
@@ -109,7 +110,7 @@ def _run_result(plan: RunPlan, results_dir: str | Path, spec_name: str, progress
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
     if ran_as_planned(run_dir, done, plan):
-        return RunResult(plan, "done", record=record, extra=extra)
+        return RunResult(plan, "done", record=record, extra=extra, seconds=done.get("seconds"))
     # committed with an older config; the step its new run reached, if one is training
     return RunResult(plan, "stale", (progress or {}).get("step"), record=record, extra=extra)
 
@@ -208,8 +209,20 @@ def status_section(specs: list[SpecResults]) -> list[str]:
             parts.append(f"{len(counts['stale'])} finished with another config than the spec's now "
                          f"({', '.join(r.plan.name + _again(r) for r in counts['stale'])})")
         parts.append(f"{len(counts['pending'])} pending")
-        out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}")
+        out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}{_time_left(s)}")
     return out + [""]
+
+
+def _time_left(s: SpecResults) -> str:
+    """'; about 21 hours of a core left at the 77 minutes a finished run took' (its finished runs'
+    mean wall time, each under whatever else the machine was running), or nothing."""
+    took = [r.seconds for r in s.runs if r.state == "done" and r.seconds]
+    left = sum(r.state != "done" for r in s.runs)
+    if not took or not left:
+        return ""
+    minutes = float(np.mean(took)) / 60
+    runs = "a finished run" if len(took) == 1 else f"its {len(took)} finished runs"
+    return f"; about {left * minutes / 60:.0f} hours of a core left at the {minutes:.0f} minutes {runs} took"
 
 
 def _again(run: RunResult) -> str:

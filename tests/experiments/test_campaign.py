@@ -560,3 +560,21 @@ def test_a_stale_run_being_trained_again_shows_its_step(tmp_path):
               if x.startswith("- ")]
     assert line.endswith("0 done, 2 finished with another config than the spec's now "
                          "(hopper-medium/seed=0: trained again, at step 12 of 20, ant-medium/seed=0), 0 pending")
+
+
+def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace(tmp_path):
+    """The status line of a spec with finished runs estimates the core time its other runs need,
+    from the finished runs' wall time (done.json's seconds); a spec with none finished says nothing."""
+    specs_dir = tiny_specs(tmp_path / "specs")
+    spec = load_spec(specs_dir / "04_tokenization.yaml")
+    plans = expand(spec)
+    runs = [report.RunResult(plans[0], "done", seconds=3600.0), report.RunResult(plans[1], "done", seconds=6000.0),
+            report.RunResult(plans[2], "started", 10), report.RunResult(plans[3], "pending")]
+    [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
+              if x.startswith("- ")]
+    # (3600 + 6000) / 2 s = 80 minutes a run; 2 runs left: 160 minutes
+    assert line.endswith("1 pending; about 3 hours of a core left at the 80 minutes its 2 finished runs took")
+    runs = [report.RunResult(plan, "pending") for plan in plans]
+    [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
+              if x.startswith("- ")]
+    assert line.endswith("4 pending")
