@@ -404,11 +404,18 @@ def cmd_campaign_collect(args) -> int:
 
 
 def cmd_campaign_report(args) -> int:
+    from seqrl.config import ConfigError
     from seqrl.experiments import campaign_report as report
-
     from seqrl.experiments import dataset_report
     from seqrl.experiments.campaign import DATASETS_DIR
 
+    # a mistyped folder would give a page of pending runs, written over the real one
+    for option, path, folder in (("--specs", args.specs, True), ("--results", args.results, True),
+                                 ("--odt-results", args.odt_results, True), ("--doc", args.doc, False),
+                                 ("--datasets-doc", args.datasets_doc, False)):
+        if not (Path(path).is_dir() if folder else Path(path).is_file()):
+            raise ConfigError(f"{option} {path}: no such {'folder' if folder else 'page'} (the defaults are the "
+                              "seqrl checkout's: run `seqrl campaign report` at its root)")
     paths = (args.specs, args.results, args.doc, args.images, args.odt_results)
     records = Path(args.results) / DATASETS_DIR
     if args.check:

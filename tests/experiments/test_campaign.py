@@ -417,6 +417,7 @@ def test_a_result_of_another_config_is_flagged(collected, tmp_path):
 def test_a_page_without_the_markers_is_a_clear_error(tmp_path, capsys):
     doc = tmp_path / "results.md"
     doc.write_text("# Results\n")
+    (tmp_path / "r").mkdir()
     assert main(["campaign", "report", "--specs", str(SPECS), "--results", str(tmp_path / "r"), "--doc", str(doc),
                  "--images", str(tmp_path / "i")]) == 2
     assert "no generated block" in capsys.readouterr().err
@@ -578,3 +579,19 @@ def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
     assert line.endswith("4 pending")
+
+
+@pytest.mark.parametrize("option", ["--results", "--specs", "--odt-results", "--doc", "--datasets-doc"])
+def test_report_with_a_mistyped_path_names_it_and_leaves_the_page(tmp_path, capsys, option):
+    """A mistyped --results once gave a page of pending runs, written over the real one."""
+    results, doc = tmp_path / "results", doc_with_block(tmp_path / "results.md")
+    (results / "datasets").mkdir(parents=True)
+    datasets_doc = tmp_path / "datasets.md"
+    datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.END}\n")
+    paths = {"--specs": str(SPECS), "--results": str(results), "--odt-results": str(tmp_path),
+             "--doc": str(doc), "--datasets-doc": str(datasets_doc), "--images": str(tmp_path / "images")}
+    before = doc.read_text(), datasets_doc.read_text()
+    paths[option] = str(tmp_path / "typo")
+    assert main(["campaign", "report", *(x for pair in paths.items() for x in pair)]) == 2
+    assert capsys.readouterr().err.startswith(f"seqrl: error: {option} {tmp_path / 'typo'}: no such ")
+    assert (doc.read_text(), datasets_doc.read_text()) == before and not (tmp_path / "images").exists()
