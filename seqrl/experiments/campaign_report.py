@@ -72,7 +72,6 @@ class RunResult:
     normalized: dict[str, dict[str, float]] = field(default_factory=dict)  # started: step -> target -> score so far
     record: RunRecord | None = None
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)  # env id -> eval_envs/<env id>.json
-    seconds: float | None = None  # done: the run's wall time (done.json)
 
 
 @dataclass
@@ -110,7 +109,7 @@ def _run_result(plan: RunPlan, results_dir: str | Path, spec_name: str, progress
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
     if ran_as_planned(run_dir, done, plan):
-        return RunResult(plan, "done", record=record, extra=extra, seconds=done.get("seconds"))
+        return RunResult(plan, "done", record=record, extra=extra)
     # committed with an older config; the step its new run reached, if one is training
     return RunResult(plan, "stale", (progress or {}).get("step"), record=record, extra=extra)
 
@@ -213,10 +212,23 @@ def status_section(specs: list[SpecResults]) -> list[str]:
     return out + [""]
 
 
+def run_seconds(run: RunResult) -> float:
+    """The wall time a run's training and evaluations took, from its committed files: each
+    training row's steps at the rate it logged, and each evaluation's seconds (its other versions'
+    too). Over every session a resumed run ran in, where done.json's seconds are the last one's."""
+    seconds, step = 0.0, 0
+    for row in run.record.train_rows:
+        if row.get("steps_per_s"):
+            seconds += (row["step"] - step) / row["steps_per_s"]
+            step = row["step"]
+    evaluations = [*run.record.evaluations, *run.extra.values()]
+    return seconds + sum(e.get("seconds") or 0.0 for e in evaluations)
+
+
 def _time_left(s: SpecResults) -> str:
-    """'; about 21 hours of a core left at the 77 minutes a finished run took' (its finished runs'
-    mean wall time, each under whatever else the machine was running), or nothing."""
-    took = [r.seconds for r in s.runs if r.state == "done" and r.seconds]
+    """'; about 21 hours of a core left at the 77 minutes a finished run took' (``run_seconds``
+    of its finished runs, each under whatever else the machine was running), or nothing."""
+    took = [run_seconds(r) for r in s.runs if r.state == "done"]
     left = sum(r.state != "done" for r in s.runs)
     if not took or not left:
         return ""

@@ -565,16 +565,31 @@ def test_a_stale_run_being_trained_again_shows_its_step(tmp_path):
 
 def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace(tmp_path):
     """The status line of a spec with finished runs estimates the core time its other runs need,
-    from the finished runs' wall time (done.json's seconds); a spec with none finished says nothing."""
+    from the finished runs' committed metrics (a resumed run's done.json has only its last
+    session's seconds); a spec with none finished says nothing."""
+    from seqrl.experiments.report import RunRecord
+
     specs_dir = tiny_specs(tmp_path / "specs")
     spec = load_spec(specs_dir / "04_tokenization.yaml")
     plans = expand(spec)
-    runs = [report.RunResult(plans[0], "done", seconds=3600.0), report.RunResult(plans[1], "done", seconds=6000.0),
+
+    def done(plan, rates, eval_seconds, v4_seconds=None):
+        rows = [{"step": 1000 * (i + 1), "kind": "train", "steps_per_s": rate} for i, rate in enumerate(rates)]
+        record = RunRecord(plan.name, plan.setting, plan.seed, "done", None, [{"step": 1000, "seconds": eval_seconds}],
+                           rows, plan.config)
+        extra = {} if v4_seconds is None else {"Hopper-v4": {"seconds": v4_seconds}}
+        return report.RunResult(plan, "done", record=record, extra=extra)
+
+    # 1000 steps at 1 step/s, 1000 at 0.5 (a resumed run's rows: another session's rate), an
+    # evaluation of 600 s and one in v4 of 1000 s: 1000 + 2000 + 600 + 1000 s
+    first = done(plans[0], [1.0, 0.5], 600.0, 1000.0)
+    assert report.run_seconds(first) == 4600.0
+    runs = [first, done(plans[1], [0.5, 0.5], 1400.0),  # 4000 + 1400 s
             report.RunResult(plans[2], "started", 10), report.RunResult(plans[3], "pending")]
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
-    # (3600 + 6000) / 2 s = 80 minutes a run; 2 runs left: 160 minutes
-    assert line.endswith("1 pending; about 3 hours of a core left at the 80 minutes its 2 finished runs took")
+    # (4600 + 5400) / 2 s = 83 minutes a run; 2 runs left: 167 minutes
+    assert line.endswith("1 pending; about 3 hours of a core left at the 83 minutes its 2 finished runs took")
     runs = [report.RunResult(plan, "pending") for plan in plans]
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
