@@ -176,6 +176,7 @@ def table(results: Path = RESULTS) -> str:
                       f"{s['buffer_median']:.0f}", f"{s['exploration']:.0f}"] if "rounds" in s else ["", "", "", ""]
             out.append(f"| `{arm}` | {seed} | {s.get('rounds', 0)} | " + " | ".join(cells + online) + " |")
         out += [row for arm, by_seed in summaries.items() if (row := pooled_row(arm, by_seed))]
+        out += ["", *failures_table(summaries)]
         if any(arm in summaries for arm in PLOT_ARMS):
             out += ["", f"![{task.name}: ODT returns by online round](images/odt-ablation/{task.name}.png)"]
         out += [""] + pretrainings(runs) + [""]
@@ -202,6 +203,26 @@ def pooled_row(arm: str, by_seed: dict[int, dict]) -> str | None:
     label = "all (" + ", ".join(map(str, seeds)) + ")"
     return (f"| `{arm}` | {label} | | {_pm(before)} → {_pm(after)} ({_pm(means[0])} → {_pm(means[1])}) "
             f"| {verdict(before, after)} | | | | | | | |")
+
+
+def failures(before: np.ndarray, after: np.ndarray) -> tuple[float, float, int, int]:
+    """The median return before and after, and how many episodes before and after scored under
+    half the median before: the episodes a policy fails (a hopper's or walker's early fall, a
+    cheetah on its back), which decide a mean and spread over 100 episodes far more than the rest."""
+    bar = np.median(before) / 2
+    return float(np.median(before)), float(np.median(after)), int((before < bar).sum()), int((after < bar).sum())
+
+
+def failures_table(summaries: dict[str, dict[int, dict]]) -> list[str]:
+    """Per arm and seed, the mean-action episodes' median and failures (``failures``), before → after."""
+    rows = [f"| `{arm}` | {seed} | {m0:.0f} → {m1:.0f} | {f0} → {f1} |"
+            for arm, by_seed in summaries.items() for seed, s in sorted(by_seed.items()) if "mean" in s
+            for m0, m1, f0, f1 in [failures(*s["mean"])]]
+    if not rows:
+        return []
+    return ["The same mean-action episodes, their median and their failures (episodes under half the median "
+            "before finetuning), before → after:", "",
+            "| arm | seed | median return | failed episodes |", "| --- | ---: | ---: | ---: |", *rows]
 
 
 def plot_rounds(task: Path, path: Path) -> Path | None:

@@ -176,3 +176,17 @@ def test_the_ablation_script_does_not_run_again_what_is_collected(tmp_path):
     assert ablation_commands(tmp_path, "0", SMOKE="1") == [f"{root}/pretrain_lamb_untimed_seed0", f"{root}/lamb_untimed_seed0"]
     assert ablation_commands(tmp_path, "0", ROOT="elsewhere") == ["elsewhere/hopper/pretrain_lamb_untimed_seed0",
                                                                   "elsewhere/hopper/lamb_untimed_seed0"]
+
+
+def test_failures_are_the_episodes_under_half_the_median_before():
+    # before: median 400, so under 200 fails (10 does, 200 does not); after: 150 and 10 fail
+    before, after = np.array([10.0, 200.0, 400.0, 400.0, 500.0]), np.array([10.0, 150.0, 420.0, 430.0, 440.0])
+    assert table_script.failures(before, after) == (400.0, 420.0, 1, 2)
+
+
+def test_each_seed_gets_its_median_and_failures_row(collected):
+    _, _, results = collected
+    lines = table_script.table(results).splitlines()
+    at = lines.index("| arm | seed | median return | failed episodes |")
+    # adamw seed 1: 200, 200 -> 100, 300 (100 is not under 100); lamb seed 0: 100, 300 -> 250, 250
+    assert lines[at + 2:at + 4] == ["| `adamw` | 1 | 200 → 200 | 0 → 0 |", "| `lamb` | 0 | 200 → 250 | 0 → 0 |"]
