@@ -12,26 +12,20 @@ set -euo pipefail
 ROOT=${CAMPAIGN_ROOT:-/work/campaign}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 PIDFILE="$ROOT/campaign.pid"
-running() { [ -f "$PIDFILE" ] && kill -0 "$(cat "$PIDFILE")" 2>/dev/null; }
+LOG="$ROOT/campaign.log"
+source "$REPO/scripts/background.sh"
 case "${1:-}" in
   start)
     shift
-    if running; then echo "the campaign is already running (pid $(cat "$PIDFILE"), log $ROOT/campaign.log)"; exit 0; fi
+    if bg_running; then echo "the campaign is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
     mkdir -p "$ROOT"
     export OMP_NUM_THREADS=1 PYTHONUNBUFFERED=1   # the log shows each line as it comes
     cd "$REPO"
-    # setsid: a new session, hence a new autogroup, whose niceness is set too (as scripts/sac_launch.sh)
-    setsid nohup bash -c 'echo "${NICE:-19}" > /proc/self/autogroup 2>/dev/null; exec "$@"' _ \
-      nice -n "${NICE:-19}" "${PYTHON:-python}" -m seqrl.cli campaign run --root "$ROOT" --collect "$@" \
-      >> "$ROOT/campaign.log" 2>&1 < /dev/null &
-    echo $! > "$PIDFILE"
-    echo "started the campaign (pid $!): sweeps in $ROOT, log $ROOT/campaign.log" ;;
-  stop)
-    # the job leads its own process group (setsid): stop it and its runs, which resume on the next start
-    if running; then kill -TERM -- "-$(cat "$PIDFILE")"; echo "stopped the campaign (pid $(cat "$PIDFILE"))"; else echo "the campaign is not running"; fi ;;
+    bg_start "$LOG" "${PYTHON:-python}" -m seqrl.cli campaign run --root "$ROOT" --collect "$@"
+    echo "started the campaign (pid $(cat "$PIDFILE")): sweeps in $ROOT, log $LOG" ;;
+  stop) bg_stop "the campaign" ;;
   status)
-    if running; then echo "running (pid $(cat "$PIDFILE"))"; else echo "not running"; fi
-    tail -n 5 "$ROOT/campaign.log" 2>/dev/null || true
+    bg_status "$LOG"
     # the runs a worker is training, at their last logged step
     (cd "$REPO" && OMP_NUM_THREADS=1 "${PYTHON:-python}" -m seqrl.cli campaign run --dry-run --root "$ROOT" | grep "^  running") || true ;;
   *) echo "usage: scripts/campaign.sh start [--only SPEC ...] | stop | status" >&2; exit 2 ;;

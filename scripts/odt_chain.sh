@@ -15,32 +15,25 @@ ROOT=${CAMPAIGN_ROOT:-/work/campaign}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 PIDFILE="$ROOT/odt_chain.pid"
 LOG="$ROOT/odt_chain.log"
-running() { [ -f "$PIDFILE" ] && kill -0 "$(cat "$PIDFILE")" 2>/dev/null; }
+source "$REPO/scripts/background.sh"
 case "${1:-}" in
   start)
-    if running; then echo "the ODT chain is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
+    if bg_running; then echo "the ODT chain is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
     mkdir -p "$ROOT"
     cd "$REPO"
     export OMP_NUM_THREADS=1 PYTHONUNBUFFERED=1 TASKS=${TASKS:-halfcheetah} SEEDS=${SEEDS:-"0 1 2"} \
       ARMS=${ARMS:-lamb_untimed} THEN=${THEN---only 04_tokenization} CAMPAIGN_ROOT=$ROOT
-    # setsid: a new session, hence a new autogroup, whose niceness is set too (as scripts/campaign.sh)
-    setsid nohup bash -c '
-      echo "${NICE:-19}" > /proc/self/autogroup 2>/dev/null
+    bg_start "$LOG" bash -c '
       for task in $TASKS; do for seed in $SEEDS; do
-        nice -n "${NICE:-19}" scripts/odt_finetune_ablation.sh "$task" "$seed" "$ARMS"
+        scripts/odt_finetune_ablation.sh "$task" "$seed" "$ARMS"
       done; done
       echo "ODT chain done ($TASKS; seeds $SEEDS; $ARMS)"
       if [ -n "$THEN" ]; then
         echo "the freed core goes to: seqrl campaign run $THEN"
-        exec nice -n "${NICE:-19}" "${PYTHON:-python}" -m seqrl.cli campaign run --root "$CAMPAIGN_ROOT" --collect --workers 1 $THEN
-      fi' >> "$LOG" 2>&1 < /dev/null &
-    echo $! > "$PIDFILE"
-    echo "started the ODT chain (pid $!): $TASKS, seeds $SEEDS, $ARMS, then ${THEN:-nothing}; log $LOG" ;;
-  stop)
-    # the chain leads its own process group (setsid): stop it and its runs, which resume on the next start
-    if running; then kill -TERM -- "-$(cat "$PIDFILE")"; echo "stopped the ODT chain (pid $(cat "$PIDFILE"))"; else echo "the ODT chain is not running"; fi ;;
-  status)
-    if running; then echo "running (pid $(cat "$PIDFILE"))"; else echo "not running"; fi
-    tail -n 3 "$LOG" 2>/dev/null || true ;;
+        exec "${PYTHON:-python}" -m seqrl.cli campaign run --root "$CAMPAIGN_ROOT" --collect --workers 1 $THEN
+      fi'
+    echo "started the ODT chain (pid $(cat "$PIDFILE")): $TASKS, seeds $SEEDS, $ARMS, then ${THEN:-nothing}; log $LOG" ;;
+  stop) bg_stop "the ODT chain" ;;
+  status) bg_status "$LOG" ;;
   *) echo "usage: scripts/odt_chain.sh start | stop | status" >&2; exit 2 ;;
 esac

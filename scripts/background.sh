@@ -1,0 +1,21 @@
+# Sourced by scripts/campaign.sh and scripts/odt_chain.sh: one background job per PIDFILE, in
+# its own session (setsid), hence its own scheduler autogroup, whose niceness is set to NICE
+# (default 19) as well as the job's own (DEVELOPMENT.md, "Sharing the two cores").
+
+bg_running() { [ -f "$PIDFILE" ] && kill -0 "$(cat "$PIDFILE")" 2>/dev/null; }
+
+bg_start() {  # LOG COMMAND...: run COMMAND in the background, appending its output to LOG
+  local log=$1; shift
+  setsid nohup bash -c 'echo "${NICE:-19}" > /proc/self/autogroup 2>/dev/null; exec nice -n "${NICE:-19}" "$@"' _ "$@" \
+    >> "$log" 2>&1 < /dev/null &
+  echo $! > "$PIDFILE"
+}
+
+bg_stop() {  # NAME: stop the job's whole process group (its runs resume from their checkpoints on the next start)
+  if bg_running; then kill -TERM -- "-$(cat "$PIDFILE")"; echo "stopped $1 (pid $(cat "$PIDFILE"))"; else echo "$1 is not running"; fi
+}
+
+bg_status() {  # LOG
+  if bg_running; then echo "running (pid $(cat "$PIDFILE"))"; else echo "not running"; fi
+  tail -n 5 "$1" 2>/dev/null || true
+}
