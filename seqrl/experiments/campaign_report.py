@@ -134,6 +134,11 @@ def final(run: RunResult) -> dict[str, Any]:
     return run.record.evaluations[-1]
 
 
+def _first_target(run: RunResult) -> float:
+    """The first (higher) target return of a run's final evaluation."""
+    return next(iter(by_target(final(run))))
+
+
 def _pm(values: np.ndarray | None, digits: int = 1) -> str:
     return "n/a" if values is None or not len(values) else f"{values.mean():.{digits}f} ± {values.std():.{digits}f}"
 
@@ -262,8 +267,9 @@ def calibration_section(s: SpecResults, image: str | None, specs: list[SpecResul
     steps = sorted({int(e["step"]) for r in runs for e in r.record.evaluations})
     out += ["| step | " + " | ".join(f"{r.plan.setting}, target {t:g}" for r, t in columns) + " |",
             "| ---: | " + " | ".join("---:" for _ in columns) + " |"]
+    scores = [scores_by_step(r, target) for r, target in columns]
     for step in steps:
-        cells = [_se(scores[step]) if step in (scores := scores_by_step(r, target)) else "" for r, target in columns]
+        cells = [_se(by_step[step]) if step in by_step else "" for by_step in scores]
         out.append(f"| {step} | " + " | ".join(cells) + " |")
     out += ["", "D4RL-normalized score, mean ± standard error over the evaluation's episodes (seed 0)."]
     if image:
@@ -363,7 +369,7 @@ def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
            "| dataset | target | " + " | ".join(f"step {s}" for s in steps) + " |",
            "| --- | ---: |" + " ---: |" * len(steps)]
     for r in runs:
-        target = next(iter(by_target(final(r))))
+        target = _first_target(r)
         scores = scores_by_step(r, target)
         out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(_se(scores[s]) if s in scores else "" for s in steps) + " |")
     out += [""]
@@ -404,10 +410,6 @@ def _draw_curves(panels: dict[str, dict[str, Line]], path: Path, title: str, ban
         return _save(fig, path)
 
 
-def _first_target(run: RunResult) -> float:
-    return next(iter(by_target(final(run))))
-
-
 def plot_curves(s: SpecResults, path: Path) -> Path | None:
     """The main table's curves: a panel per environment, a line per dataset level, at the higher target."""
     runs = with_curve(s.finished())
@@ -416,7 +418,8 @@ def plot_curves(s: SpecResults, path: Path) -> Path | None:
     panels: dict[str, dict[str, Line]] = {}
     for run in runs:
         family, level = run.plan.setting.split("-", 1)
-        panels.setdefault(f"{family} (target {_first_target(run):g})", {})[level] = ([run], _first_target(run))
+        target = _first_target(run)
+        panels.setdefault(f"{family} (target {target:g})", {})[level] = ([run], target)
     return _draw_curves(panels, path, "Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
 
 
