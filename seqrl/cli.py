@@ -120,6 +120,9 @@ def cmd_eval(args) -> int:
     )
     if args.output:
         result.save(args.output)
+    observed_as = (result.extra.get("env_kwargs") or {}).get("observe_as")
+    if observed_as and args.observe_as is None:
+        print(f"{result.env_id} observed as {observed_as}, the version the model was trained on (--observe-as)")
     print(f"{result.env_id}: {result.env_steps} environment steps in {result.seconds:.1f} s\n")
     print(result.table())
     return 0
@@ -514,7 +517,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="eval.key=value overrides, e.g. eval.episodes=100 eval.seed=0")
     p.add_argument("--env", help="environment id (eval.env_id; default: the one the checkpoint was trained for)")
     p.add_argument("--observe-as", metavar="ENV_ID", help="play --env observing as this version does, for a model "
-                   "trained there (seqrl.envs.versions: Ant-v4 as Ant-v5)")
+                   "trained there (seqrl.envs.versions: Ant-v4 as Ant-v5; default: as the model's own version "
+                   "when --env's observations differ from it)")
     p.add_argument("--targets", type=float, nargs="+", help="target returns (eval.target_returns; default: the checkpoint's)")
     p.add_argument("--episodes", type=int, help="episodes per target return (eval.episodes; default: the run's)")
     p.add_argument("--max-episode-steps", "--max-episode-len", dest="max_episode_steps", type=int,

@@ -135,8 +135,8 @@ def evaluate_checkpoint(
     if not env_id:
         raise ConfigError(f"{path}: the checkpoint names no environment: pass --env")
     check_env_id(env_id)
-    info["env_kwargs"] = {**(info.get("env_kwargs") or {}), **(env_kwargs or {})}
-    check_model_fits_env(model.config, env_id, info["env_kwargs"], path)
+    info["env_kwargs"] = env_kwargs_for_model(model.config, env_id, {**(info.get("env_kwargs") or {}), **(env_kwargs or {})},
+                                              info.get("env_id"), path)
     check_eval_context(settings, model.config)
     if state_mean is not None:
         info["state_mean"], info["state_std"] = state_mean, state_std
@@ -148,8 +148,11 @@ def evaluate_checkpoint(
     precision = evaluation_precision(trained, settings.precision)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
-    return evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_steps, settings.seed,
-                    settings.vector_env, progress=progress, env_kwargs=info.get("env_kwargs"), slots=settings.slots)
+    result = evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_steps, settings.seed,
+                      settings.vector_env, progress=progress, env_kwargs=info["env_kwargs"], slots=settings.slots)
+    if "observe_as" in info["env_kwargs"]:
+        result.extra["env_kwargs"] = {"observe_as": info["env_kwargs"]["observe_as"]}
+    return result
 
 
 def eval_settings(info: dict[str, Any], overrides: list[str] | None, given: dict[str, Any], where: str) -> EvalConfig:
@@ -177,27 +180,46 @@ def check_eval_options(episodes: int | None, max_episode_steps: int | None, seed
         raise ConfigError(f"--{key.removeprefix('eval.').replace('_', '-')} {rest}") from None
 
 
-def check_model_fits_env(model_config: DTConfig, env_id: str, env_kwargs: dict[str, Any], path: Path) -> None:
+class EnvMismatchError(ConfigError):
+    """An environment whose observations or actions a model cannot take."""
+
+
+def env_kwargs_for_model(model_config: DTConfig, env_id: str, env_kwargs: dict[str, Any], trained_env_id: str | None,
+                         path: Path) -> dict[str, Any]:
+    """``env_kwargs`` under which ``env_id`` plays the model in ``path``: as given or, when its
+    observations differ from the model's and nothing says how to observe them, observing ``env_id``
+    as ``trained_env_id`` (the version the model was trained on) where seqrl can (Ant-v4 as Ant-v5).
+    An EnvMismatchError naming ``--env`` when the observations or actions still do not fit."""
     import gymnasium as gym
 
-    from seqrl.envs.make import env_factory
     from seqrl.envs.versions import observed_as_versions
 
-    env = env_factory(env_id, **env_kwargs)()
-    try:
-        obs_shape, space = tuple(env.observation_space.shape), env.action_space
-    finally:
-        env.close()
+    obs_shape, space = _spaces(env_id, env_kwargs)
+    observable_as = [b for a, b in observed_as_versions() if a == env_id]
+    if obs_shape != model_config.observation_shape and "observe_as" not in env_kwargs and trained_env_id in observable_as:
+        env_kwargs = {**env_kwargs, "observe_as": trained_env_id}
+        obs_shape, space = _spaces(env_id, env_kwargs)
     if obs_shape != model_config.observation_shape:
-        hint = "".join(f" (--observe-as {b} plays it observed as {b})" for a, b in observed_as_versions() if a == env_id)
-        raise ConfigError(f"--env {env_id}: observations have shape {obs_shape}, the model in {path} takes "
+        hint = "".join(f" (--observe-as {b} plays it observed as {b})" for b in observable_as)
+        raise EnvMismatchError(f"--env {env_id}: observations have shape {obs_shape}, the model in {path} takes "
                           f"{model_config.observation_shape}{hint}")
     discrete = isinstance(space, gym.spaces.Discrete)
     size = int(space.n) if discrete else int(space.shape[0])
     if discrete != model_config.discrete_actions or size != model_config.act_dim:
         kind = "discrete actions" if discrete else "continuous actions"
-        raise ConfigError(f"--env {env_id}: {size} {kind}, the model in {path} has {model_config.act_dim} "
+        raise EnvMismatchError(f"--env {env_id}: {size} {kind}, the model in {path} has {model_config.act_dim} "
                           f"({model_config.action_head} head)")
+    return env_kwargs
+
+
+def _spaces(env_id: str, env_kwargs: dict[str, Any]) -> tuple[tuple[int, ...], Any]:
+    from seqrl.envs.make import env_factory
+
+    env = env_factory(env_id, **env_kwargs)()
+    try:
+        return tuple(env.observation_space.shape), env.action_space
+    finally:
+        env.close()
 
 
 # ----------------------------------------------------------------------------------------------

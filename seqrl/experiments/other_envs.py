@@ -70,23 +70,12 @@ def evaluate_elsewhere(job: ExtraEvaluation) -> str | None:
 
 
 def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
-    import gymnasium as gym
+    from seqrl.offline import EnvMismatchError, evaluate_checkpoint
 
-    from seqrl.envs.versions import observed_as_versions
-    from seqrl.offline import evaluate_checkpoint
-    from seqrl.training.checkpoint import load_model
-
-    model, info = load_model(job.run_dir / "model")
-    wanted, trained_env_id = tuple(model.config.observation_shape), info.get("env_id")
-    env = gym.make(job.env_id)
-    shape = tuple(env.observation_space.shape)
-    env.close()
-    common = {"env_id": job.env_id, "trained_env_id": trained_env_id, "step": final_evaluation(job.run_dir).get("step")}
-    env_kwargs = {}
-    if shape != wanted:
-        if (job.env_id, trained_env_id) not in observed_as_versions():
-            return {**common, "skipped": f"{job.env_id} observations have shape {list(shape)}, the model's {list(wanted)}"}
-        env_kwargs = common["env_kwargs"] = {"observe_as": trained_env_id}
-    result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision,
-                                 env_kwargs=env_kwargs)
+    own = final_evaluation(job.run_dir)
+    common = {"env_id": job.env_id, "trained_env_id": own["env_id"], "step": own.get("step")}
+    try:
+        result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
+    except EnvMismatchError as exc:
+        return {**common, "skipped": str(exc)}
     return {**result.to_dict(), **common}

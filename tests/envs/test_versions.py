@@ -45,15 +45,16 @@ def test_an_unknown_pair_is_named_when_the_factory_is_made():
         env_factory("Hopper-v4", observe_as="Hopper-v5")
 
 
-def ant_v5_run(folder):
-    """A run folder with an untrained Ant-v5 model whose episodes stop at 15 steps."""
+def ant_v5_run(folder, env_id="Ant-v5"):
+    """A run folder with an untrained Ant-v5 model whose episodes stop at 15 steps (``env_id``:
+    the environment its model.json names, None for none, as an imported model's)."""
     from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
     from seqrl.training.checkpoint import save_model
 
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(105,), act_dim=8, embed_dim=16, n_layer=1, n_head=1,
                                          context_length=3, dropout=0.0, timestep_table_size=50))
-    info = {"env_id": "Ant-v5", "return_scale": 1000.0, "target_returns": [6000.0],
+    info = {"env_id": env_id, "return_scale": 1000.0, "target_returns": [6000.0],
             "experiment": {"eval": {"episodes": 2, "max_episode_steps": 15}}}
     save_model(folder / "model", model, info)
     return folder
@@ -76,13 +77,39 @@ def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
     assert [e["return"] for e in v4["episodes"]] == [e["return"] for e in own.to_dict()["episodes"]]
 
 
-def test_seqrl_eval_in_ant_v4_says_how_and_then_does_it(tmp_path, capsys):
+def test_an_environment_the_model_cannot_play_is_recorded_as_skipped(tmp_path):
+    from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere
+
+    run = ant_v5_run(tmp_path / "run")
+    (run / "eval").mkdir()
+    (run / "eval" / "step_00000010.json").write_text(json.dumps({"env_id": "Ant-v5", "step": 10}))
+    assert evaluate_elsewhere(ExtraEvaluation(run, "Hopper-v4", None, "fp32")) is None
+    record = json.loads((run / "eval_envs" / "Hopper-v4.json").read_text())
+    assert record == {"env_id": "Hopper-v4", "trained_env_id": "Ant-v5", "step": 10,
+                      "skipped": f"--env Hopper-v4: observations have shape (11,), the model in {run / 'model'} takes (105,)"}
+
+
+def test_seqrl_eval_in_ant_v4_observes_it_as_the_models_ant_v5(tmp_path, capsys):
+    """Before, ``seqrl eval --env Ant-v4`` of an Ant-v5 model stopped, asking for --observe-as Ant-v5."""
     from seqrl.cli import main
 
     run = ant_v5_run(tmp_path / "run")
     args = ["eval", str(run), "--env", "Ant-v4", "--precision", "fp32", "--no-progress"]
+    assert main([*args, "--output", str(tmp_path / "auto.json")]) == 0
+    assert "Ant-v4 observed as Ant-v5, the version the model was trained on" in capsys.readouterr().out
+    assert main([*args, "--observe-as", "Ant-v5", "--output", str(tmp_path / "given.json")]) == 0
+    assert "observed as" not in capsys.readouterr().out
+    auto, given = (json.loads((tmp_path / name).read_text()) for name in ("auto.json", "given.json"))
+    assert auto["env_id"] == given["env_id"] == "Ant-v4"
+    assert auto["env_kwargs"] == given["env_kwargs"] == {"observe_as": "Ant-v5"}
+    assert [e["return"] for e in auto["episodes"]] == [e["return"] for e in given["episodes"]]
+
+
+def test_a_model_of_unknown_version_says_how_to_observe_ant_v4(tmp_path, capsys):
+    from seqrl.cli import main
+
+    run = ant_v5_run(tmp_path / "run", env_id=None)
+    args = ["eval", str(run), "--env", "Ant-v4", "--precision", "fp32", "--no-progress"]
     assert main(args) == 2
     assert "--env Ant-v4: observations have shape (27,)" in (err := capsys.readouterr().err)
     assert "(--observe-as Ant-v5 plays it observed as Ant-v5)" in err
-    assert main([*args, "--observe-as", "Ant-v5", "--output", str(tmp_path / "v4.json")]) == 0
-    assert json.loads((tmp_path / "v4.json").read_text())["env_id"] == "Ant-v4"
