@@ -20,7 +20,7 @@ import yaml
 from seqrl.data.sampling import SamplerConfig
 from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
 from seqrl.evaluation import EVAL_PRECISIONS
-from seqrl.models.decision_transformer import DTConfig
+from seqrl.models.config import DTConfig
 from seqrl.utils.io import json_ready
 
 

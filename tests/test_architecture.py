@@ -123,3 +123,14 @@ def test_the_graph_sees_function_level_and_relative_imports(tmp_path):
     path.write_text("def f():\n    from seqrl.api import train\n    from .sampling import WindowSampler\n")
     names = imported_names("seqrl.data.mod", path)
     assert {"seqrl.api", "seqrl.api.train", "seqrl.data.sampling"} <= names
+
+
+def test_configs_and_the_cli_parser_load_without_torch():
+    """Before, ``seqrl --help`` took about 3 s, 2.2 of them importing torch through seqrl.config's DTConfig."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from seqrl.cli import build_parser; from seqrl.config import load_config; "
+            "build_parser(); load_config('dt/hopper-medium'); print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -7,37 +7,15 @@ Decision Transformer (decision_transformer.py) wraps it with embeddings and head
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from seqrl.models.config import GPTConfig
 from seqrl.models.kernels import Dropout, attention
 
+# one per seqrl.models.config.ACTIVATION_NAMES
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "gelu_new": lambda: nn.GELU(approximate="tanh")}
-
-
-@dataclass(frozen=True)
-class GPTConfig:
-    n_layer: int = 3
-    n_head: int = 1
-    n_embd: int = 128
-    dropout: float = 0.1
-    activation: str = "relu"  # the DT code uses ReLU; GPT-2 uses gelu_new
-    mlp_ratio: int = 4  # inner MLP size = mlp_ratio * n_embd
-    layer_norm_eps: float = 1e-5
-
-    def __post_init__(self):
-        for key in ("n_layer", "n_head", "n_embd", "mlp_ratio"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
-        if self.n_embd % self.n_head != 0:
-            raise ValueError(f"n_head ({self.n_head}) must divide the embedding size ({self.n_embd})")
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got '{self.activation}'")
 
 
 class CausalSelfAttention(nn.Module):
