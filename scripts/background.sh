@@ -1,6 +1,12 @@
 # Sourced by scripts/campaign.sh and scripts/odt_chain.sh: one background job per PIDFILE, in
 # its own session (setsid), hence its own scheduler autogroup, whose niceness is set to NICE
 # (default 19) as well as the job's own (DEVELOPMENT.md, "Sharing the two cores").
+# JOB names the job: its pid file and log are ROOT/JOB.pid and ROOT/JOB.log, ROOT being
+# CAMPAIGN_ROOT (default /work/campaign, outside the work tree).
+
+ROOT=${CAMPAIGN_ROOT:-/work/campaign}
+PIDFILE="$ROOT/$JOB.pid"
+LOG="$ROOT/$JOB.log"
 
 bg_running() { [ -f "$PIDFILE" ] && kill -0 "$(cat "$PIDFILE")" 2>/dev/null; }
 

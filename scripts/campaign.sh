@@ -9,11 +9,8 @@
 # PYTHON (default python) is the interpreter. `seqrl campaign run` skips finished runs and resumes unfinished ones from their checkpoints;
 # --collect copies each finished run's result files into results/campaign/ at once (uncommitted changes outlive a lost machine).
 set -euo pipefail
-ROOT=${CAMPAIGN_ROOT:-/work/campaign}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-PIDFILE="$ROOT/campaign.pid"
-LOG="$ROOT/campaign.log"
-source "$REPO/scripts/background.sh"
+JOB=campaign source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
 case "${1:-}" in
   start)
     shift

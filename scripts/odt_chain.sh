@@ -11,11 +11,8 @@
 # CAMPAIGN_ROOT (default /work/campaign) holds odt_chain.log and odt_chain.pid; NICE (default 19)
 # is the niceness of the job and of its scheduler autogroup (DEVELOPMENT.md, "Sharing the two cores").
 set -euo pipefail
-ROOT=${CAMPAIGN_ROOT:-/work/campaign}
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-PIDFILE="$ROOT/odt_chain.pid"
-LOG="$ROOT/odt_chain.log"
-source "$REPO/scripts/background.sh"
+JOB=odt_chain source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
 case "${1:-}" in
   start)
     if bg_running; then echo "the ODT chain is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
