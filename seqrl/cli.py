@@ -447,7 +447,7 @@ def add_campaign_parser(sub) -> None:
     p = commands.add_parser("run", help="run (or resume) every campaign spec in order, with its datasets and extra evaluations")
     p.add_argument("overrides", nargs="*", help="section.key=value for every run (e.g. a smoke test's train.steps=20)")
     p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="the folder of campaign specs (default: %(default)s)")
-    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder, outside the repository (default: %(default)s)")
+    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder (default: %(default)s)")
     p.add_argument("--only", nargs="+", help="only these specs (file stem or spec name, e.g. 00_calibration)")
     p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
     p.add_argument("--results", default=str(campaign.RESULTS_DIR),

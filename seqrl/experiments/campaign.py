@@ -1,7 +1,8 @@
 """The results campaign: the sweep specs of ``seqrl/configs/campaign/`` run in order, and collected.
 
-``run_campaign`` runs each spec (file name order) with ``run_sweep`` in ``ROOT/<spec name>``, a
-folder outside the repository (default ``/work/campaign``), each run making its dataset first
+``run_campaign`` runs each spec (file name order) with ``run_sweep`` in ``ROOT/<spec name>``
+(default ``sweeps/campaign``, where ``seqrl sweep`` puts its sweeps; scripts/campaign.sh passes a
+folder outside the work tree, ``/work/campaign``), each run making its dataset first
 where the store lacks it and, where a spec has ``also_evaluate``, evaluating its final model in the
 other environment version too as soon as it finishes (``runs/<setting>/seed=<s>/eval_envs/Hopper-v4.json``,
 ``seqrl.experiments.other_envs``). Each step skips what is done, so starting it again resumes the
@@ -32,7 +33,7 @@ from seqrl.utils.io import atomic_write_bytes
 from seqrl.utils.logger import read_jsonl
 
 SPECS_DIR = CONFIGS_DIR / "campaign"
-DEFAULT_ROOT = Path("/work/campaign")
+DEFAULT_ROOT = Path("sweeps/campaign")  # relative to the working directory, as seqrl sweep's sweeps/
 RESULTS_DIR = Path("results/campaign")
 DEFAULT_WORKERS = 2
 RESULT_FILES = ("config.yaml", "metrics.jsonl", "run.json", DONE)
