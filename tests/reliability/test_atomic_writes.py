@@ -261,3 +261,16 @@ def test_collecting_a_run_interrupted_keeps_the_collected_files_whole(out, monke
         copy_results(run, dest)
     assert (dest / "eval" / "step_00000020.json").read_bytes() == before
     assert visible_files(dest) == ["config.yaml", "eval", "eval/step_00000020.json"]
+
+
+@pytest.mark.parametrize("where", ["a_file/out.json", "/proc/out.json"])
+def test_a_file_that_cannot_be_made_is_named_not_its_temporary_file(out, where):
+    """Before: "[Errno 2] No such file or directory: '/proc/.out.json.yfbpood1.tmp'"."""
+    from seqrl.cli import _error_line
+
+    (out / "a_file").write_text("")
+    target = out / where if not where.startswith("/") else pathlib.Path(where)
+    with pytest.raises(OSError) as caught:
+        atomic_write_json(target, {"a": 1})
+    assert _error_line(caught.value).startswith(f"{target}: cannot write a file there (")
+    assert ".tmp" not in _error_line(caught.value)
