@@ -41,10 +41,29 @@ from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_l
 __all__ = ["SACConfig", "SACRun", "CHECKPOINT_FILES", "verify_checkpoint_files", "saved_step"]
 
 
+def check_sac_env(env_id: str) -> None:
+    """An EnvError unless ``env_id`` is an environment SAC can learn: flat observations, continuous actions."""
+    import gymnasium as gym
+
+    from seqrl.envs.registry import EnvError, check_env_id
+
+    check_env_id(env_id)
+    env = gym.make(env_id)
+    try:
+        obs_space, action_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    if not isinstance(action_space, gym.spaces.Box) or len(action_space.shape) != 1:
+        raise EnvError(f"{env_id}: SAC needs continuous actions (a 1-d Box), {env_id} has {action_space}")
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        raise EnvError(f"{env_id}: SAC here takes flat observations (a 1-d Box), {env_id} has {obs_space}")
+
+
 class SACRun:
     """A resumable SAC training run in ``run_dir``."""
 
     def __init__(self, cfg: SACConfig, run_dir: str | os.PathLike):
+        check_sac_env(cfg.env_id)
         self.cfg = cfg
         self.run_dir = Path(run_dir)
 

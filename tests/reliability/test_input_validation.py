@@ -306,3 +306,13 @@ def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch
     before = digest(run_dir)
     assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", run_dir, "--steps", 20_000], message)
     assert digest(run_dir) == before
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("Nope-v5", "unknown environment id 'Nope-v5'"),
+    ("CartPole-v1", "CartPole-v1: SAC needs continuous actions (a 1-d Box), CartPole-v1 has Discrete(2)"),
+])
+def test_sac_in_an_environment_it_cannot_learn_is_refused_before_anything_is_written(capsys, tmp_path, env_id, message):
+    """Before: a gymnasium NameNotFound traceback, and an IndexError after config.json was written."""
+    assert_user_error(capsys, ["sac", "train", env_id, "--run-dir", tmp_path / "sac", "--steps", 20_000], message)
+    assert not (tmp_path / "sac").exists()
