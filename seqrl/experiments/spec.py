@@ -4,7 +4,7 @@ A spec names a base config, the settings to compare, the seeds and the evaluatio
 
     name: hidden_size
     kind: dt                                # dt (seqrl.offline.train) or odt (seqrl.online.finetune)
-    base: ../dt/halfcheetah-medium.yaml     # a config file (relative to the spec) or a mapping
+    base: dt/halfcheetah-medium             # a shipped config's name, a config file (relative to the spec) or a mapping
     overrides: {train.steps: 100000}        # for every run; also a list of "section.key=value"
     grid:                                   # every combination of these values ...
       model.embed_dim: [32, 64, 128, 256, 512]
@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from seqrl.config import (ConfigError, ExperimentConfig, deep_merge, fill_added_keys, from_dict, load_yaml,
+from seqrl.config import (CONFIGS_DIR, ConfigError, ExperimentConfig, deep_merge, fill_added_keys, from_dict, load_yaml,
                           parse_overrides, read_yaml_mapping, resolve_config, upgrade_keys)
 from seqrl.utils.io import json_ready
 
@@ -167,9 +167,12 @@ def _load_base(base: Any, root: Path, where: str) -> dict[str, Any]:
     if isinstance(base, str):
         path = Path(base) if Path(base).is_absolute() else root / base
         if not path.exists():
-            raise ConfigError(f"{where}: 'base': no such config file {path}")
+            path = resolve_config(base)  # a shipped config's name, as seqrl train takes
+            if not (path.is_file() and path.is_relative_to(CONFIGS_DIR)):
+                raise ConfigError(f"{where}: 'base': no such config file {root / base}, nor a shipped config's "
+                                  f"name (seqrl configs lists them)")
         return load_yaml(path)
-    raise ConfigError(f"{where}: 'base' must be a config file path or a mapping, got {type(base).__name__}")
+    raise ConfigError(f"{where}: 'base' must be a config's name or file path, or a mapping, got {type(base).__name__}")
 
 
 def _parse_overrides_field(value: Any, where: str, key: str) -> dict[str, Any]:

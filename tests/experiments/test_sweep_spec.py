@@ -203,3 +203,17 @@ def test_each_kind_names_its_config_class_and_training_function():
     assert (spec_module.kind("odt").config_class, spec_module.kind("odt").run) == (FinetuneConfig, finetune)
     with pytest.raises(ConfigError, match="'kind' must be one of dt, odt"):
         spec_module.kind("ppo")
+
+
+def test_a_spec_based_on_a_shipped_configs_name_loads_it(tmp_path):
+    """Before: "'base': no such config file <spec folder>/dt/hopper-medium" (seqrl train takes the name)."""
+    from seqrl.config import load_yaml
+
+    (plan,) = expand(load_spec(write_spec(tmp_path, {"base": "dt/hopper-medium", "overrides": {"train.steps": 7}})))
+    shipped = load_yaml(CONFIGS_DIR / "dt" / "hopper-medium.yaml")
+    assert plan.config["data"]["dataset"] == shipped["data"]["dataset"] == "hopper-medium-v5"
+    assert plan.config["train"]["steps"] == 7
+    (tmp_path / "dt").mkdir()  # a file beside the spec comes first
+    (tmp_path / "dt" / "hopper-medium").write_text(yaml.safe_dump({**BASE, "data": {"dataset": "walker2d-medium-v5"}}))
+    (plan,) = expand(load_spec(write_spec(tmp_path, {"base": "dt/hopper-medium"})))
+    assert plan.config["data"]["dataset"] == "walker2d-medium-v5"
