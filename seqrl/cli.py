@@ -117,9 +117,14 @@ def cmd_eval(args) -> int:
         deterministic={"mean": True, "sample": False, None: None}[args.actions],
         overrides=list(args.overrides),
         env_kwargs=None if args.observe_as is None else {"observe_as": args.observe_as},
+        video_dir=args.video,
+        video_episodes=args.video_episodes,
     )
     if args.output:
         result.save(args.output)
+    for video in result.extra.get("videos", []):
+        print(f"video: {video['path']} (target {video['target_return']:g}, episode seed {video['seed']}: "
+              f"return {video['return']:.1f}, {video['length']} steps)")
     observed_as = (result.extra.get("env_kwargs") or {}).get("observe_as")
     if observed_as and args.observe_as is None:
         print(f"{result.env_id} observed as {observed_as}, the version the model was trained on (--observe-as)")
@@ -521,6 +526,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "when --env's observations differ from it)")
     p.add_argument("--targets", type=float, nargs="+", help="target returns (eval.target_returns; default: the checkpoint's)")
     p.add_argument("--episodes", type=int, help="episodes per target return (eval.episodes; default: the run's)")
+    p.add_argument("--video", metavar="DIR", help="also write the first --video-episodes episodes of each target "
+                   "return, played again rendering, as GIF files in DIR (MuJoCo renders offscreen with MUJOCO_GL=egl)")
+    p.add_argument("--video-episodes", type=int, default=1, metavar="N", help="episodes per target for --video "
+                   "(default: %(default)s)")
     p.add_argument("--max-episode-steps", "--max-episode-len", dest="max_episode_steps", type=int,
                    help="eval.max_episode_steps (default: the run's; --max-episode-len: its old name)")
     p.add_argument("--seed", type=int, help="eval.seed (default: the run's)")

@@ -111,6 +111,8 @@ def evaluate_checkpoint(
     context_length: int | None = None,
     overrides: list[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    video_dir: str | Path | None = None,
+    video_episodes: int = 1,
 ) -> EvalResult:
     """Evaluate a saved model folder (a run's ``model/`` or a ``checkpoints/step_*`` folder).
 
@@ -120,6 +122,9 @@ def evaluate_checkpoint(
     ``eval.deterministic``; ``context_length=None``: as its ``eval.context_length``, the model's K
     when it says nothing). ``env_kwargs``: ``env_factory`` keyword arguments over the run's own
     (e.g. ``{"observe_as": "Ant-v5"}`` to play Ant-v4 with a model trained on Ant-v5).
+    ``video_dir``: the first ``video_episodes`` episodes of each target return played again with
+    the environment rendering, as GIF files there (``seqrl.evaluation.video``), listed under the
+    result's ``videos``.
     """
     check_eval_options(episodes, max_episode_steps, seed, vector_env, precision)
     check_device(device, "--device")
@@ -148,10 +153,19 @@ def evaluate_checkpoint(
     precision = evaluation_precision(trained, settings.precision)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
+    if video_dir is not None and not 1 <= video_episodes <= settings.episodes:
+        raise ConfigError(f"--video-episodes must be between 1 and the episodes per target ({settings.episodes}), "
+                          f"got {video_episodes}")
     result = evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_steps, settings.seed,
                       settings.vector_env, progress=progress, env_kwargs=info["env_kwargs"], slots=settings.slots)
     if "observe_as" in info["env_kwargs"]:
         result.extra["env_kwargs"] = {"observe_as": info["env_kwargs"]["observe_as"]}
+    if video_dir is not None:
+        from seqrl.evaluation.video import record_episodes
+
+        seeds = [settings.seed + i for i in range(video_episodes)]  # evaluate()'s first episodes of each target
+        result.extra["videos"] = [video for target in targets for video in record_episodes(
+            agent, env_id, target, seeds, video_dir, settings.max_episode_steps, info["env_kwargs"])]
     return result
 
 
