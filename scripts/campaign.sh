@@ -4,22 +4,24 @@
 #   scripts/campaign.sh stop
 #   scripts/campaign.sh status
 # CAMPAIGN_ROOT (default /work/campaign, outside the work tree) holds the sweeps, campaign.log and
-# campaign.pid. NICE (default 19) is the niceness of the job and of its scheduler autogroup, so
+# campaign.pid; CAMPAIGN_JOB (default campaign) names the log and pid file, so that a second job
+# runs other specs on the other core (two campaign processes never share a spec:
+#   CAMPAIGN_JOB=campaign2 scripts/campaign.sh start --only 04_tokenization --workers 1). NICE (default 19) is the niceness of the job and of its scheduler autogroup, so
 # that it only soaks up the time the foreground leaves (DEVELOPMENT.md, "Sharing the two cores").
 # PYTHON (default python) is the interpreter. `seqrl campaign run` skips finished runs and resumes unfinished ones from their checkpoints;
 # --collect copies each finished run's result files into results/campaign/ at once (uncommitted changes outlive a lost machine).
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-JOB=campaign source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
+JOB=${CAMPAIGN_JOB:-campaign} source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
 case "${1:-}" in
   start)
     shift
-    if bg_running; then echo "the campaign is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
+    if bg_running; then echo "the campaign ($JOB) is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
     mkdir -p "$ROOT"
     export OMP_NUM_THREADS=1 PYTHONUNBUFFERED=1   # the log shows each line as it comes
     cd "$REPO"
     bg_start "$LOG" "${PYTHON:-python}" -m seqrl.cli campaign run --root "$ROOT" --collect "$@"
-    echo "started the campaign (pid $(cat "$PIDFILE")): sweeps in $ROOT, log $LOG" ;;
+    echo "started the campaign ($JOB, pid $(cat "$PIDFILE")): sweeps in $ROOT, log $LOG" ;;
   stop) bg_stop "the campaign" ;;
   status)
     bg_status "$LOG"
