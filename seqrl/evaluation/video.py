@@ -45,8 +45,7 @@ class EpisodeRecorder(gym.Wrapper):
         super().__init__(env)
         self.folder, self.prefix, self.written = folder, prefix, written
         _follow_the_body(env)
-        # MuJoCo environments step dt seconds of simulated time; Atari: the rendered frame rate
-        step_ms = 1000 * (getattr(env.unwrapped, "dt", None) or 1 / env.metadata.get("render_fps", 30))
+        step_ms = _step_ms(env)
         self.every = max(1, round(GIF_FRAME_MS / step_ms))
         self.frame_ms = max(20, 10 * round(self.every * step_ms / 10))  # GIF durations are in 10 ms
         self.seed, self.frames, self.steps, self.total = None, [], 0, 0.0
@@ -78,6 +77,19 @@ class EpisodeRecorder(gym.Wrapper):
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=self.frame_ms, loop=0)
         self.written.append({"path": str(path), "seed": int(self.seed), "return": self.total, "length": self.steps})
         self.seed, self.frames = None, []
+
+
+def _step_ms(env: gym.Env) -> float:
+    """Milliseconds of the environment's time per step: MuJoCo's ``dt``; Atari's frames per step
+    (AtariPreprocessing's ``frame_skip``) at its rendering frame rate."""
+    dt = getattr(env.unwrapped, "dt", None)
+    if dt:
+        return 1000 * dt
+    try:
+        frames = env.get_wrapper_attr("frame_skip")
+    except AttributeError:
+        frames = 1
+    return 1000 * frames / env.metadata.get("render_fps", 30)
 
 
 def _follow_the_body(env: gym.Env) -> None:

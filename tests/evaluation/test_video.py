@@ -60,10 +60,15 @@ def test_each_video_is_the_evaluated_episode_with_its_seed(tmp_path, capsys):
         assert (video["return"], video["length"]) == (episode["return"], episode["length"])
         assert f"video: {video['path']}" in printed
         gif = Image.open(video["path"])
-        # Hopper steps 8 ms: a frame every 5 steps (40 ms), plus the first and the last
+        # Hopper steps 8 ms: a frame every 5 steps (40 ms), plus the first and the last (Pillow
+        # merges a frame identical to the one before into it, lengthening its duration)
         every = round(GIF_FRAME_MS / 8)
-        assert gif.info["duration"] == 40 and gif.size == (320, 240)
-        assert gif.n_frames == 1 + len(set(range(every, episode["length"] + 1, every)) | {episode["length"]})
+        frames = 1 + len(set(range(every, episode["length"] + 1, every)) | {episode["length"]})
+        durations = []
+        for index in range(gif.n_frames):
+            gif.seek(index)
+            durations.append(gif.info["duration"])
+        assert gif.size == (320, 240) and sum(durations) == 40 * frames
     names = sorted(os.path.basename(v["path"]) for v in result["videos"])
     assert names == ["Hopper-v5_target1800_seed1000000.gif", "Hopper-v5_target1800_seed1000001.gif",
                      "Hopper-v5_target3600_seed1000000.gif", "Hopper-v5_target3600_seed1000001.gif"]
