@@ -153,9 +153,13 @@ def evaluate_checkpoint(
     precision = evaluation_precision(trained, settings.precision)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
-    if video_dir is not None and not 1 <= video_episodes <= settings.episodes:
-        raise ConfigError(f"--video-episodes must be between 1 and the episodes per target ({settings.episodes}), "
-                          f"got {video_episodes}")
+    if video_dir is not None:
+        from seqrl.evaluation.video import check_rendering
+
+        if not 1 <= video_episodes <= settings.episodes:
+            raise ConfigError(f"--video-episodes must be between 1 and the episodes per target "
+                              f"({settings.episodes}), got {video_episodes}")
+        check_rendering(env_id, info["env_kwargs"])
     result = evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_steps, settings.seed,
                       settings.vector_env, progress=progress, env_kwargs=info["env_kwargs"], slots=settings.slots)
     if "observe_as" in info["env_kwargs"]:

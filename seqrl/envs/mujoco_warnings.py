@@ -8,6 +8,7 @@ under 4.1.0, tests/collection/test_simulator_fingerprint.py).
 
 from __future__ import annotations
 
+import os
 import sys
 
 HARMLESS = ("compiler attribute 'settotalmass' is deprecated",)
@@ -19,7 +20,15 @@ def drop_harmless_warnings() -> None:
     global _installed
     if _installed:
         return
-    import mujoco
+    try:
+        import mujoco
+    except RuntimeError as exc:  # MuJoCo refuses at import a MUJOCO_GL it does not know
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        from seqrl.envs.registry import EnvError
+
+        raise EnvError(f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}: not a rendering backend MuJoCo knows (on Linux: "
+                       f"egl, osmesa, glfw); unset it or set one of those") from None
 
     previous = mujoco.get_mju_user_warning()
 

@@ -23,12 +23,34 @@ GIF_FRAME_MS = 40  # keep a frame every k steps so that the GIF plays near real 
 MAX_WIDTH = 320  # frames wider than this are scaled down (MuJoCo renders 480 x 480)
 
 
+def check_rendering(env_id: str, env_kwargs: dict[str, Any] | None = None) -> None:
+    """An EnvError, before anything is played, where ``env_id`` cannot render here."""
+    from seqrl.envs.registry import EnvError
+
+    _offscreen()
+    try:
+        env = env_factory(env_id, render_mode="rgb_array", **(env_kwargs or {}))()
+        try:
+            env.reset(seed=0)
+            env.render()
+        finally:
+            env.close()
+    except Exception as exc:  # noqa: BLE001 -- the OpenGL backends fail in many ways
+        raise EnvError(f"--video: {env_id} cannot render here (MUJOCO_GL={os.environ.get('MUJOCO_GL')}: "
+                       f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); set MUJOCO_GL to a "
+                       f"backend this machine has (egl, osmesa, glfw) or leave out --video") from None
+
+
+def _offscreen() -> None:
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")  # Gymnasium reads it when it first renders
+
+
 def record_episodes(agent, env_id: str, target_return: float, seeds: list[int], folder: str | Path,
                     max_episode_steps: int, env_kwargs: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Play one episode per seed at ``target_return`` with ``agent`` and write each as
     ``folder/<env>_target<T>_seed<seed>.gif``; what was written: path, seed, return, length."""
-    if not os.environ.get("DISPLAY"):
-        os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen; Gymnasium reads it when it first renders
+    _offscreen()
     make_env = env_factory(env_id, max_episode_steps=max_episode_steps, render_mode="rgb_array", **(env_kwargs or {}))
     prefix = f"{env_id.replace('/', '-')}_target{target_return:g}"
     written: list[dict[str, Any]] = []

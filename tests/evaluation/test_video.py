@@ -108,3 +108,15 @@ def test_more_video_episodes_than_evaluated_is_refused(tmp_path, capsys):
                  "--video-episodes", "4"]) == 2
     assert "--video-episodes must be between 1 and the episodes per target (3), got 4" in capsys.readouterr().err
     assert not (tmp_path / "v").exists()
+
+
+def test_a_machine_that_cannot_render_is_told_before_anything_is_played(tmp_path, capsys, monkeypatch):
+    from seqrl.cli import main
+
+    monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
+    run = hopper_run(tmp_path / "run")
+    assert main(["eval", str(run), "--precision", "fp32", "--no-progress", "--video", str(tmp_path / "v"),
+                 "--output", str(tmp_path / "eval.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("seqrl: error: --video: Hopper-v5 cannot render here (MUJOCO_GL=no-such-backend: ")
+    assert "\n" not in err and not (tmp_path / "v").exists() and not (tmp_path / "eval.json").exists()

@@ -184,3 +184,19 @@ def test_a_malformed_sac_checkpoint_pointer_is_named(capsys, tmp_path, monkeypat
     assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", run_dir, "--steps", 20_000, "--no-progress"],
                       "checkpoint/latest.json: corrupt checkpoint pointer (KeyError")
     assert digest(run_dir) == before
+
+
+def test_a_mujoco_gl_that_mujoco_does_not_know_is_named(tmp_path, hopper_hdf5):
+    """Before: a traceback from ``import mujoco`` (RuntimeError: invalid value for MUJOCO_GL)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MUJOCO_GL": "nope"}
+    done = subprocess.run([sys.executable, "-m", "seqrl.cli", "train", f"data.dataset={hopper_hdf5}", "train.steps=2",
+                           "--run-dir", str(tmp_path / "run"), "--no-progress"],
+                          capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == ("seqrl: error: MUJOCO_GL=nope: not a rendering backend MuJoCo "
+                                                    "knows (on Linux: egl, osmesa, glfw); unset it or set one of those")
+    assert "Traceback" not in done.stderr
