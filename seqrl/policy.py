@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from seqrl.evaluation.agent import DTAgent
+from seqrl.config import EvalConfig
+from seqrl.evaluation.agent import DTAgent, evaluation_precision
 from seqrl.training.checkpoint import load_model
 
 
@@ -45,17 +46,24 @@ class Policy:
 
 
 def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = True,
-                context_length: int | None = None) -> Policy:
-    """The policy of a run folder or saved model folder. ``context_length=None`` conditions each
-    action on as many timesteps as the run evaluated with (its ``eval.context_length``, the model's
-    K when it set none), so that the policy acts as ``seqrl eval`` does."""
+                context_length: int | None = None, precision: str | None = None) -> Policy:
+    """The policy of a run folder or saved model folder, acting as ``seqrl eval`` does: with
+    ``context_length=None`` on as many timesteps as the run evaluated with (its
+    ``eval.context_length``, the model's K when it set none), with ``precision=None`` in the
+    inference precision ``seqrl eval`` picks for it (its ``eval.precision``, ``auto`` when it set
+    none: bf16 for a bf16-trained model, and where the CPU has fast bf16)."""
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
     model, info = load_model(path, device)
     info.setdefault("return_scale", 1000.0)
+    experiment = info.get("experiment") or {}
+    saved_eval = experiment.get("eval") or {}
     if context_length is None:
-        context_length = ((info.get("experiment") or {}).get("eval") or {}).get("context_length")
+        context_length = saved_eval.get("context_length")
+    if precision is None:
+        trained = (experiment.get("train") or {}).get("precision", "fp32")
+        precision = evaluation_precision(trained, saved_eval.get("precision", EvalConfig.precision))
     agent = DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
-                    deterministic=deterministic, context_length=context_length)
+                    deterministic=deterministic, context_length=context_length, precision=precision)
     return Policy(agent, info)
