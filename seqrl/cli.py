@@ -122,9 +122,12 @@ def cmd_eval(args) -> int:
     )
     if args.output:
         result.save(args.output)
+    scored = {(e["target_return"], e["seed"]): e["return"] for e in result.episodes}
     for video in result.extra.get("videos", []):
+        same = scored.get((video["target_return"], video["seed"])) == video["return"]
         print(f"video: {video['path']} (target {video['target_return']:g}, episode seed {video['seed']}: "
-              f"return {video['return']:.1f}, {video['length']} steps)")
+              f"return {video['return']:.1f}, {video['length']} steps" + ("" if same else
+              "; not the scored episode: sampled actions draw their noise again") + ")")
     observed_as = (result.extra.get("env_kwargs") or {}).get("observe_as")
     if observed_as and args.observe_as is None:
         print(f"{result.env_id} observed as {observed_as}, the version the model was trained on (--observe-as)")

@@ -58,7 +58,7 @@ def test_each_video_is_the_evaluated_episode_with_its_seed(tmp_path, capsys):
     for video in result["videos"]:
         episode = evaluated[(video["target_return"], video["seed"])]
         assert (video["return"], video["length"]) == (episode["return"], episode["length"])
-        assert f"video: {video['path']}" in printed
+        assert f"video: {video['path']} (target {video['target_return']:g}, episode seed {video['seed']}: " in printed
         gif = Image.open(video["path"])
         # Hopper steps 8 ms: a frame every 5 steps (40 ms), plus the first and the last (Pillow
         # merges a frame identical to the one before into it, lengthening its duration)
@@ -69,6 +69,7 @@ def test_each_video_is_the_evaluated_episode_with_its_seed(tmp_path, capsys):
             gif.seek(index)
             durations.append(gif.info["duration"])
         assert gif.size == (320, 240) and sum(durations) == 40 * frames
+    assert "not the scored episode" not in printed
     names = sorted(os.path.basename(v["path"]) for v in result["videos"])
     assert names == ["Hopper-v5_target1800_seed1000000.gif", "Hopper-v5_target1800_seed1000001.gif",
                      "Hopper-v5_target3600_seed1000000.gif", "Hopper-v5_target3600_seed1000001.gif"]
@@ -120,3 +121,21 @@ def test_a_machine_that_cannot_render_is_told_before_anything_is_played(tmp_path
     err = capsys.readouterr().err.strip()
     assert err.startswith("seqrl: error: --video: Hopper-v5 cannot render here (MUJOCO_GL=no-such-backend: ")
     assert "\n" not in err and not (tmp_path / "v").exists() and not (tmp_path / "eval.json").exists()
+
+
+@needs_rendering
+def test_a_video_with_sampled_actions_says_it_is_another_draw(tmp_path, capsys):
+    from seqrl.cli import main
+    from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+    from seqrl.training.checkpoint import save_model
+
+    torch.manual_seed(0)
+    model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3, embed_dim=16, n_layer=1, n_head=1,
+                                         context_length=3, dropout=0.0, timestep_table_size=100,
+                                         action_head="tanh_gaussian"))
+    save_model(tmp_path / "run" / "model", model, {"env_id": "Hopper-v5", "return_scale": 1000.0,
+                                                   "target_returns": [3600.0],
+                                                   "experiment": {"eval": {"episodes": 4, "max_episode_steps": 30}}})
+    assert main(["eval", str(tmp_path / "run"), "--precision", "fp32", "--no-progress", "--actions", "sample",
+                 "--video", str(tmp_path / "v")]) == 0
+    assert "; not the scored episode: sampled actions draw their noise again)" in capsys.readouterr().out
