@@ -89,7 +89,11 @@ def cmd_quickstart(args) -> int:
              if value is not None]
     result = api.quickstart([*sizes, *args.overrides], run_dir=args.run_dir, progress=not args.no_progress,
                             transitions=args.transitions, log=say)
-    return _print_train_result(result)
+    _print_train_result(result)
+    print(f"\nNext: seqrl eval {result.run_dir} --episodes 100            # the paper's evaluation of this model"
+          f"\n      seqrl eval {result.run_dir} --video {result.run_dir / 'videos'}   # watch it (GIFs)"
+          f"\n      seqrl train dt/hopper-medium                   # the paper's 100k steps (seqrl configs lists more)")
+    return 0
 
 
 def cmd_eval(args) -> int:
