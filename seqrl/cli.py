@@ -495,14 +495,21 @@ VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is sync (measured
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from seqrl.envs import VECTOR_ENV_MODES
-    from seqrl.evaluation import EVAL_PRECISIONS
-
     from seqrl._version import __version__
 
     parser = argparse.ArgumentParser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
     parser.add_argument("--version", action="version", version=f"seqrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+    for add in (add_train_parsers, add_finetune_parser, add_data_parser, add_sac_parser, add_interop_parsers,
+                add_sweep_parsers, add_campaign_parser):
+        add(sub)
+    return parser
+
+
+def add_train_parsers(sub) -> None:
+    """seqrl train, quickstart and eval."""
+    from seqrl.envs import VECTOR_ENV_MODES
+    from seqrl.evaluation import EVAL_PRECISIONS
 
     p = sub.add_parser("train", help="train a Decision Transformer on an offline dataset")
     p.add_argument("config", nargs="?", help="a shipped config's name (dt/hopper-medium: see seqrl configs) "
@@ -553,6 +560,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_eval)
 
+
+def add_finetune_parser(sub) -> None:
+    """seqrl finetune."""
     p = sub.add_parser("finetune", help="Online Decision Transformer: pretrain offline, finetune online")
     p.add_argument("config", nargs="?", help="a shipped config's name (odt/hopper-medium: see seqrl configs) "
                    "or a YAML file; omitted: the built-in defaults")
@@ -564,6 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_finetune)
 
+
+def add_data_parser(sub) -> None:
+    """seqrl data stats|list|make|export."""
     data = sub.add_parser("data", help="offline datasets").add_subparsers(dest="data_command", required=True)
     p = data.add_parser("stats", help="episodes, transitions, return and length statistics")
     p.add_argument("datasets", nargs="+", help="D4RL HDF5 path, Minari folder or Minari id")
@@ -593,6 +606,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "timeout, so that D4RL-style readers keep it as an episode")
     p.set_defaults(func=cmd_data_export)
 
+
+def add_sac_parser(sub) -> None:
+    """seqrl sac train|pack|ship."""
     sac = sub.add_parser("sac", help="train behaviour policies with SAC").add_subparsers(dest="sac_command", required=True)
     p = sac.add_parser("train", help="train (or resume) a SAC run")
     p.add_argument("env_id")
@@ -620,6 +636,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_sac_ship)
 
+
+def add_interop_parsers(sub) -> None:
+    """seqrl import-hf and export-hf."""
     p = sub.add_parser("import-hf", help="import a Hugging Face transformers DecisionTransformerModel folder")
     p.add_argument("hf_dir", help="a folder with config.json and model.safetensors or pytorch_model.bin")
     p.add_argument("out_dir", help="the seqrl model folder to write (seqrl eval OUT_DIR evaluates it)")
@@ -637,6 +656,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_export_hf)
 
+
+def add_sweep_parsers(sub) -> None:
+    """seqrl sweep, report and configs."""
     p = sub.add_parser("sweep", help="run a study: every setting x seed of a sweep spec, each in its own folder")
     p.add_argument("spec", help="a shipped spec's name (studies/layers: see seqrl configs) or a YAML file")
     p.add_argument("overrides", nargs="*", help="section.key=value for every run, e.g. train.steps=1000")
@@ -652,8 +674,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("configs", help="the configs and sweep specs shipped in the package, by name")
     p.set_defaults(func=cmd_configs)
-    add_campaign_parser(sub)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
