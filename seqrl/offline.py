@@ -160,6 +160,10 @@ def evaluate_checkpoint(
             raise ConfigError(f"--video-episodes must be between 1 and the episodes per target "
                               f"({settings.episodes}), got {video_episodes}")
         check_rendering(env_id, info["env_kwargs"])
+        try:
+            Path(video_dir).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--video {video_dir}: cannot make that folder ({exc.strerror or exc})") from None
     result = evaluate(agent, env_id, targets, settings.episodes, settings.max_episode_steps, settings.seed,
                       settings.vector_env, progress=progress, env_kwargs=info["env_kwargs"], slots=settings.slots)
     if "observe_as" in info["env_kwargs"]:

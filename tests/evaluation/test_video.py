@@ -139,3 +139,15 @@ def test_a_video_with_sampled_actions_says_it_is_another_draw(tmp_path, capsys):
     assert main(["eval", str(tmp_path / "run"), "--precision", "fp32", "--no-progress", "--actions", "sample",
                  "--video", str(tmp_path / "v")]) == 0
     assert "; not the scored episode: sampled actions draw their noise again)" in capsys.readouterr().out
+
+
+@needs_rendering
+def test_a_video_folder_that_cannot_be_made_is_named_before_the_evaluation(tmp_path, capsys):
+    from seqrl.cli import main
+
+    run = hopper_run(tmp_path / "run")
+    (tmp_path / "a_file").write_text("")
+    assert main(["eval", str(run), "--precision", "fp32", "--no-progress", "--video", str(tmp_path / "a_file" / "v"),
+                 "--output", str(tmp_path / "eval.json")]) == 2
+    assert f"--video {tmp_path / 'a_file' / 'v'}: cannot make that folder (" in capsys.readouterr().err
+    assert not (tmp_path / "eval.json").exists()
