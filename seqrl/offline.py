@@ -47,15 +47,16 @@ def train(
 ) -> TrainResult:
     """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says.
 
-    ``log`` (``seqrl train``: print) hears the run folder first, and the step a resume starts at.
+    ``log`` (``seqrl train``: print) hears the run folder first (once the dataset and model are
+    ready), and the step a resume starts at.
     """
     run_dir = Path(run_dir) if run_dir is not None else run_setup.default_run_dir(config)
     run_setup.check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} "
                                                              f"--resume reads this file)")
     check_device(config.train.device)
-    run_setup.announce_run(run_dir, resume, log)
     setup = run_setup.build(config, dataset)
     run_setup.check_batch_memory(config, setup.model.config)
+    run_setup.announce_run(run_dir, resume, log)  # once the run can start: not for a dataset that fails to load
     with run_lock(run_dir):
         run_setup.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
         return _train(setup, run_dir, resume, progress, log)

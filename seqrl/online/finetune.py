@@ -298,9 +298,9 @@ def finetune(
     check_device(config.train.device)
     pointer = run_dir / "checkpoints" / "latest.json"
     latest = ckpt.latest_training_checkpoint(pointer.parent) if resume and pointer.exists() else None
-    run_setup.announce_run(run_dir, resume, log)
     setup = prepare(config, latest, dataset)
     run_setup.check_batch_memory(config, setup.model.config)
+    run_setup.announce_run(run_dir, resume, log)  # once the run can start: not for a dataset that fails to load
     with run_lock(run_dir):
         run_setup.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
         atomic_write_text(run_dir / "config.yaml", config.to_yaml())

@@ -200,3 +200,14 @@ def test_a_mujoco_gl_that_mujoco_does_not_know_is_named(tmp_path, hopper_hdf5):
     assert done.stderr.strip().splitlines()[-1] == ("seqrl: error: MUJOCO_GL=nope: not a rendering backend MuJoCo "
                                                     "knows (on Linux: egl, osmesa, glfw); unset it or set one of those")
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("command", [["train", "dt/hopper-medium"], ["finetune", "odt/hopper-medium-report002"]])
+def test_a_run_whose_dataset_fails_announces_no_run_folder(capsys, tmp_path, command):
+    """Before: "run folder: runs/... (watch it: tensorboard ...)", then the error, and no folder."""
+    from seqrl.cli import main
+
+    assert main([*command, f"data.dataset={tmp_path / 'nope.hdf5'}", "--run-dir", str(tmp_path / "run")]) == 2
+    captured = capsys.readouterr()
+    assert "run folder" not in captured.out and f"{tmp_path / 'nope.hdf5'}: no such file" in captured.err
+    assert not (tmp_path / "run").exists()
