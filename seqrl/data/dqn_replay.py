@@ -166,23 +166,57 @@ def load_replay_logs(
 
     log_dir = Path(log_dir)
     game = game or log_dir.parent.parent.name
-    available = replay_checkpoints(log_dir)
-    if not available:
-        raise DatasetError(f"{log_dir}: no complete checkpoint ($store$_observation/action/reward/terminal_ckpt.N.gz)")
-    if checkpoints is None:
-        chosen = available[-num_buffers:]
-    else:
-        missing = sorted(set(checkpoints) - set(available))
-        if missing:
-            raise DatasetError(f"{log_dir}: checkpoint {missing[0]} is missing or incomplete (found {available})")
-        chosen = sorted(set(checkpoints))
-
+    chosen = _chosen_checkpoints(log_dir, checkpoints, num_buffers)
     limits = {c: _valid_rows(log_dir, c, max_transitions_per_buffer) for c in chosen}
     terminals = {c: read_gz_array(replay_file(log_dir, "terminal", c), limits[c]).astype(bool) for c in chosen}
     pieces = plan_replay_sample(terminals, num_steps, trajectories_per_buffer, np.random.default_rng(seed))
     if not pieces:
         raise DatasetError(f"{log_dir}: no complete trajectory (no terminal) in checkpoints {chosen}")
 
+    frames, actions, rewards, sizes, padding = _read_pieces(log_dir, pieces, drop_padding, frame_stack, compress)
+    terminals_out = np.zeros(int(sizes.sum()), dtype=bool)
+    terminals_out[np.cumsum(sizes) - 1] = True
+    info = game_info(game)
+    dataset = FrameDataset(
+        observations=frames,
+        actions=actions,
+        rewards=rewards,
+        terminals=terminals_out,
+        timeouts=np.zeros_like(terminals_out),
+        name=f"dqn-replay-{(info.name if info else game).lower()}",
+        env_id=atari_env_id(game),
+        metadata={
+            "source": "dqn-replay",
+            "replay_logs": str(log_dir),
+            "checkpoints": sorted({p.checkpoint for p in pieces}),
+            "trajectories_per_buffer": trajectories_per_buffer,
+            "seed": seed,
+            "padding_dropped": int(padding.sum()),
+        },
+        frame_stack=frame_stack,
+        stack_padding="zero",
+    )
+    validate_arrays(dataset, str(log_dir))
+    return dataset
+
+
+def _chosen_checkpoints(log_dir: Path, checkpoints: list[int] | None, num_buffers: int) -> list[int]:
+    """The given ``checkpoints`` (each complete), else the last ``num_buffers`` complete ones."""
+    available = replay_checkpoints(log_dir)
+    if not available:
+        raise DatasetError(f"{log_dir}: no complete checkpoint ($store$_observation/action/reward/terminal_ckpt.N.gz)")
+    if checkpoints is None:
+        return available[-num_buffers:]
+    missing = sorted(set(checkpoints) - set(available))
+    if missing:
+        raise DatasetError(f"{log_dir}: checkpoint {missing[0]} is missing or incomplete (found {available})")
+    return sorted(set(checkpoints))
+
+
+def _read_pieces(log_dir: Path, pieces, drop_padding: bool, frame_stack: int, compress: bool):
+    """The pieces' frames, actions and rewards one after the other, one checkpoint in memory at a
+    time, less each piece's leading padding rows (``drop_padding``); also each piece's size after
+    the drop and the rows dropped from it."""
     sizes = np.array([p.end - p.start for p in pieces])
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     total = int(offsets[-1])
@@ -218,31 +252,7 @@ def load_replay_logs(
         actions, rewards = _drop_rows([actions, rewards], offsets, sizes, padding)
     else:
         frames, actions, rewards = _drop_rows([frames, actions, rewards], offsets, sizes, padding)
-    sizes = sizes - padding
-    terminals_out = np.zeros(int(sizes.sum()), dtype=bool)
-    terminals_out[np.cumsum(sizes) - 1] = True
-    info = game_info(game)
-    dataset = FrameDataset(
-        observations=frames,
-        actions=actions,
-        rewards=rewards,
-        terminals=terminals_out,
-        timeouts=np.zeros_like(terminals_out),
-        name=f"dqn-replay-{(info.name if info else game).lower()}",
-        env_id=atari_env_id(game),
-        metadata={
-            "source": "dqn-replay",
-            "replay_logs": str(log_dir),
-            "checkpoints": sorted({p.checkpoint for p in pieces}),
-            "trajectories_per_buffer": trajectories_per_buffer,
-            "seed": seed,
-            "padding_dropped": int(padding.sum()),
-        },
-        frame_stack=frame_stack,
-        stack_padding="zero",
-    )
-    validate_arrays(dataset, str(log_dir))
-    return dataset
+    return frames, actions, rewards, sizes - padding, padding
 
 
 def is_replay_logs(path: str | os.PathLike) -> bool:
