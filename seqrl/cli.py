@@ -179,14 +179,16 @@ def format_stats_table(rows: list[tuple[str, dict]]) -> str:
 def cmd_data_stats(args) -> int:
     from seqrl.setup import load_dataset
 
-    rows = []
-    for spec in args.datasets:
-        dataset = load_dataset(spec)
-        rows.append((spec, dataset.statistics()))
+    datasets = [(spec, load_dataset(spec)) for spec in args.datasets]
+    rows = [(spec, dataset.statistics()) for spec, dataset in datasets]
     if args.json:
         print(json.dumps({name: s for name, s in rows}, indent=2))
     else:
         print(format_stats_table(rows))
+    if args.plot:
+        from seqrl.data.plots import plot_episode_distributions
+
+        print(f"episode returns and lengths: {plot_episode_distributions(datasets, args.plot)}", file=sys.stderr)
     return 0
 
 
@@ -581,6 +583,7 @@ def add_data_parser(sub) -> None:
     p = data.add_parser("stats", help="episodes, transitions, return and length statistics")
     p.add_argument("datasets", nargs="+", help="D4RL HDF5 path, Minari folder or Minari id")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="PNG", help="also draw each dataset's episode returns and lengths (histograms)")
     p.set_defaults(func=cmd_data_stats)
     p = data.add_parser("list", help="datasets in the local Minari store, and those seqrl can make")
     p.set_defaults(func=cmd_data_list)

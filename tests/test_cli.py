@@ -49,6 +49,17 @@ def test_data_stats_table(hopper_hdf5):
     assert "| return mean |" in seqrl("data", "stats", hopper_hdf5).stdout
 
 
+def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5, tmp_path):
+    from PIL import Image
+
+    png = tmp_path / "stats" / "hopper.png"
+    proc = seqrl("data", "stats", hopper_hdf5, hopper_hdf5, "--json", "--plot", png)
+    assert set(json.loads(proc.stdout)) == {str(hopper_hdf5)}  # stdout: the JSON alone
+    assert f"episode returns and lengths: {png}" in proc.stderr
+    width, height = Image.open(png).size
+    assert (width, height) == (1100, 616)  # 10 x 2.8 inches a row at 110 dpi, two rows
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
