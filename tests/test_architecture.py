@@ -131,6 +131,7 @@ def test_configs_and_the_cli_parser_load_without_torch():
     import sys
 
     code = ("import sys; from seqrl.cli import build_parser; from seqrl.config import load_config; "
-            "build_parser(); load_config('dt/hopper-medium'); print('torch' in sys.modules)")
+            "from seqrl.collection.datasets import listing; "
+            "build_parser(); load_config('dt/hopper-medium'); listing(); print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "False"
+    assert out.strip() == "False"  # seqrl data list as well (it took 3 s: the policies' module imports torch)

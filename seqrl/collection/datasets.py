@@ -29,10 +29,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 from seqrl.collection import atari
-from seqrl.collection.policies import load_behaviour_policy, shipped_manifest, shipped_policy_dir
+from seqrl.collection.shipped import shipped_manifest, shipped_policy_dir
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import write_d4rl_hdf5, write_minari
 from seqrl.data.minari_store import SHORT_NAME, making_lock, minari_store_root, resolve_minari_id, short_name
@@ -92,6 +91,8 @@ def collect(
     progress: bool = True,
 ) -> TrajectoryDataset:
     """Play the segments one after the other and return all their steps as one dataset."""
+    import torch
+
     # the actor is tiny: one thread is fastest, and more only contend with the simulator
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -102,6 +103,8 @@ def collect(
 
 
 def _collect_all(env_id, segments, policy_dir, seed, num_envs, max_episode_steps, progress) -> TrajectoryDataset:
+    from seqrl.collection.policies import load_behaviour_policy
+
     parts = []
     bar = None
     if progress:
@@ -127,6 +130,8 @@ def _collect_all(env_id, segments, policy_dir, seed, num_envs, max_episode_steps
 
 
 def _collect_segment(env_id, segment, policy, seed, num_envs, max_episode_steps, bar) -> dict[str, np.ndarray]:
+    import torch
+
     drop_harmless_warnings()
     envs = gym.vector.SyncVectorEnv(
         [lambda: gym.make(env_id, max_episode_steps=max_episode_steps)] * num_envs,

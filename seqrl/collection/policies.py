@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -71,16 +70,6 @@ def load_behaviour_policy(path: str | Path) -> BehaviourPolicy:
     scale = np.asarray(meta.get("action_scale", [1.0] * act_dim), dtype=np.float32)
     bias = np.asarray(meta.get("action_bias", [0.0] * act_dim), dtype=np.float32)
     return BehaviourPolicy(actor.eval(), meta, scale, bias)
-
-
-def shipped_policy_dir(env_id: str) -> Path:
-    """``seqrl/policies/<env-id lowercased>/`` inside the installed package."""
-    return Path(str(resources.files("seqrl"))) / "policies" / env_id.lower()
-
-
-def shipped_manifest(env_id: str) -> dict[str, Any] | None:
-    path = shipped_policy_dir(env_id) / "manifest.json"
-    return json.loads(path.read_text()) if path.exists() else None
 
 
 def compress_actor_file(source: str | Path, target: str | Path, extra_metadata: dict[str, Any] | None = None) -> None:

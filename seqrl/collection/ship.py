@@ -17,7 +17,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from seqrl.collection.policies import compress_actor_file, load_behaviour_policy, shipped_policy_dir
+from seqrl.collection.policies import compress_actor_file, load_behaviour_policy
+from seqrl.collection.shipped import shipped_policy_dir
 from seqrl.collection.sac_config import SACConfig
 from seqrl.collection.sac_plots import plot_training_curve, read_metrics
 from seqrl.config import ConfigError

@@ -47,7 +47,7 @@ def weak_sac_run(tmp_path):
 
 
 def test_sac_ship_writes_into_the_package_only_when_told(capsys, weak_sac_run):
-    from seqrl.collection.policies import shipped_policy_dir
+    from seqrl.collection.shipped import shipped_policy_dir
 
     package = shipped_policy_dir("Hopper-v5")
     before = digest(package)
