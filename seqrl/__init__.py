@@ -6,6 +6,7 @@ The public API (imported lazily, so that ``import seqrl`` and ``seqrl --help`` s
     config = seqrl.load_config("dt/hopper-medium", ["train.steps=1000"])
     result = seqrl.train(config)                      # == seqrl train CONFIG train.steps=1000
     report = seqrl.evaluate_checkpoint(result.run_dir, episodes=100)   # == seqrl eval RUN_DIR
+    report = seqrl.evaluate_checkpoint(result.run_dir, video_dir="videos")   # == ... --video videos (GIFs)
     policy = seqrl.load_policy(result.run_dir)        # act in plain Python, one env
 """
 
