@@ -7,8 +7,10 @@ shows the very episode the evaluation scored (mean actions: the same return to t
 
 from __future__ import annotations
 
+import gc
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -28,17 +30,32 @@ def check_rendering(env_id: str, env_kwargs: dict[str, Any] | None = None) -> No
     from seqrl.envs.registry import EnvError
 
     _offscreen()
+    problem = _render_problem(env_id, env_kwargs or {})
+    if problem is not None:
+        raise EnvError(f"--video: {env_id} cannot render here (MUJOCO_GL={os.environ.get('MUJOCO_GL')}: {problem}); "
+                       f"set MUJOCO_GL to a backend this machine has (egl, osmesa, glfw) or leave out --video")
+
+
+def _render_problem(env_id: str, env_kwargs: dict[str, Any]) -> str | None:
+    """The first line of what rendering one frame raised, or None. A viewer that failed to start
+    fails again when it is freed (Gymnasium's ``OffScreenViewer.__del__``): silenced here, so that
+    the error stays one line."""
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
     try:
-        env = env_factory(env_id, render_mode="rgb_array", **(env_kwargs or {}))()
         try:
-            env.reset(seed=0)
-            env.render()
-        finally:
-            env.close()
-    except Exception as exc:  # noqa: BLE001 -- the OpenGL backends fail in many ways
-        raise EnvError(f"--video: {env_id} cannot render here (MUJOCO_GL={os.environ.get('MUJOCO_GL')}: "
-                       f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); set MUJOCO_GL to a "
-                       f"backend this machine has (egl, osmesa, glfw) or leave out --video") from None
+            env = env_factory(env_id, render_mode="rgb_array", **env_kwargs)()
+            try:
+                env.reset(seed=0)
+                env.render()
+            finally:
+                env.close()
+        except Exception as exc:  # noqa: BLE001 -- the OpenGL backends fail in many ways
+            return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return None
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
 
 
 def _offscreen() -> None:

@@ -111,6 +111,7 @@ def test_more_video_episodes_than_evaluated_is_refused(tmp_path, capsys):
     assert not (tmp_path / "v").exists()
 
 
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")  # the failed viewer's __del__
 def test_a_machine_that_cannot_render_is_told_before_anything_is_played(tmp_path, capsys, monkeypatch):
     from seqrl.cli import main
 
