@@ -20,7 +20,7 @@ from seqrl.config import ConfigError, EvalConfig, ExperimentConfig
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.envs import scores
 from seqrl.envs.registry import check_env_id
-from seqrl.evaluation.agent import evaluation_precision
+from seqrl.evaluation.agent import saved_model_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
 from seqrl.models.decision_transformer import DTConfig
 from seqrl.setup import RunSetup, check_eval_context, make_agent
@@ -150,8 +150,7 @@ def evaluate_checkpoint(
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
     targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    trained = (info.get("experiment") or {}).get("train", {}).get("precision", "fp32")
-    precision = evaluation_precision(trained, settings.precision)
+    precision = saved_model_precision(info, settings.precision)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
     if video_dir is not None:
@@ -172,8 +171,9 @@ def evaluate_checkpoint(
     if video_dir is not None:
         from seqrl.evaluation.video import record_episodes
 
-        seeds = [settings.seed + i for i in range(video_episodes)]  # evaluate()'s first episodes of each target
-        result.extra["videos"] = [video for target in targets for video in record_episodes(
+        first = {target: [e["seed"] for e in result.episodes if e["target_return"] == target][:video_episodes]
+                 for target in targets}  # the evaluation's first episodes of each target
+        result.extra["videos"] = [video for target, seeds in first.items() for video in record_episodes(
             agent, env_id, target, seeds, video_dir, settings.max_episode_steps, info["env_kwargs"])]
     return result
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from seqrl.config import EvalConfig
-from seqrl.evaluation.agent import DTAgent, evaluation_precision
+from seqrl.evaluation.agent import DTAgent, saved_model_precision
 from seqrl.training.checkpoint import load_model
 
 
@@ -57,13 +57,11 @@ def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = Tru
         path = path / "model"
     model, info = load_model(path, device)
     info.setdefault("return_scale", 1000.0)
-    experiment = info.get("experiment") or {}
-    saved_eval = experiment.get("eval") or {}
+    saved_eval = (info.get("experiment") or {}).get("eval") or {}
     if context_length is None:
         context_length = saved_eval.get("context_length")
     if precision is None:
-        trained = (experiment.get("train") or {}).get("precision", "fp32")
-        precision = evaluation_precision(trained, saved_eval.get("precision", EvalConfig.precision))
+        precision = saved_model_precision(info, saved_eval.get("precision", EvalConfig.precision))
     agent = DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
                     deterministic=deterministic, context_length=context_length, precision=precision)
     return Policy(agent, info)

@@ -72,6 +72,13 @@ def evaluation_precision(train_precision: str, eval_precision: str) -> str:
     return "bf16" if eval_precision == "auto" and train_precision == "bf16" else eval_precision
 
 
+def saved_model_precision(info: dict, eval_precision: str) -> str:
+    """``evaluation_precision`` of a saved model (``load_model``'s info): trained in its run's
+    ``train.precision``, fp32 when the info says none (an imported model)."""
+    trained = ((info.get("experiment") or {}).get("train") or {}).get("precision", "fp32")
+    return evaluation_precision(trained, eval_precision)
+
+
 def _cpu_has_fast_bf16() -> bool:
     try:
         with open("/proc/cpuinfo") as f:
