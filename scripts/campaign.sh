@@ -12,7 +12,8 @@
 # --collect copies each finished run's result files into results/campaign/ at once (uncommitted changes outlive a lost machine).
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-JOB=${CAMPAIGN_JOB:-campaign} source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
+JOB=${CAMPAIGN_JOB:-campaign}   # a prefix assignment on `source` would not outlive it
+source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
 case "${1:-}" in
   start)
     shift

@@ -12,7 +12,8 @@
 # is the niceness of the job and of its scheduler autogroup (DEVELOPMENT.md, "Sharing the two cores").
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-JOB=odt_chain source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
+JOB=odt_chain
+source "$REPO/scripts/background.sh"   # ROOT, PIDFILE, LOG and the bg_ functions
 case "${1:-}" in
   start)
     if bg_running; then echo "the ODT chain is already running (pid $(cat "$PIDFILE"), log $LOG)"; exit 0; fi
