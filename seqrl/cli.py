@@ -11,7 +11,7 @@
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
-    seqrl report SWEEP_DIR
+    seqrl report SWEEP_DIR | RUN_DIR [RUN_DIR ...]
     seqrl configs
     seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC ...] [--workers N] [--dry-run]
     seqrl campaign collect [--root DIR] [--dest results/campaign]
@@ -382,7 +382,7 @@ def cmd_sweep(args) -> int:
 def cmd_report(args) -> int:
     from seqrl.experiments import make_report
 
-    report = make_report(args.sweep_dir, output_dir=args.output_dir)
+    report = make_report(args.folders, output_dir=args.output_dir)
     print(report.markdown)
     print(f"wrote {report.path} and {len(report.plots)} plots")
     return 0
@@ -671,9 +671,11 @@ def add_sweep_parsers(sub) -> None:
     p.add_argument("--sweep-dir", help="the sweep's folder (default: the spec's output_dir, else sweeps/<name>)")
     p.add_argument("--ray-address", help="Ray cluster to use (default: RAY_ADDRESS, else a local instance)")
     p.set_defaults(func=cmd_sweep)
-    p = sub.add_parser("report", help="tables and plots of a sweep, aggregated over seeds")
-    p.add_argument("sweep_dir")
-    p.add_argument("--output-dir", help="where report.md and the plots go (default: SWEEP_DIR/report)")
+    p = sub.add_parser("report", help="tables and plots of a sweep (aggregated over seeds) or of run folders")
+    p.add_argument("folders", nargs="+", metavar="FOLDER",
+                   help="a sweep folder, or one or more run folders of seqrl train / finetune (each its own setting)")
+    p.add_argument("--output-dir", help="where report.md and the plots go (default: FOLDER/report; "
+                                        "required for several run folders)")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("configs", help="the configs and sweep specs shipped in the package, by name")
     p.set_defaults(func=cmd_configs)

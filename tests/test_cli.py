@@ -32,6 +32,9 @@ def test_train_then_eval_on_d4rl_hdf5(tmp_path, hopper_hdf5):
     assert "| 500 | 3 |" in proc.stdout
     result = json.loads(result_file.read_text())
     assert len(result["episodes"]) == 3 and result["summaries"][0]["episodes"] == 3
+    proc = seqrl("report", run_dir)  # the run's own report: its final evaluation, curves, in run_dir/report
+    assert "| run | Hopper-v5 | 3600 | 20 | 1 |" in proc.stdout and "Runs: 1 (1 done)" in proc.stdout
+    assert (run_dir / "report" / "report.md").exists() and (run_dir / "report" / "eval_return.png").exists()
 
 
 def test_train_on_minari_dataset(tmp_path, hopper_hdf5, minari_store):

@@ -1,5 +1,8 @@
 """The report of a sweep: each setting's seeds aggregated into markdown tables and PNG plots.
 
+Run folders of ``seqrl train`` or ``seqrl finetune`` are reported the same way, each its own
+setting (``seqrl report runs/a runs/b``: two runs' curves on one plot), finished or still training.
+
 It reads what every run writes: its evaluations, ``eval/step_XXXXXXXX.json`` (ODT runs:
 ``eval/round_XXXXX.json``), each an ``EvalResult`` with per-episode returns and lengths for every
 target return; and ``metrics.jsonl``, whose rows of kind ``train`` hold the loss. Conventions,
@@ -23,7 +26,6 @@ import numpy as np
 
 from seqrl.config import ConfigError
 from seqrl.utils.io import atomic_path, atomic_write_text, read_json
-from seqrl.utils.logger import read_jsonl
 
 Panel = tuple[str, float]  # (env_id, target return)
 
@@ -105,7 +107,35 @@ def load_study(sweep_dir: str | Path) -> Study:
                  [s["name"] for s in manifest["settings"]], runs, list(manifest.get("cli_overrides") or []))
 
 
-def _load_run(run_dir: Path, entry: dict[str, Any]) -> RunRecord:
+def load_runs(run_dirs: list[str | Path]) -> Study:
+    """Run folders of ``seqrl train`` or ``seqrl finetune``, each a setting named by the end of its
+    path (as much of it as tells them apart), its seed ``train.seed``; a run without its final
+    model (still training, or stopped) is "incomplete" and shows the evaluations it has."""
+    run_dirs = [Path(d) for d in run_dirs]
+    for run_dir in run_dirs:
+        if not (run_dir / "config.yaml").is_file():
+            raise ConfigError(f"{run_dir}: neither a sweep folder (sweep.json) nor a run folder (config.yaml); "
+                              f"`seqrl train` and `seqrl finetune` make run folders")
+    names = distinct_names(run_dirs)
+    runs = []
+    for run_dir, name in zip(run_dirs, names):
+        seed = _lookup(_read_config(run_dir / "config.yaml") or {}, "train.seed")
+        runs.append(_load_run(run_dir, {"name": name, "setting": name, "seed": seed if isinstance(seed, int) else 0},
+                              finished=("done.json", "model/model.json")))
+    return Study(" vs ".join(names), "", "", names, runs)
+
+
+def distinct_names(paths: list[Path]) -> list[str]:
+    """The shortest tails of ``paths`` (last parts) that differ from each other."""
+    parts = [p.resolve().parts for p in paths]
+    for depth in range(1, max(len(p) for p in parts) + 1):
+        names = ["/".join(p[-depth:]) for p in parts]
+        if len(set(names)) == len(names):
+            return names
+    raise ConfigError(f"{paths[0]}: the same run folder is given twice")
+
+
+def _load_run(run_dir: Path, entry: dict[str, Any], finished: tuple[str, ...] = ("done.json",)) -> RunRecord:
     evaluations = []
     # offline runs write eval/step_<step>.json, online (ODT) runs eval/round_<round>.json; both
     # record the training step they were made at
@@ -119,10 +149,31 @@ def _load_run(run_dir: Path, entry: dict[str, Any]) -> RunRecord:
             evaluations.append(data)
     evaluations.sort(key=lambda e: e["step"])
     failed = _read_json(run_dir / "failed.json")
-    status = "done" if (run_dir / "done.json").exists() else "failed" if failed else "incomplete"
-    train_rows = [row for row in read_jsonl(run_dir / "metrics.jsonl") if row.get("kind") == "train"]
+    done = any((run_dir / name).exists() for name in finished)
+    status = "done" if done else "failed" if failed else "incomplete"
+    train_rows = [row for row in _read_metrics(run_dir / "metrics.jsonl") if row.get("kind") == "train"]
     return RunRecord(entry["name"], entry["setting"], entry["seed"], status, failed and failed.get("error"),
                      evaluations, train_rows, _read_config(run_dir / "config.yaml"))
+
+
+def _read_metrics(path: Path) -> list[dict[str, Any]]:
+    """``metrics.jsonl``'s rows; a last line without its newline is a row being written (a run
+    in progress) and is left out, a damaged line is an error naming the file."""
+    if not path.exists():
+        return []
+    text = path.read_text()
+    lines = text.splitlines()
+    if lines and not text.endswith("\n"):
+        lines.pop()
+    rows = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise ConfigError(f"{path}: line {number} is not JSON (the file was edited or damaged)") from None
+    return rows
 
 
 def _read_config(path: Path) -> dict[str, Any] | None:
@@ -247,8 +298,11 @@ def loss_curves(study: Study, key: str = "loss") -> dict[str, Curve]:
 # Markdown
 
 
-def _pm(mean: float | None, std: float | None, digits: int = 1) -> str:
-    return "n/a" if mean is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
+def _pm(mean: float | None, std: float | None, digits: int = 1, seeds: int = 2) -> str:
+    """"mean ± std" across seeds; the mean alone for one seed, whose spread across seeds is no number."""
+    if mean is None:
+        return "n/a"
+    return f"{mean:.{digits}f}" if seeds == 1 else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
 def _steps(steps: tuple[int, ...]) -> str:
@@ -267,8 +321,8 @@ def results_table(rows: list[Row]) -> str:
     for r in rows:
         lines.append(
             f"| {r.setting} | {r.env_id} | {r.target:g} | {_steps(r.steps)} | {r.seeds} | {r.episodes} "
-            f"| {_pm(r.return_mean, r.return_std)} | {_pm(r.length_mean, r.length_std)} "
-            f"| {_pm(r.normalized_mean, r.normalized_std)} |"
+            f"| {_pm(r.return_mean, r.return_std, seeds=r.seeds)} | {_pm(r.length_mean, r.length_std, seeds=r.seeds)} "
+            f"| {_pm(r.normalized_mean, r.normalized_std, seeds=r.seeds)} |"
         )
     return "\n".join(lines)
 
@@ -354,7 +408,8 @@ def render_markdown(study: Study, rows: list[Row], plots: list[Path]) -> str:
     out += settings_section(study)
     out += ["## Final evaluation", "", results_table(rows) if rows else "No run has an evaluation yet.", "",
             "Each row aggregates the seeds' final evaluations. A seed's value is the mean over its episodes; "
-            "± is the standard deviation across seeds (population std, ddof=0). " + _score_note(rows), ""]
+            "± is the standard deviation across seeds (population std, ddof=0), left out for a single seed "
+            "(the variance table has its spread over episodes). " + _score_note(rows), ""]
     if rows:
         out += ["## Variance across episodes", "", variance_table(rows), "",
                 "Per-episode returns of all seeds pooled. CV (coefficient of variation) = std / |mean|: "
@@ -531,10 +586,18 @@ def _targets_per_env(curves: dict[Panel, Any]) -> int:
 # ----------------------------------------------------------------------------------------------
 
 
-def make_report(sweep_dir: str | Path, output_dir: str | Path | None = None) -> Report:
-    """Write ``report.md`` and the plots (PNG) into ``output_dir`` (default ``SWEEP_DIR/report``)."""
-    study = load_study(sweep_dir)
-    output_dir = Path(output_dir) if output_dir is not None else Path(sweep_dir) / "report"
+def make_report(folders: str | Path | list[str | Path], output_dir: str | Path | None = None) -> Report:
+    """Write ``report.md`` and the plots (PNG) into ``output_dir``. ``folders``: a sweep folder
+    (default output ``SWEEP_DIR/report``), or one or more run folders (one: ``RUN_DIR/report``;
+    several need ``output_dir``)."""
+    folders = [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
+    sweeps = [f for f in folders if (f / "sweep.json").exists()]
+    if sweeps and len(folders) > 1:
+        raise ConfigError(f"{sweeps[0]}: a sweep folder is reported on its own (its runs are its settings)")
+    if len(folders) > 1 and output_dir is None:
+        raise ConfigError("several run folders: name the report's folder with --output-dir")
+    study = load_study(folders[0]) if sweeps else load_runs(folders)
+    output_dir = Path(output_dir) if output_dir is not None else folders[0] / "report"
     rows = aggregate(study)
     plots = [
         plot_eval_returns(study, output_dir / "eval_return.png"),

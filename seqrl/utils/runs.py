@@ -20,6 +20,7 @@ DT_RUN_NAMES = frozenset({
     LOCK_NAME, "config.yaml", "metrics.jsonl", "tensorboard", "checkpoints", "eval", "model", "eval_table.md",
     "pretrained", "return_vs_samples.png", "run.json", "log.txt", "done.json", "failed.json",
     "eval_sampled", "eval_mean", "online_rounds.png",  # ODT: evaluations with the other action choice, the round plot
+    "report",  # seqrl report RUN_DIR
 })
 # what `seqrl sac train` writes
 SAC_RUN_NAMES = frozenset({

@@ -9,7 +9,7 @@ import pytest
 from seqrl.config import ConfigError
 from seqrl.evaluation.rollout import Rollouts, summarize
 from seqrl.experiments import make_report
-from seqrl.experiments.report import aggregate, eval_curves, load_study, loss_curves, loss_keys
+from seqrl.experiments.report import aggregate, distinct_names, eval_curves, load_runs, load_study, loss_curves, loss_keys
 from seqrl.experiments.runner import prepare_sweep_dir, run_folder
 from seqrl.experiments.spec import expand, load_spec
 
@@ -113,4 +113,70 @@ def test_a_sweep_without_results_reports_so(tmp_path):
 
 def test_not_a_sweep_folder(tmp_path):
     with pytest.raises(ConfigError, match="not a sweep folder"):
+        load_study(tmp_path)
+    with pytest.raises(ConfigError, match=f"^{tmp_path}: neither a sweep folder .* nor a run folder"):
         make_report(tmp_path)
+
+
+def write_run(run_dir, seed, finals, finished):
+    """A run folder as seqrl train writes it: config, losses, evaluations at steps 5 and 10."""
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.yaml").write_text(f"data:\n  dataset: x.hdf5\ntrain:\n  seed: {seed}\n  steps: 10\n")
+    write_losses(run_dir, {5: 2.0, 10: 1.0})
+    write_eval(run_dir, 5, {3600: ([1.0, 3.0], [10, 10])})
+    write_eval(run_dir, 10, {3600: (finals, [20, 40])})
+    if finished:
+        (run_dir / "model").mkdir()
+        (run_dir / "model" / "model.json").write_text("{}")
+    return run_dir
+
+
+def test_run_folders_are_each_a_setting(tmp_path):
+    a = write_run(tmp_path / "a" / "seed=0", 3, [100.0, 300.0], finished=True)
+    b = write_run(tmp_path / "b" / "seed=0", 0, [50.0, 50.0], finished=False)
+    with open(b / "metrics.jsonl", "a") as f:
+        f.write('{"step": 15, "kind": "tr')  # a row being written by the running training
+    study = load_runs([a, b])
+    assert study.settings == ["a/seed=0", "b/seed=0"] and [r.seed for r in study.runs] == [3, 0]
+    assert [r.status for r in study.runs] == ["done", "incomplete"]
+    assert [row["step"] for row in study.runs[1].train_rows] == [5, 10]
+    report = make_report([a, b], tmp_path / "report")
+    md = report.markdown
+    # one seed each: the mean alone (no spread across seeds), the episodes' spread in the variance table
+    assert "| a/seed=0 | Hopper-v5 | 3600 | 10 | 1 | 2 | 200.0 | 30.0 |" in md
+    assert "| b/seed=0 | Hopper-v5 | 3600 | 10 | 1 | 2 | 50.0 | 30.0 |" in md
+    assert "| a/seed=0 | Hopper-v5 | 3600 | 2 | 200.0 | 100.0 | 0.500 |" in md
+    assert "Runs: 2 (1 done, 1 incomplete)" in md and len(report.plots) == 4
+    assert eval_curves(study)[("Hopper-v5", 3600.0)]["a/seed=0"].mean == pytest.approx([2.0, 200.0])
+
+
+def test_one_run_folder_is_reported_into_it(tmp_path):
+    from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
+
+    run = write_run(tmp_path / "run", 0, [10.0, 20.0], finished=False)
+    report = make_report(run)
+    assert report.path == run / "report" / "report.md" and report.study.settings == ["run"]
+    check_run_dir(run, DT_RUN_NAMES, resume=True, markers=("config.yaml",))  # the report leaves it resumable
+
+
+def test_run_folder_report_errors(tmp_path):
+    a = write_run(tmp_path / "a", 0, [1.0, 2.0], finished=True)
+    b = write_run(tmp_path / "b", 0, [1.0, 2.0], finished=True)
+    with pytest.raises(ConfigError, match="several run folders: name the report's folder with --output-dir"):
+        make_report([a, b])
+    spec = load_spec({"name": "s", "base": {"data": {"dataset": "x.hdf5"}}})
+    prepare_sweep_dir(spec, expand(spec), tmp_path / "sweep")
+    with pytest.raises(ConfigError, match="a sweep folder is reported on its own"):
+        make_report([a, tmp_path / "sweep"], tmp_path / "out")
+    with open(b / "metrics.jsonl", "a") as f:
+        f.write("not json\n{}\n")
+    with pytest.raises(ConfigError, match=f"^{b / 'metrics.jsonl'}: line 5 is not JSON"):
+        make_report(b)
+    assert not (b / "report").exists()  # nothing written
+
+
+def test_distinct_names_are_the_shortest_tails_that_differ(tmp_path):
+    assert distinct_names([tmp_path / "x" / "a", tmp_path / "y" / "b"]) == ["a", "b"]
+    assert distinct_names([tmp_path / "a" / "seed=0", tmp_path / "b" / "seed=0"]) == ["a/seed=0", "b/seed=0"]
+    with pytest.raises(ConfigError, match="the same run folder is given twice"):
+        distinct_names([tmp_path / "a", tmp_path / "a"])
