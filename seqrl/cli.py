@@ -92,6 +92,7 @@ def cmd_quickstart(args) -> int:
     _print_train_result(result)
     print(f"\nNext: seqrl eval {result.run_dir} --episodes 100            # the paper's evaluation of this model"
           f"\n      seqrl eval {result.run_dir} --video {result.run_dir / 'videos'}   # watch it (GIFs)"
+          f"\n      seqrl report {result.run_dir}                 # its learning curves and tables"
           f"\n      seqrl train dt/hopper-medium                   # the paper's 100k steps (seqrl configs lists more)")
     return 0
 

@@ -137,4 +137,5 @@ def test_quickstart_at_small_sizes(tmp_path, minari_store):
     assert "making hopper-medium-v5" in proc.stdout and "after 4 training steps" in proc.stdout
     assert "| 3600 | 1 |" in proc.stdout and "| 1800 | 1 |" in proc.stdout
     assert f"Next: seqrl eval {tmp_path / 'run'} --episodes 100" in proc.stdout
+    assert f"seqrl report {tmp_path / 'run'} " in proc.stdout
     assert load_dataset("hopper-medium-v5").num_transitions == 400
