@@ -553,8 +553,8 @@ def add_train_parsers(sub) -> None:
     p.add_argument("--vector-env", choices=VECTOR_ENV_MODES, help=VECTOR_ENV_HELP)
     p.add_argument("--device", default="auto")
     p.add_argument("--precision", choices=EVAL_PRECISIONS,
-                   help="eval.precision (default: the run's): auto is bf16 for a bf16-trained model, and for vector "
-                   "observations on hardware with native bf16 (AMX or AVX-512 bf16 CPUs, CUDA 8.0+), else fp32")
+                   help="eval.precision (default: the run's): auto is bf16 on hardware with native bf16 (AMX or AVX-512 "
+                   "bf16 CPUs, CUDA 8.0+) for a bf16-trained model or vector observations, else fp32")
     p.add_argument("--state-stats", help="JSON with state_mean/state_std to use instead of the checkpoint's")
     p.add_argument("--actions", choices=["mean", "sample"],
                    help="mean/argmax or sampled actions (default: as the run's eval.deterministic)")

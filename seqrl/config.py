@@ -59,6 +59,7 @@ class DataConfig:
 
 
 OPTIMIZERS = ("adamw", "lamb")
+TRAIN_PRECISIONS = ("fp32", "bf16", "auto")
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,10 @@ class TrainConfig:
     eval_at_end: bool = True  # evaluate after the last step (false: no final evaluation, unless eval_every hits it)
     seed: int = 0
     device: str = "auto"  # "auto" picks CUDA when present
-    precision: str = "fp32"  # "fp32" or "bf16" (autocast, fp32 master weights)
+    # "fp32", "bf16" (autocast, fp32 master weights) or "auto": bf16 where the device computes it
+    # natively (CUDA compute capability 8+, a CPU with AMX or AVX-512 BF16), else fp32; a run's
+    # config.yaml records the one it trained in
+    precision: str = "fp32"
     compile: bool = False  # torch.compile the model
     num_threads: int | None = None  # torch intra-op threads; None leaves torch's default
 
@@ -116,8 +120,8 @@ class TrainConfig:
             raise ConfigError(f"train.lr_schedule must be 'constant' or 'cosine', got '{self.lr_schedule}'")
         if self.optimizer not in OPTIMIZERS:
             raise ConfigError(f"train.optimizer must be one of {', '.join(OPTIMIZERS)}, got '{self.optimizer}'")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigError(f"train.precision must be 'fp32' or 'bf16', got '{self.precision}'")
+        if self.precision not in TRAIN_PRECISIONS:
+            raise ConfigError(f"train.precision must be one of {', '.join(TRAIN_PRECISIONS)}, got '{self.precision}'")
 
 
 @dataclass(frozen=True)
@@ -135,9 +139,9 @@ class EvalConfig:
     # fastest on the real workload (BENCHMARKS.md, eval-real; a fixed rule, never the load)
     vector_env: str = "auto"
     slots: int | None = None  # episodes in flight (a new one starts as one ends); None: every episode at once
-    # inference "fp32", "bf16" (autocast) or "auto": bf16 for a bf16-trained model, and where it was
-    # validated (vector observations, benchmarks' bf16-quality) on hardware with native bf16 (CUDA
-    # compute capability 8+, a CPU with AMX or AVX-512 bf16), else fp32
+    # inference "fp32", "bf16" (autocast) or "auto": on hardware with native bf16 (CUDA compute
+    # capability 8+, a CPU with AMX or AVX-512 bf16), bf16 for a bf16-trained model and where it was
+    # validated (vector observations, benchmarks' bf16-quality); else fp32
     precision: str = "auto"
     deterministic: bool = True  # use the mean action of a stochastic policy
     context_length: int | None = None  # timesteps an action is conditioned on; None: the model's K (ODT code: 5)
@@ -191,6 +195,23 @@ class ExperimentConfig:
 
 # ----------------------------------------------------------------------------------------------
 # Parsing
+
+
+# how a run computes, not what it is: a finished run that differs from a plan only in these ran
+# that plan, and a run resumes with other values (another machine: its device, its cores, whether
+# its CPU computes bf16 natively; bf16 training keeps the evaluation return, BENCHMARKS.md's
+# bf16-quality)
+EXECUTION_KEYS = ("train.device", "train.num_threads", "train.precision", "train.compile")
+
+
+def without_execution_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """A whole config mapping less ``EXECUTION_KEYS``: what two runs must share to be one run."""
+    out = dict(data)
+    for dotted in EXECUTION_KEYS:
+        section, key = dotted.split(".")
+        if isinstance(out.get(section), dict):
+            out[section] = {k: v for k, v in out[section].items() if k != key}
+    return out
 
 
 # settings that were renamed, old dotted key -> new: a config that still uses an old name loads,

@@ -54,6 +54,7 @@ def train(
     run_setup.check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} "
                                                              f"--resume reads this file)")
     check_device(config.train.device)
+    config = run_setup.with_train_precision(config)
     setup = run_setup.build(config, dataset)
     run_setup.check_batch_memory(config, setup.model.config)
     run_setup.announce_run(run_dir, resume, log)  # once the run can start: not for a dataset that fails to load
@@ -150,7 +151,7 @@ def evaluate_checkpoint(
         info["return_scale"] = return_scale
     info.setdefault("return_scale", 1000.0)
     targets = settings.target_returns or tuple(info.get("target_returns") or ()) or scores.env_info(env_id).target_returns
-    precision = saved_model_precision(info, settings.precision)
+    precision = saved_model_precision(info, settings.precision, next(model.parameters()).device)
     agent = make_agent(model, info, deterministic=settings.deterministic, precision=precision,
                        context_length=settings.context_length)
     if video_dir is not None:

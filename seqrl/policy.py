@@ -51,7 +51,7 @@ def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = Tru
     ``context_length=None`` on as many timesteps as the run evaluated with (its
     ``eval.context_length``, the model's K when it set none), with ``precision=None`` in the
     inference precision ``seqrl eval`` picks for it (its ``eval.precision``, ``auto`` when it set
-    none: bf16 for a bf16-trained model, and where the CPU has fast bf16)."""
+    none: bf16 for a bf16-trained model where the hardware computes bf16 natively)."""
     path = Path(path)
     if (path / "model" / "model.json").exists():
         path = path / "model"
@@ -61,7 +61,8 @@ def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = Tru
     if context_length is None:
         context_length = saved_eval.get("context_length")
     if precision is None:
-        precision = saved_model_precision(info, saved_eval.get("precision", EvalConfig.precision))
+        precision = saved_model_precision(info, saved_eval.get("precision", EvalConfig.precision),
+                                          next(model.parameters()).device)
     agent = DTAgent(model, info.get("state_mean"), info.get("state_std"), info["return_scale"], device,
                     deterministic=deterministic, context_length=context_length, precision=precision)
     return Policy(agent, info)

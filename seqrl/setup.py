@@ -30,6 +30,7 @@ from seqrl.envs.registry import EnvError, check_env_id
 from seqrl.evaluation.agent import DTAgent, evaluation_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+from seqrl.models.precision import resolve_train_precision
 from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
 from seqrl.training.odt_objective import ODTObjective
 from seqrl.training.trainer import resolve_device
@@ -196,7 +197,8 @@ class RunSetup:
                         progress=progress, env_kwargs=self.model_info.get("env_kwargs"), slots=cfg.slots)
 
     def evaluation_precision(self) -> str:
-        return evaluation_precision(self.config.train.precision, self.config.eval.precision)
+        return evaluation_precision(self.config.train.precision, self.config.eval.precision,
+                                    resolve_device(self.config.train.device))
 
 
 def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) -> RunSetup:
@@ -295,17 +297,24 @@ def default_run_dir(config: ExperimentConfig) -> Path:
     return Path(config.output_dir) / f"{config.name}_{dataset}_seed{config.train.seed}_{stamp}"
 
 
+def with_train_precision(config):
+    """``config`` with ``train.precision`` "auto" replaced by the one this machine trains in, so
+    that the run's config.yaml records it."""
+    precision = resolve_train_precision(config.train.precision, resolve_device(config.train.device))
+    return dataclasses.replace(config, train=dataclasses.replace(config.train, precision=precision))
+
+
 def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint: str = "") -> None:
     """Refuse a folder that is not this run's: another process's, the user's own, a finished run
     without its checkpoints, or (with ``resume``) a run of another config. Reads only."""
-    from seqrl.config import from_dict, load_yaml
+    from seqrl.config import from_dict, load_yaml, without_execution_keys
 
     check_run_dir(run_dir, DT_RUN_NAMES, resume, ("config.yaml", "run.json", "log.txt"), finished="model",
                   checkpoint=run_dir / "checkpoints" / "latest.json")
     config_path = run_dir / "config.yaml"
     if resume and config_path.exists():
         saved = from_dict(type(config), load_yaml(config_path), str(config_path))
-        if saved != config:
+        if without_execution_keys(saved.to_dict()) != without_execution_keys(config.to_dict()):
             raise ConfigError(f"{config_path}: the run was started with a different config; "
                               f"resume with the same one{hint}")
 

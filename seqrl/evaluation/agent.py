@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from seqrl.models.decision_transformer import DecisionTransformer
-from seqrl.models.precision import autocast
+from seqrl.models.precision import autocast, native_bf16
 
 # A CPU matrix product gives one row the same bits however many rows it has from 12 rows on; with
 # fewer, torch takes other kernels (a matrix-vector product for one row, other work splits between
@@ -60,32 +60,24 @@ def resolve_precision(precision: str, device: torch.device, observation_shape: t
         return precision
     if len(observation_shape) != 1:
         return "fp32"
-    if device.type == "cuda":
-        return "bf16" if torch.cuda.get_device_capability(device)[0] >= 8 else "fp32"
-    return "bf16" if device.type == "cpu" and _cpu_has_fast_bf16() else "fp32"
+    return "bf16" if native_bf16(device) else "fp32"
 
 
-def evaluation_precision(train_precision: str, eval_precision: str) -> str:
-    """The inference precision asked of an evaluation of a model trained in ``train_precision``:
-    eval.precision=auto means bf16 for a bf16-trained model (``resolve_precision`` decides for an
+def evaluation_precision(train_precision: str, eval_precision: str, device: torch.device) -> str:
+    """The inference precision asked of an evaluation on ``device`` of a model trained in
+    ``train_precision``: eval.precision=auto means bf16 for a bf16-trained model where the device
+    computes bf16 natively, fp32 where it would be emulated (``resolve_precision`` decides for an
     fp32-trained one); an explicit eval.precision as it is."""
-    return "bf16" if eval_precision == "auto" and train_precision == "bf16" else eval_precision
+    if eval_precision == "auto" and train_precision == "bf16":
+        return "bf16" if native_bf16(device) else "fp32"
+    return eval_precision
 
 
-def saved_model_precision(info: dict, eval_precision: str) -> str:
+def saved_model_precision(info: dict, eval_precision: str, device: torch.device) -> str:
     """``evaluation_precision`` of a saved model (``load_model``'s info): trained in its run's
     ``train.precision``, fp32 when the info says none (an imported model)."""
     trained = ((info.get("experiment") or {}).get("train") or {}).get("precision", "fp32")
-    return evaluation_precision(trained, eval_precision)
-
-
-def _cpu_has_fast_bf16() -> bool:
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next((line for line in f if line.startswith("flags")), "").split()
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
+    return evaluation_precision(trained, eval_precision, device)
 
 
 class DTAgent:

@@ -199,7 +199,10 @@ def curve(run: RunResult, target: float) -> tuple[list[int], list[float]]:
 def status_section(specs: list[SpecResults]) -> list[str]:
     out = ["### Status", "",
            "Computed from the specs in `seqrl/configs/campaign/` and the files committed in `results/campaign/`; "
-           "\"in progress\" is the step a run had logged when its files were last collected.", ""]
+           "\"in progress\" is the step a run had logged when its files were last collected; \"trained in\" the "
+           "precision each finished run's `config.yaml` records (`train.precision=auto`: bf16 autocast where the "
+           "CPU computes bf16 natively, fp32 where it would be emulated; BENCHMARKS.md's bf16-quality found "
+           "bf16 training to keep the evaluation return).", ""]
     for s in specs:
         counts = {state: [r for r in s.runs if r.state == state] for state in ("done", "stale", "started", "failed", "pending")}
         parts = [f"{len(counts['done'])} done"]
@@ -213,7 +216,8 @@ def status_section(specs: list[SpecResults]) -> list[str]:
             parts.append(f"{len(counts['stale'])} finished with another config than the spec's now "
                          f"({', '.join(r.plan.name + _again(r) for r in counts['stale'])})")
         parts.append(f"{len(counts['pending'])} pending")
-        out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}{_time_left(s)}")
+        out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}{_time_left(s)}"
+                   f"{_precisions(s)}")
     return out + [""]
 
 
@@ -240,6 +244,13 @@ def _time_left(s: SpecResults) -> str:
     minutes = float(np.mean(took)) / 60
     runs = "a finished run" if len(took) == 1 else f"its {len(took)} finished runs"
     return f"; about {left * minutes / 60:.0f} hours of a core left at the {minutes:.0f} minutes {runs} took"
+
+
+def _precisions(s: SpecResults) -> str:
+    """'; trained in bf16 (6), fp32 (2)': the train.precision each finished run's config.yaml
+    records (train.precision=auto: bf16 where the CPU computes it natively, else fp32)."""
+    used = [((r.record.config or {}).get("train") or {}).get("precision", "fp32") for r in s.runs if r.state == "done"]
+    return "" if not used else "; trained in " + ", ".join(f"{p} ({used.count(p)})" for p in sorted(set(used)))
 
 
 def _again(run: RunResult) -> str:

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from seqrl.config import (CONFIGS_DIR, ConfigError, ExperimentConfig, deep_merge, fill_added_keys, from_dict, load_yaml,
-                          parse_overrides, read_yaml_mapping, resolve_config, upgrade_keys)
+                          parse_overrides, read_yaml_mapping, resolve_config, upgrade_keys, without_execution_keys)
 from seqrl.utils.io import json_ready
 
 KINDS = ("dt", "odt")  # the run kinds; ``kind(name)`` gives each one's config class and training function
@@ -368,7 +368,8 @@ def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]
 
 def ran_as_planned(run_dir: str | Path, done: dict[str, Any], plan: RunPlan) -> bool:
     """Whether a finished run (its ``done.json`` is ``done``) ran ``plan``'s config: the hash it
-    recorded is the plan's, or the ``config.yaml`` it wrote is the plan's config once renamed
+    recorded is the plan's, or the ``config.yaml`` it wrote is the plan's config, but for how it
+    computed (``seqrl.config.EXECUTION_KEYS``: the precision, threads, device), once renamed
     settings take their new names and settings added since take the value the run had before
     they existed (``seqrl.config.ADDED_KEYS``: a run made before a rename or such an addition is
     not a different run; any other setting it does not name makes it one, as a new setting may
@@ -380,7 +381,7 @@ def ran_as_planned(run_dir: str | Path, done: dict[str, Any], plan: RunPlan) -> 
         written = fill_added_keys(upgrade_keys(read_yaml_mapping(path), str(path), warn=False))
     except (OSError, ConfigError):
         return False
-    return json_ready(written) == plan.config
+    return without_execution_keys(json_ready(written)) == without_execution_keys(plan.config)
 
 
 def config_from_dict(kind_name: str, data: dict[str, Any]):

@@ -296,6 +296,7 @@ def finetune(
     run_dir = Path(run_dir) if run_dir is not None else run_setup.default_run_dir(config)
     run_setup.check_run_folder(config, run_dir, resume)
     check_device(config.train.device)
+    config = run_setup.with_train_precision(config)
     pointer = run_dir / "checkpoints" / "latest.json"
     latest = ckpt.latest_training_checkpoint(pointer.parent) if resume and pointer.exists() else None
     setup = prepare(config, latest, dataset)

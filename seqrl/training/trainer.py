@@ -9,6 +9,7 @@ resumes exactly (model, optimiser, objective state, batch-source RNG and torch R
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
@@ -16,7 +17,7 @@ import numpy as np
 import torch
 
 from seqrl.config import ConfigError, TrainConfig
-from seqrl.models.precision import autocast
+from seqrl.models.precision import autocast, native_bf16, resolve_train_precision
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.losses import DTObjective, Objective
 from seqrl.training.optim import learning_rate_at, make_optimizer, set_learning_rate
@@ -89,6 +90,11 @@ class Trainer:
         if config.num_threads:
             torch.set_num_threads(config.num_threads)
         self.model = model.to(self.device)
+        self.precision = resolve_train_precision(config.precision, self.device)
+        if self.precision == "bf16" and not native_bf16(self.device):
+            warnings.warn(f"train.precision=bf16 on a {self.device.type} without native bf16 (neither AMX nor "
+                          f"AVX-512 BF16 on a CPU, compute capability < 8 on CUDA): autocast emulates it, several "
+                          f"times slower than fp32; train.precision=auto picks fp32 here", stacklevel=2)
         self.objective = objective or DTObjective(config.state_loss_weight, config.return_loss_weight)
         self.optimizer = make_optimizer(self.model, config)
         self.run_dir = Path(run_dir) if run_dir is not None else None
@@ -104,7 +110,7 @@ class Trainer:
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         self.model.train()
         set_learning_rate(self.optimizer, learning_rate_at(self.step, self.config))
-        with autocast(self.config.precision, self.device):
+        with autocast(self.precision, self.device):
             loss, metrics = self.objective(self._forward_model, batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -35,7 +35,9 @@ def test_campaign_specs_run_in_order_with_the_fast_settings():
     for path in paths:
         for plan in expand(load_spec(path)):
             train, evaluation = plan.config["train"], plan.config["eval"]
-            assert (train["precision"], train["num_threads"]) == ("bf16", 1), plan.name
+            # bf16 where native (the calibration's runs were made so before auto existed), one thread a run
+            precision = "bf16" if path.stem == "00_calibration" else "auto"
+            assert (train["precision"], train["num_threads"]) == (precision, 1), plan.name
             if path.stem == "00_calibration":
                 assert (train["steps"] >= 50000, train["eval_every"], evaluation["episodes"]) == (True, 5000, 20)
             else:  # the reports' figures are learning curves (seed-002's along the DT code's 10k-update iterations)
@@ -275,6 +277,8 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
     assert main(["campaign", "run", "--dry-run", "--specs", str(specs_dir), "--only", "main_table",
                  "--root", str(tmp_path / "wiped"), "--results", str(dest)]) == 0
     assert "main_table: 2 committed" in capsys.readouterr().out
+    run_on_a_wiped_machine("train.precision=fp32", "train.num_threads=2", "train.device=cpu")
+    assert trained == []  # how a run computes (seqrl.config.EXECUTION_KEYS) does not make it another run
     run_on_a_wiped_machine("train.steps=30")  # another config: not the committed runs
     assert trained == ["hopper-medium/seed=0", "ant-medium/seed=0"]
     # a committed run without its v4 evaluation is trained again: that evaluation needs its model, never committed
@@ -345,6 +349,7 @@ def test_report_of_collected_results(collected, tmp_path):
     assert "- `01_main_table.yaml` (main_table, 2 runs): 2 done, 0 pending" in text
     assert "- `04_tokenization.yaml` (tokenization, 4 runs): 0 done, 1 in progress (token_order=SAR/seed=1 at step 10 of 20), 3 pending" in text
     assert "- `06_main_table_seeds.yaml` (main_table_seeds, 2 runs): 1 done, 1 pending" in text
+    assert "2 done, 0 pending; trained in fp32 (2)\n" in text  # the precision the runs' config.yaml records
     # the main table: v5 and v4 of seed 0, seeds 0-1 across seeds, published numbers
     v5 = np.array([normalized_score("Hopper-v5", r) for r in RETURNS["hopper-medium/seed=0"]])
     v4 = np.array([normalized_score("Hopper-v4", r) for r in (100.0, 200.0, 300.0)])
@@ -589,7 +594,8 @@ def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
     # (4600 + 5400) / 2 s = 83 minutes a run; 2 runs left: 167 minutes
-    assert line.endswith("1 pending; about 3 hours of a core left at the 83 minutes its 2 finished runs took")
+    assert line.endswith("1 pending; about 3 hours of a core left at the 83 minutes its 2 finished runs took; "
+                         "trained in fp32 (2)")
     runs = [report.RunResult(plan, "pending") for plan in plans]
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]

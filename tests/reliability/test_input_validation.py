@@ -290,6 +290,24 @@ def test_resuming_a_tampered_run_is_refused_and_changes_nothing(capsys, run_copy
     assert digest(run_dir) == before
 
 
+def test_a_run_resumes_with_another_precision_thread_count_or_device_but_not_another_config(tmp_path):
+    import dataclasses
+
+    from seqrl.config import ConfigError, ExperimentConfig, TrainConfig
+    from seqrl.setup import check_run_folder
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    started = ExperimentConfig(train=TrainConfig(precision="bf16", num_threads=1))
+    (run_dir / "config.yaml").write_text(started.to_yaml())
+    # another machine: fp32 where bf16 would be emulated, its cores, its device
+    elsewhere = dataclasses.replace(started, train=TrainConfig(precision="fp32", num_threads=2, device="cpu"))
+    check_run_folder(elsewhere, run_dir, resume=True)
+    longer = dataclasses.replace(started, train=TrainConfig(precision="bf16", num_threads=1, steps=5))
+    with pytest.raises(ConfigError, match="config.yaml: the run was started with a different config"):
+        check_run_folder(longer, run_dir, resume=True)
+
+
 @pytest.mark.parametrize("saved, message", [
     ({"env_id": "Hopper-v5", "seed": 0, "total_steps": 15_000},
      "config.json: the run was started with a different config"),

@@ -1,6 +1,6 @@
 # Results campaign, step 1: the main table. The DT paper's gym config
 # (configs/dt/base.yaml) on all 20 v5 datasets seqrl makes (hopper, halfcheetah, walker2d, ant x
-# random, medium, medium-replay, medium-expert, expert), seed 0, bf16 autocast, one torch thread
+# random, medium, medium-replay, medium-expert, expert), seed 0, bf16 autocast where the CPU computes it natively (else fp32: train.precision=auto), one torch thread
 # per run; evaluated every 5000 steps (20 episodes per target return, each environment's DT-paper
 # pair; 100 at the end) in the v5 environment the data comes from: the learning curves of the
 # seed-001 report's Figures 3-5; the final model by `seqrl campaign run` also in its v4 version
@@ -21,7 +21,7 @@ budget: >-
 base: ../dt/base.yaml
 overrides:
   train.steps: 20000          # the calibration's (00_calibration.yaml) latest plateau, 10k, twice over
-  train.precision: bf16
+  train.precision: auto       # bf16 where the CPU computes it natively (AMX, AVX-512 BF16), else fp32: config.yaml records which
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:

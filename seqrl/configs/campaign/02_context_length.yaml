@@ -1,7 +1,7 @@
 # Results campaign, step 2: context length (docs/experiments.md lists the study it repeats). Offline DT with K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), three
 # seeds, with the report's training settings (its Table 2: 3 layers, 1 head, embedding 128, ReLU,
 # lr 1e-4, batch 8, "5 epochs" read as the DT code's 5 x 10k updates; the rest is the DT gym
-# code's, configs/dt/base.yaml), bf16 autocast and one torch thread per run; evaluated after each
+# code's, configs/dt/base.yaml), bf16 autocast where native (train.precision=auto) and one torch thread per run; evaluated after each
 # 10k updates as the DT code does (the report's Figures 7-9 show return mean and std along them):
 # 20 episodes per target return before the last, 100 at the end (each environment's DT-paper pair).
 #
@@ -20,7 +20,7 @@ base: ../dt/base.yaml
 overrides:
   train.steps: 50000
   train.batch_size: 8
-  train.precision: bf16
+  train.precision: auto       # bf16 where the CPU computes it natively (AMX, AVX-512 BF16), else fp32: config.yaml records which
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:

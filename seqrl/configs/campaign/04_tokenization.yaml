@@ -3,7 +3,7 @@
 # orders of return-to-go (R), state (S) and action (A) tokens (RSA is the original; orders starting
 # with A get a learned begin token), and information integration off/on (both arms train the state
 # and return heads with loss weight 1, without which the variant changes nothing). Two seeds, bf16
-# autocast, one torch thread per run, evaluated every 5000 steps (20 episodes per target return,
+# autocast where native (train.precision=auto), one torch thread per run, evaluated every 5000 steps (20 episodes per target return,
 # 100 at the end: the report's Figures 10-11 are learning curves). (Step 3 of the
 # campaign, offline vs online with ODT, comes later.)
 #
@@ -19,7 +19,7 @@ base: ../dt/base.yaml
 overrides:
   data.dataset: halfcheetah-medium-v5
   train.steps: 20000          # as 01_main_table.yaml (the calibration's latest plateau, twice over)
-  train.precision: bf16
+  train.precision: auto       # bf16 where the CPU computes it natively (AMX, AVX-512 BF16), else fp32: config.yaml records which
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:

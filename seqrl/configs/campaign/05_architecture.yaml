@@ -1,7 +1,7 @@
 # Results campaign, step 4b: architecture (docs/experiments.md lists the study it repeats).
 # The DT paper's gym config (configs/dt/base.yaml: embedding 128, 3 layers, 1 head, batch 64) on
 # halfcheetah-medium-v5, one value changed at a time: hidden size 32-512, layers 1-6, heads 1-8,
-# batch size 16-256. One seed, bf16 autocast, one torch thread per run, 100 episodes per target
+# batch size 16-256. One seed, bf16 autocast where native (train.precision=auto), one torch thread per run, 100 episodes per target
 # return at the end, 20 every 5000 steps before it (the report's Figures 6-9 are learning curves).
 #
 #   seqrl campaign run --only 05_architecture
@@ -18,7 +18,7 @@ base: ../dt/base.yaml
 overrides:
   data.dataset: halfcheetah-medium-v5
   train.steps: 20000          # as 01_main_table.yaml (the calibration's latest plateau, twice over)
-  train.precision: bf16
+  train.precision: auto       # bf16 where the CPU computes it natively (AMX, AVX-512 BF16), else fp32: config.yaml records which
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:

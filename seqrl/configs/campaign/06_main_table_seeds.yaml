@@ -12,7 +12,7 @@ budget: >-
 base: ../dt/base.yaml
 overrides:
   train.steps: 20000          # as 01_main_table.yaml
-  train.precision: bf16
+  train.precision: auto       # bf16 where the CPU computes it natively (AMX, AVX-512 BF16), else fp32: config.yaml records which
   train.num_threads: 1
   train.checkpoint_every: 5000
 evaluation:
