@@ -26,6 +26,7 @@ import numpy as np
 
 from seqrl.config import ConfigError
 from seqrl.utils.io import atomic_path, atomic_write_text, read_json
+from seqrl.utils.logger import read_jsonl
 
 Panel = tuple[str, float]  # (env_id, target return)
 
@@ -117,11 +118,11 @@ def load_runs(run_dirs: list[str | Path]) -> Study:
             raise ConfigError(f"{run_dir}: neither a sweep folder (sweep.json) nor a run folder (config.yaml); "
                               f"`seqrl train` and `seqrl finetune` make run folders")
     names = distinct_names(run_dirs)
-    runs = []
-    for run_dir, name in zip(run_dirs, names):
-        seed = _lookup(_read_config(run_dir / "config.yaml") or {}, "train.seed")
-        runs.append(_load_run(run_dir, {"name": name, "setting": name, "seed": seed if isinstance(seed, int) else 0},
-                              finished=("done.json", "model/model.json")))
+    runs = [_load_run(run_dir, {"name": name, "setting": name, "seed": 0}, finished=("done.json", "model/model.json"))
+            for run_dir, name in zip(run_dirs, names)]
+    for run in runs:
+        seed = _lookup(run.config or {}, "train.seed")
+        run.seed = seed if isinstance(seed, int) else 0
     return Study(" vs ".join(names), "", "", names, runs)
 
 
@@ -151,29 +152,9 @@ def _load_run(run_dir: Path, entry: dict[str, Any], finished: tuple[str, ...] = 
     failed = _read_json(run_dir / "failed.json")
     done = any((run_dir / name).exists() for name in finished)
     status = "done" if done else "failed" if failed else "incomplete"
-    train_rows = [row for row in _read_metrics(run_dir / "metrics.jsonl") if row.get("kind") == "train"]
+    train_rows = [row for row in read_jsonl(run_dir / "metrics.jsonl") if row.get("kind") == "train"]
     return RunRecord(entry["name"], entry["setting"], entry["seed"], status, failed and failed.get("error"),
                      evaluations, train_rows, _read_config(run_dir / "config.yaml"))
-
-
-def _read_metrics(path: Path) -> list[dict[str, Any]]:
-    """``metrics.jsonl``'s rows; a last line without its newline is a row being written (a run
-    in progress) and is left out, a damaged line is an error naming the file."""
-    if not path.exists():
-        return []
-    text = path.read_text()
-    lines = text.splitlines()
-    if lines and not text.endswith("\n"):
-        lines.pop()
-    rows = []
-    for number, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise ConfigError(f"{path}: line {number} is not JSON (the file was edited or damaged)") from None
-    return rows
 
 
 def _read_config(path: Path) -> dict[str, Any] | None:

@@ -76,10 +76,27 @@ class RunLogger:
 
 
 def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines file (none if it is missing). A last line without its newline is a
+    row a running process is writing, and is left out; a damaged line is a ``RunFolderError``
+    naming the file and the line."""
     path = Path(path)
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    text = path.read_text()
+    lines = text.splitlines()
+    if lines and not text.endswith("\n"):
+        lines.pop()
+    rows = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            from seqrl.utils.runs import RunFolderError
+
+            raise RunFolderError(f"{path}: line {number} is not JSON (the file was edited or damaged)") from None
+    return rows
 
 
 def _row_step(line: str, path: Path, number: int) -> int:

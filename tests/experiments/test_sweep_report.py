@@ -12,6 +12,7 @@ from seqrl.experiments import make_report
 from seqrl.experiments.report import aggregate, distinct_names, eval_curves, load_runs, load_study, loss_curves, loss_keys
 from seqrl.experiments.runner import prepare_sweep_dir, run_folder
 from seqrl.experiments.spec import expand, load_spec
+from seqrl.utils.runs import RunFolderError
 
 HOPPER_RANGE = 3234.3 + 20.272305  # D4RL reference max - min
 
@@ -170,7 +171,7 @@ def test_run_folder_report_errors(tmp_path):
         make_report([a, tmp_path / "sweep"], tmp_path / "out")
     with open(b / "metrics.jsonl", "a") as f:
         f.write("not json\n{}\n")
-    with pytest.raises(ConfigError, match=f"^{b / 'metrics.jsonl'}: line 5 is not JSON"):
+    with pytest.raises(RunFolderError, match=f"^{b / 'metrics.jsonl'}: line 5 is not JSON"):
         make_report(b)
     assert not (b / "report").exists()  # nothing written
 

@@ -71,3 +71,16 @@ def eval_json(line):
     import json
 
     return json.loads(line)
+
+
+def test_read_jsonl_leaves_out_a_row_being_written_and_names_a_damaged_line(tmp_path):
+    from seqrl.utils.logger import read_jsonl
+    from seqrl.utils.runs import RunFolderError
+
+    path = tmp_path / "metrics.jsonl"
+    path.write_text('{"step": 1}\n\n{"step": 2}\n{"step": 3, "lo')  # a running process is writing row 3
+    assert read_jsonl(path) == [{"step": 1}, {"step": 2}]
+    path.write_text('{"step": 1}\nnot json\n')
+    with pytest.raises(RunFolderError, match=f"^{path}: line 2 is not JSON"):
+        read_jsonl(path)
+    assert read_jsonl(tmp_path / "missing.jsonl") == []
