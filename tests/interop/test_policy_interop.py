@@ -104,18 +104,19 @@ def test_policy_conditions_on_the_runs_evaluation_context(tmp_path, saved_eval, 
 
 @pytest.mark.parametrize("trained", ["fp32", "bf16"])
 def test_policy_plays_the_episode_seqrl_eval_scores(tmp_path, trained):
-    """Before, load_policy always acted in fp32, while seqrl eval picks bf16 for a bf16-trained
-    model (and, under eval.precision=auto, where the CPU has fast bf16): other actions, another episode."""
+    """Before, load_policy always acted in fp32, while seqrl eval picks bf16 under
+    eval.precision=auto where the CPU computes bf16 natively (for a bf16-trained model, and for an
+    fp32-trained one with vector observations): other actions, another episode."""
     import gymnasium as gym
 
-    from seqrl.evaluation.agent import resolve_precision
+    from seqrl.models.precision import native_bf16
     from seqrl.offline import evaluate_checkpoint
 
     path = native_checkpoint(tmp_path / "m", experiment={"train": {"precision": trained},
                                                          "eval": {"episodes": 2, "max_episode_steps": 30}})
     scored = evaluate_checkpoint(path, device="cpu", vector_env="sync").episodes
     policy = load_policy(path)
-    assert policy.agent.precision == resolve_precision("bf16" if trained == "bf16" else "auto", torch.device("cpu"), (11,))
+    assert policy.agent.precision == ("bf16" if native_bf16(torch.device("cpu")) else "fp32")
     for episode in scored:
         env = gym.make("Hopper-v5", max_episode_steps=30)
         obs, _ = env.reset(seed=episode["seed"])
