@@ -246,11 +246,21 @@ def _time_left(s: SpecResults) -> str:
     return f"; about {left * minutes / 60:.0f} hours of a core left at the {minutes:.0f} minutes {runs} took"
 
 
+def trained_in(run: RunResult) -> str:
+    """The precision a finished run's config.yaml records (train.precision=auto: bf16 where the CPU
+    computes it natively, else fp32)."""
+    return ((run.record.config or {}).get("train") or {}).get("precision", "fp32")
+
+
+def _counted(precisions: list[str]) -> str:
+    """'bf16: 6, fp32: 2'."""
+    return ", ".join(f"{p}: {precisions.count(p)}" for p in sorted(set(precisions)))
+
+
 def _precisions(s: SpecResults) -> str:
-    """'; trained in bf16 (6), fp32 (2)': the train.precision each finished run's config.yaml
-    records (train.precision=auto: bf16 where the CPU computes it natively, else fp32)."""
-    used = [((r.record.config or {}).get("train") or {}).get("precision", "fp32") for r in s.runs if r.state == "done"]
-    return "" if not used else "; trained in " + ", ".join(f"{p} ({used.count(p)})" for p in sorted(set(used)))
+    """'; trained in bf16: 6, fp32: 2' of a spec's finished runs."""
+    used = [trained_in(r) for r in s.runs if r.state == "done"]
+    return "" if not used else f"; trained in {_counted(used)}"
 
 
 def _again(run: RunResult) -> str:
@@ -501,16 +511,24 @@ def settings_section(s: SpecResults, curves_image: str | None = None) -> list[st
     out += ["| setting | env | target | seeds | return: mean ± std across seeds | return std over episodes (mean over seeds) "
             "| D4RL-normalized: mean ± std across seeds |",
             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    mixed = len({trained_in(r) for r in runs}) > 1
     for setting in dict.fromkeys(r.plan.setting for r in runs):
         mine = [r for r in runs if r.plan.setting == setting]
+        seeds = f" ({_counted([trained_in(r) for r in mine])})" if mixed else ""
         for target in dict.fromkeys(t for r in mine for t in by_target(final(r))):
             groups = [g for r in mine if (g := by_target(final(r)).get(target)) is not None]
             means = np.array([g["returns"].mean() for g in groups])
             spreads = np.array([g["returns"].std() for g in groups])
             normalized = None if any(g["normalized"] is None for g in groups) else np.array([g["normalized"].mean() for g in groups])
-            out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)} | {_across_seeds(means)} "
+            out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)}{seeds} | {_across_seeds(means)} "
                        f"| {spreads.mean():.1f} | {_across_seeds(normalized)} |")
-    out += ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return.", ""]
+    out += ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return."]
+    if mixed:
+        out[-1] += (" The runs trained in more than one precision (machines with and without native bf16), "
+                    "so the seeds column says which: bf16 training was found to keep the return within "
+                    "max(2 standard errors, 1 point) (BENCHMARKS.md's bf16-quality), so settings closer than "
+                    "that are compared within one precision.")
+    out += [""]
     if curves_image and with_curve(runs):
         out += [f"![{s.path.name}: score vs. training step]({curves_image})", ""]
     return out

@@ -349,7 +349,7 @@ def test_report_of_collected_results(collected, tmp_path):
     assert "- `01_main_table.yaml` (main_table, 2 runs): 2 done, 0 pending" in text
     assert "- `04_tokenization.yaml` (tokenization, 4 runs): 0 done, 1 in progress (token_order=SAR/seed=1 at step 10 of 20), 3 pending" in text
     assert "- `06_main_table_seeds.yaml` (main_table_seeds, 2 runs): 1 done, 1 pending" in text
-    assert "2 done, 0 pending; trained in fp32 (2)\n" in text  # the precision the runs' config.yaml records
+    assert "2 done, 0 pending; trained in fp32: 2\n" in text  # the precision the runs' config.yaml records
     # the main table: v5 and v4 of seed 0, seeds 0-1 across seeds, published numbers
     v5 = np.array([normalized_score("Hopper-v5", r) for r in RETURNS["hopper-medium/seed=0"]])
     v4 = np.array([normalized_score("Hopper-v4", r) for r in (100.0, 200.0, 300.0)])
@@ -595,7 +595,7 @@ def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace
               if x.startswith("- ")]
     # (4600 + 5400) / 2 s = 83 minutes a run; 2 runs left: 167 minutes
     assert line.endswith("1 pending; about 3 hours of a core left at the 83 minutes its 2 finished runs took; "
-                         "trained in fp32 (2)")
+                         "trained in fp32: 2")
     runs = [report.RunResult(plan, "pending") for plan in plans]
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
@@ -616,3 +616,32 @@ def test_report_with_a_mistyped_path_names_it_and_leaves_the_page(tmp_path, caps
     assert main(["campaign", "report", *(x for pair in paths.items() for x in pair)]) == 2
     assert capsys.readouterr().err.startswith(f"seqrl: error: {option} {tmp_path / 'typo'}: no such ")
     assert (doc.read_text(), datasets_doc.read_text()) == before and not (tmp_path / "images").exists()
+
+
+def test_a_study_trained_in_two_precisions_says_which_seed_used_which(tmp_path):
+    """train.precision=auto trains in bf16 on one machine and fp32 on another: a study's table
+    names each setting's precisions once its runs differ, and says nothing where they agree."""
+    import copy
+
+    from seqrl.experiments.report import RunRecord
+
+    specs_dir = tiny_specs(tmp_path / "specs")
+    spec = load_spec(specs_dir / "04_tokenization.yaml")
+
+    def finished(plan, precision):
+        config = copy.deepcopy(plan.config)
+        config["train"]["precision"] = precision  # what the run's config.yaml records
+        record = RunRecord(plan.name, plan.setting, plan.seed, "done", None,
+                           [evaluation("Hopper-v5", {3600: [1000.0 + plan.seed]}, 20)], [], config)
+        return report.RunResult(plan, "done", record=record)
+
+    plans = expand(spec)  # two settings x seeds 0 and 1
+    mixed = [finished(p, "bf16" if p.name == plans[0].name else "fp32") for p in plans]
+    lines = report.settings_section(report.SpecResults(specs_dir / "04_tokenization.yaml", spec, mixed))
+    rows = [line for line in lines if line.startswith(f"| {plans[0].setting} |") or line.startswith(f"| {plans[2].setting} |")]
+    assert [row.split(" | ")[3] for row in rows] == ["2 (bf16: 1, fp32: 1)", "2 (fp32: 2)"]
+    assert any("trained in more than one precision" in line for line in lines)
+    alike = [finished(p, "fp32") for p in plans]
+    lines = report.settings_section(report.SpecResults(specs_dir / "04_tokenization.yaml", spec, alike))
+    assert [line.split(" | ")[3] for line in lines if line.startswith("| token_order")] == ["2", "2"]
+    assert not any("precision" in line for line in lines)
