@@ -42,16 +42,17 @@ train:
   return_loss_weight: 0.0
   log_every: 100
   checkpoint_every: 5000
-  eval_every: 0
+  eval_every: 10000
   eval_at_end: true
   seed: 0
   device: auto
-  precision: bf16
+  precision: fp32
   compile: false
   num_threads: 1
 eval:
   env_id: null
   episodes: 100
+  interim_episodes: 20
   target_returns: null
   max_episode_steps: 1000
   seed: 1000000
