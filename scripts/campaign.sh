@@ -5,8 +5,10 @@
 #   scripts/campaign.sh status
 # CAMPAIGN_ROOT (default /work/campaign, outside the work tree) holds the sweeps, campaign.log and
 # campaign.pid; CAMPAIGN_JOB (default campaign) names the log and pid file, so that a second job
-# runs other specs on the other core (two campaign processes never share a spec:
-#   CAMPAIGN_JOB=campaign2 scripts/campaign.sh start --only 04_tokenization --workers 1). NICE (default 19) is the niceness of the job and of its scheduler autogroup, so
+# works on the other core; two jobs of the same specs share their runs (each run is trained by the
+# job that takes it first, and the other passes over it):
+#   CAMPAIGN_JOB=campaign2 scripts/campaign.sh start --workers 1
+# NICE (default 19) is the niceness of the job and of its scheduler autogroup, so
 # that it only soaks up the time the foreground leaves (DEVELOPMENT.md, "Sharing the two cores").
 # PYTHON (default python) is the interpreter. `seqrl campaign run` skips finished runs and resumes unfinished ones from their checkpoints;
 # --collect copies each finished run's result files into results/campaign/ at once (uncommitted changes outlive a lost machine).

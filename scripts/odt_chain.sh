@@ -6,8 +6,8 @@
 #   scripts/odt_chain.sh status
 # Each (task, seed) goes through scripts/odt_finetune_ablation.sh, which skips collected arms and
 # resumes interrupted ones. THEN (default "--only 04_tokenization"; empty: nothing) is what the
-# freed core runs next: `seqrl campaign run --collect --workers 1 $THEN`, specs other than those
-# scripts/campaign.sh runs (two campaign processes never share a spec: each holds its sweep's lock).
+# freed core runs next: `seqrl campaign run --collect --workers 1 $THEN` (beside a scripts/campaign.sh
+# job of the same specs, the two share their runs).
 # CAMPAIGN_ROOT (default /work/campaign) holds odt_chain.log and odt_chain.pid; NICE (default 19)
 # is the niceness of the job and of its scheduler autogroup (DEVELOPMENT.md, "Sharing the two cores").
 set -euo pipefail

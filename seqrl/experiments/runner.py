@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import hashlib
 import json
 import multiprocessing as mp
 import multiprocessing.connection
@@ -47,13 +48,16 @@ from seqrl.utils.versions import library_versions
 RUNS_DIR = "runs"
 DONE = "done.json"
 FAILED = "failed.json"
+ELSEWHERE = "run by another seqrl sweep in this folder"
+EXIT_NOT_OURS = 75  # a local worker's exit status: another process holds or has finished its run
 BACKENDS = ("local", "ray")
 
 
 @dataclass
 class RunOutcome:
     name: str
-    status: str  # done | skipped | failed; for a dry run: pending | started | running | done | failed | changed | committed | no dataset
+    status: str  # done | skipped | failed | busy (another sweep trains it); a dry run's:
+    #              pending | started | running | done | failed | changed | committed | no dataset
     run_dir: Path
     seconds: float = 0.0
     error: str | None = None
@@ -160,7 +164,7 @@ def run_sweep(
     if dry_run:
         return _dry_run(plans, sweep_dir, set(skip or ()), make_datasets)
 
-    with sweep_lock(sweep_dir):
+    with sweep_lock(sweep_dir, study_key(plans)):
         result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
                             on_finished)
     log(result.summary())
@@ -201,28 +205,78 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip,
 
 
 @contextlib.contextmanager
-def sweep_lock(sweep_dir: Path):
-    """One ``seqrl sweep`` at a time per sweep folder, so no run is trained twice at once."""
+def sweep_lock(sweep_dir: Path, study: str = ""):
+    """Count this process among the sweeps working in ``sweep_dir`` for the block.
+
+    Several processes may run the same ``study`` (``study_key``: its runs and their configs) in
+    one folder at once, in two terminals or on two machines that share the filesystem: each run is
+    trained by the process that holds its run lock, and the others pass over it. A sweep of
+    another study there is refused, since it would rewrite the runs' ``run.json``. The holders are
+    listed in ``SWEEP_DIR/.lock``; one left by a killed process on this host is dropped."""
     sweep_dir.mkdir(parents=True, exist_ok=True)
-    path = sweep_dir / ".lock"
     me = {"pid": os.getpid(), "host": socket.gethostname()}
-    for _ in range(2):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            holder = _read_json(path) or {}
-            if holder.get("host") == me["host"] and not _pid_alive(holder.get("pid")):
-                path.unlink(missing_ok=True)  # left by a sweep that was killed
-                continue
-            raise ConfigError(f"{sweep_dir}: another seqrl sweep (pid {holder.get('pid')} on {holder.get('host')}) "
-                              f"is running in this folder; if it is not, delete {path}") from None
-        with os.fdopen(fd, "w") as f:
-            json.dump(me, f)
-        break
+    with _lock_registry(sweep_dir / ".lock") as registry:
+        holders = _live_holders(registry)
+        if holders and registry.get("study") != study:
+            other = holders[0]
+            raise ConfigError(f"{sweep_dir}: another seqrl sweep (pid {other.get('pid')} on {other.get('host')}) "
+                              f"is running another study in this folder; if it is not, delete {sweep_dir / '.lock'}")
+        registry.clear()
+        registry.update(study=study, holders=[*holders, me])
     try:
         yield
     finally:
-        path.unlink(missing_ok=True)
+        with _lock_registry(sweep_dir / ".lock") as registry:
+            holders = _live_holders(registry)
+            if me in holders:
+                holders.remove(me)  # once: a process may hold the folder twice (nested, in tests)
+            registry["holders"] = holders
+
+
+def study_key(plans: list[RunPlan]) -> str:
+    """What two sweeps must agree on to share a folder: every run's name and config."""
+    runs = sorted((plan.name, plan.config_sha256) for plan in plans)
+    return hashlib.sha256(json.dumps(runs).encode()).hexdigest()
+
+
+def _live_holders(registry: dict[str, Any]) -> list[dict[str, Any]]:
+    holders = registry.get("holders", [registry] if "pid" in registry else [])  # or one sweep's lock, as before
+    host = socket.gethostname()
+    return [h for h in holders if h.get("host") != host or _pid_alive(h.get("pid"))]
+
+
+@contextlib.contextmanager
+def _lock_registry(path: Path):
+    """``path``'s JSON object, read and written back under an exclusive ``flock`` (removed when no
+    holder is left). The lock is taken again if the file was replaced while this process waited."""
+    import fcntl
+
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            same_file = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same_file = False
+        if same_file:
+            break
+        os.close(fd)  # removed by the last holder while this one waited
+    try:
+        with os.fdopen(os.dup(fd), "r") as f:
+            text = f.read()
+        try:
+            registry = json.loads(text) if text.strip() else {}
+        except json.JSONDecodeError:
+            registry = {}
+        registry = registry if isinstance(registry, dict) else {}
+        yield registry
+        if registry.get("holders"):
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(registry).encode(), 0)
+        else:
+            path.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
 
 
 def _pid_alive(pid: Any) -> bool:
@@ -381,10 +435,24 @@ def execute_run(payload: dict[str, Any]) -> dict[str, Any]:
     run_dir = Path(payload["run_dir"])
     try:
         with run_lock(run_dir):  # held through done.json; train() takes it again (re-entrant)
+            if _finished(run_dir, payload["config_sha256"]):
+                return {"name": payload["name"], "status": "skipped", "seconds": 0.0, "error": ELSEWHERE}
             return _execute_locked(payload, run_dir)
-    except RunFolderBusy as exc:
-        _write_failure(run_dir, payload["name"], str(exc))
-        return {"name": payload["name"], "status": "failed", "seconds": 0.0, "error": str(exc)}
+    except RunFolderBusy:
+        # another sweep sharing the folder trains it: the folder is not this process's to mark
+        return {"name": payload["name"], "status": "busy", "seconds": 0.0, "error": ELSEWHERE}
+
+
+def _finished(run_dir: Path, config_sha256: str) -> bool:
+    done = _read_json(run_dir / DONE)
+    return done is not None and done.get("config_sha256") == config_sha256
+
+
+def _run_in_child(payload: dict[str, Any]) -> None:
+    """A local worker: ``execute_run``, which leaves its outcome in the run's files, and exit
+    status ``EXIT_NOT_OURS`` where the run was another process's."""
+    if execute_run(payload)["status"] in ("busy", "skipped"):
+        sys.exit(EXIT_NOT_OURS)
 
 
 def _execute_locked(payload: dict[str, Any], run_dir: Path) -> dict[str, Any]:
@@ -438,11 +506,12 @@ def _evaluate_elsewhere_now(payload: dict[str, Any], run_dir: Path) -> None:
 
 
 def pending_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> list[ExtraEvaluation]:
-    """The ``also_evaluate`` evaluations of the finished runs that have none yet."""
+    """The ``also_evaluate`` evaluations of the finished runs that have none yet (not those of a
+    run whose worker still holds it: that worker evaluates them)."""
     todo = []
     for plan in plans:
         run_dir = run_folder(sweep_dir, plan)
-        if spec.also_evaluate and run_state(run_dir, plan) == "done":
+        if spec.also_evaluate and run_state(run_dir, plan) == "done" and not _busy(run_dir):
             todo += [job for job in extra_evaluations(spec.also_evaluate, plan.config, run_dir) if not job.path.exists()]
     return todo
 
@@ -518,26 +587,54 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
     # may start its own subprocesses (async vector envs)
     ctx = mp.get_context("spawn")
     queue = deque(plans)
+    passed_over: list[RunPlan] = []  # held by another sweep when their turn came: looked at again at the end
+    second_look = False
     running: dict[int, tuple[Any, RunPlan, float]] = {}
     outcomes: list[RunOutcome] = []
+
+    def record(outcome: RunOutcome) -> None:
+        outcomes.append(outcome)
+        _log_outcome(log, outcome, len(outcomes), len(plans))
+        if on_finished:
+            on_finished(outcome)
+
+    def not_ours(plan: RunPlan) -> None:
+        run_dir = run_folder(sweep_dir, plan)
+        if _finished(run_dir, plan.config_sha256):
+            record(RunOutcome(plan.name, "skipped", run_dir, error=ELSEWHERE))
+        elif second_look:
+            record(RunOutcome(plan.name, "busy", run_dir, error=ELSEWHERE))
+        else:
+            passed_over.append(plan)
+            log(f"pass    {plan.name}: {ELSEWHERE} (looked at again at the end)")
+
     try:
-        while queue or running:
+        while True:
+            if not queue and not running and passed_over and not second_look:
+                queue.extend(passed_over)  # a run whose sweep was killed meanwhile is taken over
+                passed_over.clear()
+                second_look = True
+            if not queue and not running:
+                break
             while queue and len(running) < workers:
                 plan = queue.popleft()
-                process = ctx.Process(target=execute_run, args=({**payload_for(sweep_dir, plan, threads, options), "die_with_parent": True},),
-                                      name=f"seqrl-run:{plan.name}")
+                run_dir = run_folder(sweep_dir, plan)
+                if _finished(run_dir, plan.config_sha256) or _busy(run_dir):
+                    not_ours(plan)
+                    continue
+                payload = {**payload_for(sweep_dir, plan, threads, options), "die_with_parent": True}
+                process = ctx.Process(target=_run_in_child, args=(payload,), name=f"seqrl-run:{plan.name}")
                 process.start()
                 running[process.sentinel] = (process, plan, time.perf_counter())
                 log(f"start   {plan.name}")
-            for sentinel in multiprocessing.connection.wait(list(running)):
+            for sentinel in multiprocessing.connection.wait(list(running)) if running else ():
                 process, plan, started = running.pop(sentinel)
                 process.join()
-                outcome = outcome_from_markers(run_folder(sweep_dir, plan), plan.name, plan.config_sha256,
-                                               time.perf_counter() - started, _exit_note(process.exitcode))
-                outcomes.append(outcome)
-                _log_outcome(log, outcome, len(outcomes), len(plans))
-                if on_finished:
-                    on_finished(outcome)
+                if process.exitcode == EXIT_NOT_OURS:
+                    not_ours(plan)
+                    continue
+                record(outcome_from_markers(run_folder(sweep_dir, plan), plan.name, plan.config_sha256,
+                                            time.perf_counter() - started, _exit_note(process.exitcode)))
     except BaseException:
         for process, _, _ in running.values():
             process.terminate()
@@ -604,11 +701,14 @@ def run_ray(
             plan, started = in_flight.pop(ready[0])
             run_dir = run_folder(sweep_dir, plan)
             try:
-                ray.get(ready[0])
+                status = ray.get(ready[0])["status"]
                 note = "ended"
             except ray.exceptions.RayError as exc:
-                note = f"was lost to Ray ({exc.__class__.__name__}: {str(exc).strip().splitlines()[0][:200]})"
-            outcome = outcome_from_markers(run_dir, plan.name, plan.config_sha256, time.perf_counter() - started, note)
+                status, note = None, f"was lost to Ray ({exc.__class__.__name__}: {str(exc).strip().splitlines()[0][:200]})"
+            if status in ("busy", "skipped"):
+                outcome = RunOutcome(plan.name, status, run_dir, error=ELSEWHERE)
+            else:
+                outcome = outcome_from_markers(run_dir, plan.name, plan.config_sha256, time.perf_counter() - started, note)
             outcomes.append(outcome)
             _log_outcome(log, outcome, len(outcomes), len(plans))
             if on_finished:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -76,6 +77,21 @@ def probe_lock(run_dir: Path) -> None:
         fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def _try_flock(fd: int, operation: int, attempts: int = 10, wait_s: float = 0.05) -> bool:
+    """Take the lock, trying a few times: ``probe_lock`` (a sweep or a status command looking at
+    the folder) holds a shared lock for an instant, and a run must not fail for that."""
+    import fcntl
+
+    for attempt in range(attempts):
+        try:
+            fcntl.flock(fd, operation | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if attempt + 1 < attempts:
+                time.sleep(wait_s)
+    return False
+
+
 @contextlib.contextmanager
 def run_lock(run_dir: str | os.PathLike) -> Iterator[Path]:
     """Own ``run_dir`` (created if missing) for the block; re-entrant within one process."""
@@ -88,9 +104,7 @@ def run_lock(run_dir: str | os.PathLike) -> Iterator[Path]:
         _held[key][1] += 1
     else:
         fd = os.open(run_dir / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        if not _try_flock(fd, fcntl.LOCK_EX):
             os.close(fd)
             raise _busy(run_dir) from None
         os.ftruncate(fd, 0)

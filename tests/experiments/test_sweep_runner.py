@@ -128,16 +128,97 @@ def test_a_finished_run_of_another_config_is_not_skipped_silently(tmp_path):
     assert result.outcomes[0].status == "failed" and "a different config" in result.outcomes[0].error
 
 
-def test_one_sweep_at_a_time_per_folder(tmp_path):
-    with sweep_lock(tmp_path):
-        with pytest.raises(ConfigError, match="another seqrl sweep .* is running in this folder"):
-            with sweep_lock(tmp_path):
-                pass
-    assert not (tmp_path / ".lock").exists()
-    # a lock left by a process that is gone is taken over
-    (tmp_path / ".lock").write_text(json.dumps({"pid": 2**22 + 12345, "host": socket.gethostname()}))
-    with sweep_lock(tmp_path):
-        assert json.loads((tmp_path / ".lock").read_text())["pid"] == os.getpid()
+def test_sweeps_of_one_study_share_a_folder_and_another_study_is_refused(tmp_path):
+    lock = tmp_path / ".lock"
+    holders = lambda: [h["pid"] for h in json.loads(lock.read_text())["holders"]]  # noqa: E731
+    with sweep_lock(tmp_path, "study-a"):
+        with sweep_lock(tmp_path, "study-a"):  # a second terminal, same spec
+            assert holders() == [os.getpid(), os.getpid()]
+            with pytest.raises(ConfigError, match="another seqrl sweep .* is running another study in this folder"):
+                with sweep_lock(tmp_path, "study-b"):
+                    pass
+        assert holders() == [os.getpid()]
+    assert not lock.exists()
+    # a holder that is gone is dropped, whichever study it ran, and the old one-holder file too
+    gone = {"pid": 2**22 + 12345, "host": socket.gethostname()}
+    for left in ({"study": "study-b", "holders": [gone]}, gone):
+        lock.write_text(json.dumps(left))
+        with sweep_lock(tmp_path, "study-a"):
+            assert holders() == [os.getpid()]
+        assert not lock.exists()
+
+
+def hold_in_thread(run_dir, release_when):
+    """Hold ``run_dir``'s run lock, as another sweep's worker would, until ``release_when()``."""
+    import fcntl
+    import threading
+    import time
+
+    from seqrl.utils.runs import LOCK_NAME
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = open(run_dir / LOCK_NAME, "w")
+    fcntl.flock(lock, fcntl.LOCK_EX)
+
+    def wait_then_release():
+        while not release_when():
+            time.sleep(0.05)
+        lock.close()
+
+    thread = threading.Thread(target=wait_then_release, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_a_run_another_sweep_holds_is_passed_over_and_left_alone(tmp_path, hopper_file):
+    spec = tiny_spec(hopper_file, grid={"model.context_length": [4, 5]})
+    first, second = (run_folder(tmp_path, plan) for plan in expand(load_spec(spec)))
+    released = []
+    hold_in_thread(first, lambda: bool(released))
+    lines = []
+    result = run_sweep(spec, tmp_path, workers=1, log=lines.append)
+    released.append(True)
+    assert [(o.name, o.status) for o in result.outcomes] == [("context_length=4/seed=0", "busy"),
+                                                             ("context_length=5/seed=0", "done")]
+    assert result.failed == [] and "pass    context_length=4/seed=0: run by another seqrl sweep in this folder (looked at again at the end)" in lines
+    assert sorted(p.name for p in first.iterdir()) == [".seqrl.lock", "run.json"]  # no failed.json, no log
+    assert (second / "done.json").exists()
+
+
+def test_a_run_its_sweep_left_unfinished_is_taken_over_at_the_end(tmp_path, hopper_file):
+    """The other sweep was killed while this one trained its own runs: the run it held is trained here."""
+    spec = tiny_spec(hopper_file, grid={"model.context_length": [4, 5]})
+    first, second = (run_folder(tmp_path, plan) for plan in expand(load_spec(spec)))
+    hold_in_thread(first, lambda: (second / "config.yaml").exists())
+    lines = []
+    result = run_sweep(spec, tmp_path, workers=1, log=lines.append)
+    assert [o.status for o in result.outcomes] == ["done", "done"]
+    assert [line for line in lines if line.startswith(("start", "pass"))] == [
+        "pass    context_length=4/seed=0: run by another seqrl sweep in this folder (looked at again at the end)",
+        "start   context_length=5/seed=0", "start   context_length=4/seed=0"]
+
+
+def test_two_sweeps_started_together_train_each_run_once(tmp_path, hopper_file):
+    import subprocess
+    import sys
+
+    import yaml
+
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump(tiny_spec(hopper_file, grid={"model.context_length": [4, 5]}, seeds=[0, 1])))
+    command = [sys.executable, "-m", "seqrl.cli", "sweep", str(spec), "--sweep-dir", str(tmp_path / "sweep"),
+               "--workers", "1"]
+    sweeps = [subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
+    outputs = [sweep.communicate(timeout=600)[0] for sweep in sweeps]
+    assert [sweep.returncode for sweep in sweeps] == [0, 0], outputs
+    runs = sorted((tmp_path / "sweep/runs").glob("*/seed=*"))
+    assert len(runs) == 4
+    for run in runs:
+        assert (run / "done.json").exists() and not (run / "failed.json").exists()
+        assert (run / "log.txt").read_text().count(": started") == 1, run  # trained by one of the two
+    trained = [output.count("] done") for output in outputs]
+    assert sum(trained) == 4, outputs
+    assert not (tmp_path / "sweep/.lock").exists()
 
 
 def test_a_run_makes_its_missing_dataset_first_and_a_dataset_it_cannot_make_fails_it(tmp_path, monkeypatch):

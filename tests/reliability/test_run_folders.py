@@ -105,9 +105,10 @@ def test_finetune_sac_and_sweep_runs_are_refused_in_a_held_folder(capsys, holder
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     assert_user_error(capsys, ["sac", "train", "Hopper-v5", "--run-dir", folder, "--steps", 20_000, "--no-progress"],
                       busy)
-    outcome = execute_run({"name": "a/seed=0", "run_dir": str(folder)})
-    assert outcome["status"] == "failed" and busy in outcome["error"]
-    assert sorted(p.name for p in folder.iterdir()) == [".seqrl.lock", "failed.json"]
+    # a sweep's worker passes over a run another process holds, and writes nothing in its folder
+    outcome = execute_run({"name": "a/seed=0", "run_dir": str(folder), "config_sha256": "abc"})
+    assert outcome["status"] == "busy" and outcome["error"] == "run by another seqrl sweep in this folder"
+    assert sorted(p.name for p in folder.iterdir()) == [".seqrl.lock"]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -64,7 +64,8 @@ class Killed:
 def kill_during_second_run(runner, killed: Path) -> Killed:
     """SIGKILL the runner's process group once the second run has logged ``KILL_AT`` rows."""
     kill_after_rows(runner, killed / "runs" / SECOND / "metrics.jsonl", KILL_AT, group=True)
-    assert json.loads((killed / ".lock").read_text())["pid"] == runner.pid  # left behind by the killed runner
+    holders = json.loads((killed / ".lock").read_text())["holders"]
+    assert [h["pid"] for h in holders] == [runner.pid]  # left behind by the killed runner
     assert markers(killed, FIRST) == {"done.json"} and markers(killed, SECOND) == set()
     second = killed / "runs" / SECOND
     checkpoint = json.loads((second / "checkpoints" / "latest.json").read_text())["step"]
