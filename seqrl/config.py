@@ -197,11 +197,12 @@ class ExperimentConfig:
 # Parsing
 
 
-# how a run computes, not what it is: a finished run that differs from a plan only in these ran
-# that plan, and a run resumes with other values (another machine: its device, its cores, whether
-# its CPU computes bf16 natively; bf16 training keeps the evaluation return, BENCHMARKS.md's
-# bf16-quality)
-EXECUTION_KEYS = ("train.device", "train.num_threads", "train.precision", "train.compile")
+# how a run computes and how often it saves its state, not what it is: a finished run that differs
+# from a plan only in these ran that plan, and a run resumes with other values (another machine:
+# its device, its cores, whether its CPU computes bf16 natively; bf16 training keeps the evaluation
+# return, BENCHMARKS.md's bf16-quality; a checkpoint changes nothing the run computes,
+# tests/reliability/test_kill_resume.py)
+EXECUTION_KEYS = ("train.device", "train.num_threads", "train.precision", "train.compile", "train.checkpoint_every")
 
 
 def without_execution_keys(data: dict[str, Any]) -> dict[str, Any]:

@@ -188,3 +188,22 @@ def test_a_log_row_cut_short_by_a_kill_is_dropped_on_resume(tmp_path, hopper_hdf
     assert metrics_rows(cut) == metrics_rows(straight)
     assert_same_tensors(straight / "checkpoints" / "step_00000006" / "model.safetensors",
                         cut / "checkpoints" / "step_00000006" / "model.safetensors")
+
+
+def test_how_often_a_run_checkpoints_changes_nothing_it_computes(tmp_path, hopper_hdf5):
+    """``train.checkpoint_every`` is an execution key (``seqrl.config.EXECUTION_KEYS``): a run
+    killed and resumed with another value, say a campaign spec that checkpoints more often since,
+    ends as the run that never checkpointed before its end."""
+    from tests.reliability.resume_checks import (assert_same_tensors, eval_files, metrics_rows, run_to_end)
+
+    def command(every: int, run_dir: Path, resume: bool = False) -> list[str]:
+        args = [a for a in TRAIN_ARGS if not a.startswith("train.checkpoint_every=")]
+        return cli_command("train", hopper_hdf5, [*args, f"train.checkpoint_every={every}"], run_dir, resume)
+
+    rare, resumed = tmp_path / "rare", tmp_path / "resumed"
+    run_to_end(command(1000, rare))
+    interrupted_and_straight(lambda run_dir, resume: command(7 if resume else 3, run_dir, resume), tmp_path / "often",
+                             resumed, [20], lambda proc, step: kill_when_logged(proc, resumed / "metrics.jsonl", step))
+    for run in (tmp_path / "often", resumed):
+        assert_same_tensors(rare / "model/model.safetensors", run / "model/model.safetensors")
+        assert metrics_rows(rare) == metrics_rows(run) and eval_files(rare) == eval_files(run)

@@ -14,7 +14,7 @@ overrides:
   train.steps: 20000          # as 01_main_table.yaml
   train.precision: auto       # bf16 where the CPU computes it natively (AMX, AVX-512 BF16), else fp32: config.yaml records which
   train.num_threads: 1
-  train.checkpoint_every: 5000
+  train.checkpoint_every: 1000  # 4-5 minutes of an fp32 run: a session that ends loses little
 evaluation:
   every: 5000                 # as 01_main_table.yaml
   episodes: 100
