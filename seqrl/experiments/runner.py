@@ -12,7 +12,8 @@ Sweep folder layout::
         failed.json                the error of the last failed attempt (removed when it is retried)
 
 A run is ``entry(config, run_dir, resume=True)``: an interrupted or failed run continues from its
-last checkpoint when the sweep is started again. One failing run never stops the others.
+last checkpoint when the sweep is started again. One failing run never stops the others. Sweeps
+of one spec started in one folder at once share its runs (``sweep_lock``, ``run_local``).
 """
 
 from __future__ import annotations
