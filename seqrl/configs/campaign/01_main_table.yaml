@@ -14,7 +14,8 @@ description: >-
   per target return, 100 at the end), and at the end in v4 (100).
 budget: >-
   20 runs; each 20k steps (about 55 minutes at 0.16 s per step, two runs side by side: the
-  calibration's rate), 3 evaluations of 20 episodes per target and the final 100 in v5, 100 in v4
+  calibration's rate, bf16 on a CPU with AVX-512 BF16; about 85 minutes in fp32 on an AVX2-only
+  one, where train.precision auto picks fp32), 3 evaluations of 20 episodes per target and the final 100 in v5, 100 in v4
   (1-3 minutes per 100; HalfCheetah's episodes always run 1000 steps), its dataset made first when missing
   (4-6 minutes): about 65-75 minutes of a core per run (hopper-medium, evaluated only at the end:
   63 minutes), about 23 hours of one core in all.

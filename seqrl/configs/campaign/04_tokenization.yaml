@@ -12,8 +12,8 @@ name: tokenization
 description: >-
   DT on halfcheetah-medium-v5: the six token orders and information integration off/on, 2 seeds.
 budget: >-
-  16 runs (8 settings x 2 seeds); each 20k steps (about 55 minutes; the integration arms a little
-  more), 3 evaluations of 2 x 20 HalfCheetah episodes of 1000 steps and the final 2 x 100 (2-3
+  16 runs (8 settings x 2 seeds); each 20k steps (about 55 minutes in bf16, 80 in fp32 on an
+  AVX2-only CPU; the integration arms a little more), 3 evaluations of 2 x 20 HalfCheetah episodes of 1000 steps and the final 2 x 100 (2-3
   minutes): about 16 hours of one core.
 base: ../dt/base.yaml
 overrides:
