@@ -141,3 +141,26 @@ def test_a_finished_run_whose_checkpoints_were_pruned_is_not_overwritten(capsys,
     assert_user_error(capsys, [*args, "--resume"],
                       f"{run_dir}: holds a finished run (model) whose checkpoints are gone")
     assert digest(run_dir) == before
+
+
+def test_a_status_probe_at_the_moment_a_run_starts_does_not_make_it_busy(tmp_path):
+    """``probe_lock`` (a sweep or `campaign run --dry-run` looking at the folder) holds a shared
+    lock for an instant; a run taking its folder then waits it out instead of calling it busy
+    (before, it failed as "in use by another seqrl process", and a shared sweep passed it over)."""
+    import fcntl
+    import threading
+
+    from seqrl.utils.runs import LOCK_NAME, RunFolderBusy, run_lock
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    probe = open(folder / LOCK_NAME, "a")
+    fcntl.flock(probe, fcntl.LOCK_SH)
+    threading.Timer(0.2, probe.close).start()
+    with run_lock(folder):
+        pass
+    with open(folder / LOCK_NAME, "a") as holder:  # held for longer: busy, as before
+        fcntl.flock(holder, fcntl.LOCK_SH)
+        with pytest.raises(RunFolderBusy, match="in use by another seqrl process"):
+            with run_lock(folder):
+                pass
