@@ -37,3 +37,17 @@ def test_two_runs_as_ray_tasks_then_skipped(tmp_path, hopper_arrays, local_ray, 
     assert ray.is_initialized()  # a Ray instance the caller started is left running
     again = run_sweep(spec, "sweep", backend="ray", log=None)
     assert [o.status for o in again.outcomes] == ["skipped", "skipped"]
+    # a run another sweep holds (its done.json gone: not skipped up front) is that sweep's: the
+    # task says so and writes nothing in its folder
+    import fcntl
+
+    from seqrl.utils.runs import LOCK_NAME
+
+    held = tmp_path / "sweep" / "runs" / "base" / "seed=1"
+    (held / "done.json").unlink()
+    before = sorted(p.name for p in held.iterdir())
+    with open(held / LOCK_NAME, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        third = run_sweep(spec, "sweep", backend="ray", log=None)
+    assert [o.status for o in third.outcomes] == ["skipped", "busy"] and third.failed == []
+    assert sorted(p.name for p in held.iterdir()) == before
