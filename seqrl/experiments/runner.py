@@ -363,7 +363,7 @@ def last_train_step(run_dir: Path) -> int | None:
 
 
 def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> None:
-    """Write the spec, the manifest (``sweep.json``) and each run's ``run.json``."""
+    """Write the spec, the manifest (``sweep.json``) and each unfinished run's ``run.json``."""
     sweep_dir = Path(sweep_dir)
     raw = dict(spec.raw)
     if spec.cli_overrides:
@@ -390,6 +390,8 @@ def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) ->
     }
     atomic_write_json(sweep_dir / "sweep.json", manifest)
     for plan in plans:
+        if (run_folder(sweep_dir, plan) / DONE).exists():
+            continue  # a finished run's run.json says what ran, even where the plan has changed since
         atomic_write_json(run_folder(sweep_dir, plan) / "run.json", {
             "name": plan.name, "setting": plan.setting, "seed": plan.seed, "kind": plan.kind,
             "overrides": plan.overrides, "config_sha256": plan.config_sha256,

@@ -298,3 +298,16 @@ def test_a_finished_run_without_evaluations_is_not_evaluated_elsewhere_and_the_w
     _evaluate_elsewhere_now({"also_evaluate": [{"env_version": 4}], "config": {"train": {"precision": "fp32"}}}, tmp_path / "run")
     assert "--- no evaluation in other environment versions: " in capsys.readouterr().out
     assert not (tmp_path / "run" / "eval_envs").exists()
+
+
+def test_a_finished_runs_run_json_outlives_a_change_of_an_execution_key(tmp_path, hopper_file):
+    """run.json says what ran: started again with another checkpoint interval (an execution key),
+    the sweep skips the finished run and leaves its run.json (and so the hash that done.json has)."""
+    spec = tiny_spec(hopper_file)
+    assert [o.status for o in run_sweep(spec, tmp_path, log=None).outcomes] == ["done"]
+    run_dir = run_folder(tmp_path, expand(load_spec(spec))[0])
+    before = (run_dir / "run.json").read_text()
+    again = run_sweep(spec, tmp_path, log=None, overrides=["train.checkpoint_every=7"])
+    assert [o.status for o in again.outcomes] == ["skipped"]
+    assert (run_dir / "run.json").read_text() == before
+    assert json.loads(before)["config_sha256"] == json.loads((run_dir / "done.json").read_text())["config_sha256"]
