@@ -435,6 +435,14 @@ def test_committed_results_page_matches_the_committed_results():
         "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
 
 
+def test_each_committed_runs_run_json_names_the_config_it_finished_with():
+    """run.json and done.json of a committed run agree on its config's hash (a sweep once rewrote
+    a finished run's run.json with a changed plan's hash)."""
+    for done in sorted((REPO / "results" / "campaign").glob("*/*/seed=*/done.json")):
+        run = json.loads((done.parent / "run.json").read_text())
+        assert run["config_sha256"] == json.loads(done.read_text())["config_sha256"], done.parent
+
+
 # ----------------------------------------------------------------------------------------------
 # End to end: seqrl campaign run -> collect -> report, on a tiny dataset
 
