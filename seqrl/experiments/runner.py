@@ -390,9 +390,10 @@ def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) ->
     }
     atomic_write_json(sweep_dir / "sweep.json", manifest)
     for plan in plans:
-        if (run_folder(sweep_dir, plan) / DONE).exists():
+        run_dir = run_folder(sweep_dir, plan)
+        if (run_dir / DONE).exists():
             continue  # a finished run's run.json says what ran, even where the plan has changed since
-        atomic_write_json(run_folder(sweep_dir, plan) / "run.json", {
+        atomic_write_json(run_dir / "run.json", {
             "name": plan.name, "setting": plan.setting, "seed": plan.seed, "kind": plan.kind,
             "overrides": plan.overrides, "config_sha256": plan.config_sha256,
         })
@@ -567,8 +568,7 @@ def _write_failure(run_dir: Path, name: str, error: str, trace: str = "") -> Non
 
 def outcome_from_markers(run_dir: Path, name: str, config_sha256: str, seconds: float, exit_note: str) -> RunOutcome:
     """What a finished worker left behind; a worker that died without a word is recorded as failed."""
-    done = _read_json(run_dir / DONE)
-    if done is not None and done.get("config_sha256") == config_sha256:
+    if _finished(run_dir, config_sha256):
         return RunOutcome(name, "done", run_dir, seconds)
     failed = _read_json(run_dir / FAILED)
     if failed is not None:

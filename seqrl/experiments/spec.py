@@ -369,7 +369,7 @@ def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]
 def ran_as_planned(run_dir: str | Path, done: dict[str, Any], plan: RunPlan) -> bool:
     """Whether a finished run (its ``done.json`` is ``done``) ran ``plan``'s config: the hash it
     recorded is the plan's, or the ``config.yaml`` it wrote is the plan's config, but for how it
-    computed (``seqrl.config.EXECUTION_KEYS``: the precision, threads, device), once renamed
+    computed (``seqrl.config.EXECUTION_KEYS``: the precision, threads, device, checkpoint interval), once renamed
     settings take their new names and settings added since take the value the run had before
     they existed (``seqrl.config.ADDED_KEYS``: a run made before a rename or such an addition is
     not a different run; any other setting it does not name makes it one, as a new setting may
