@@ -29,6 +29,7 @@ from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
 from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
+from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
 from seqrl.utils.io import atomic_write_bytes
 from seqrl.utils.logger import read_jsonl
 
@@ -199,21 +200,33 @@ def copy_results(run_dir: Path, out_dir: Path) -> list[Path]:
 
 
 def run_progress(run_dir: Path) -> dict[str, Any] | None:
-    """An unfinished run's state (started or failed), the last step it logged and its evaluations
-    so far (step -> target -> mean normalized score, where the env has reference scores), so that
-    a curve survives the loss of a run folder; None if not started."""
+    """An unfinished run's state (started or failed), the last step it logged, the step of its
+    latest checkpoint (where it resumes; 0: it starts over) and its evaluations so far (step ->
+    target -> mean normalized score, where the env has reference scores), so that a curve
+    survives the loss of a run folder; None if not started."""
     if not (run_dir / "metrics.jsonl").exists() and not (run_dir / FAILED).exists():
         return None
     rows = read_jsonl(run_dir / "metrics.jsonl")
     steps = [row.get("step") for row in rows]
     progress = {"state": "failed" if (run_dir / FAILED).exists() else "started",
-                "step": max((s for s in steps if isinstance(s, int)), default=0)}
+                "step": max((s for s in steps if isinstance(s, int)), default=0),
+                "checkpoint": checkpoint_step(run_dir)}
     scores = {str(row["step"]): {key.split("/")[0].removeprefix("target_"): value for key, value in row.items()
                                  if key.endswith("/normalized_mean") and value is not None}
               for row in rows if row.get("kind") == "eval" and isinstance(row.get("step"), int)}
     if any(scores.values()):
         progress["normalized"] = scores
     return progress
+
+
+def checkpoint_step(run_dir: Path) -> int:
+    """The step of a run folder's latest complete training checkpoint; 0 if it has none (or its
+    pointer is corrupt, which the trainer refuses to resume from)."""
+    try:
+        folder = latest_training_checkpoint(run_dir / "checkpoints")
+    except CheckpointError:
+        return 0
+    return 0 if folder is None else int(folder.name.removeprefix("step_"))
 
 
 def write_progress(path: Path, progress: dict[str, Any]) -> list[Path]:

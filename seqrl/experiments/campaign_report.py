@@ -69,6 +69,7 @@ class RunResult:
     plan: RunPlan
     state: str  # done | stale (finished with another config than the spec's now) | started | failed | pending
     step: int | None = None  # started/failed: the last step logged when collected
+    checkpoint: int | None = None  # started/failed: the step of its latest checkpoint (0: none); None: not recorded
     normalized: dict[str, dict[str, float]] = field(default_factory=dict)  # started: step -> target -> score so far
     record: RunRecord | None = None
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)  # env id -> eval_envs/<env id>.json
@@ -104,7 +105,8 @@ def _run_result(plan: RunPlan, results_dir: str | Path, spec_name: str, progress
     done = _read_json(run_dir / "done.json")
     if not done:
         if progress:
-            return RunResult(plan, progress["state"], progress.get("step"), normalized=progress.get("normalized", {}))
+            return RunResult(plan, progress["state"], progress.get("step"), progress.get("checkpoint"),
+                             normalized=progress.get("normalized", {}))
         return RunResult(plan, "pending")
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
@@ -199,7 +201,8 @@ def curve(run: RunResult, target: float) -> tuple[list[int], list[float]]:
 def status_section(specs: list[SpecResults]) -> list[str]:
     out = ["### Status", "",
            "Computed from the specs in `seqrl/configs/campaign/` and the files committed in `results/campaign/`; "
-           "\"in progress\" is the step a run had logged when its files were last collected; \"trained in\" the "
+           "\"in progress\" is the step a run had logged when its files were last collected, and the checkpoint it "
+           "resumes from if its process ends; \"trained in\" the "
            "precision each finished run's `config.yaml` records (`train.precision=auto`: bf16 autocast where the "
            "CPU computes bf16 natively, fp32 where it would be emulated; BENCHMARKS.md's bf16-quality found "
            "bf16 training to keep the evaluation return).", ""]
@@ -207,9 +210,7 @@ def status_section(specs: list[SpecResults]) -> list[str]:
         counts = {state: [r for r in s.runs if r.state == state] for state in ("done", "stale", "started", "failed", "pending")}
         parts = [f"{len(counts['done'])} done"]
         if counts["started"]:
-            steps = ", ".join(f"{r.plan.name} at step {r.step} of {r.plan.config['train']['steps']}{_so_far(r)}"
-                              for r in counts["started"])
-            parts.append(f"{len(counts['started'])} in progress ({steps})")
+            parts.append(f"{len(counts['started'])} in progress")
         if counts["failed"]:
             parts.append(f"{len(counts['failed'])} failed ({', '.join(r.plan.name for r in counts['failed'])})")
         if counts["stale"]:
@@ -218,6 +219,8 @@ def status_section(specs: list[SpecResults]) -> list[str]:
         parts.append(f"{len(counts['pending'])} pending")
         out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}{_time_left(s)}"
                    f"{_precisions(s)}")
+        out += [f"  - {r.plan.name}: at step {r.step} of {r.plan.config['train']['steps']}{_resumes(r)}{_so_far(r)}"
+                for r in counts["started"]]
     return out + [""]
 
 
@@ -266,6 +269,14 @@ def _precisions(s: SpecResults) -> str:
 def _again(run: RunResult) -> str:
     """A stale run's new run, where one is training: ': trained again, at step 2500 of 20000'."""
     return "" if run.step is None else f": trained again, at step {run.step} of {run.plan.config['train']['steps']}"
+
+
+def _resumes(run: RunResult) -> str:
+    """Where a started run goes on from if its process ends: ', resumes from 10000' or ', no
+    checkpoint yet: starts over'; nothing where progress.json did not record it."""
+    if run.checkpoint is None or run.checkpoint == run.step:
+        return ""
+    return f", resumes from {run.checkpoint}" if run.checkpoint else ", no checkpoint yet: starts over"
 
 
 def _so_far(run: RunResult) -> str:

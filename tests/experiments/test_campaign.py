@@ -225,7 +225,7 @@ def test_collect_copies_only_the_small_result_files_and_is_idempotent(collected)
     source = root / "main_table/runs" / hopper.split("/", 1)[1]
     assert (dest / hopper / "eval/step_00000020.json").read_bytes() == (source / "eval/step_00000020.json").read_bytes()
     assert json.loads((dest / "tokenization" / campaign.PROGRESS).read_text()) == {
-        "runs": {"token_order=SAR/seed=1": {"state": "started", "step": 10}}}
+        "runs": {"token_order=SAR/seed=1": {"state": "started", "step": 10, "checkpoint": 0}}}
     mtimes = {p: p.stat().st_mtime_ns for p in dest.rglob("*") if p.is_file()}
     assert campaign.collect(root, dest).copied == []
     assert {p: p.stat().st_mtime_ns for p in dest.rglob("*") if p.is_file()} == mtimes
@@ -347,7 +347,8 @@ def test_report_of_collected_results(collected, tmp_path):
     assert "old text" not in text
     # status, from the specs and the committed files
     assert "- `01_main_table.yaml` (main_table, 2 runs): 2 done, 0 pending" in text
-    assert "- `04_tokenization.yaml` (tokenization, 4 runs): 0 done, 1 in progress (token_order=SAR/seed=1 at step 10 of 20), 3 pending" in text
+    assert ("- `04_tokenization.yaml` (tokenization, 4 runs): 0 done, 1 in progress, 3 pending\n"
+            "  - token_order=SAR/seed=1: at step 10 of 20, no checkpoint yet: starts over\n") in text
     assert "- `06_main_table_seeds.yaml` (main_table_seeds, 2 runs): 1 done, 1 pending" in text
     assert "2 done, 0 pending; trained in fp32: 2\n" in text  # the precision the runs' config.yaml records
     # the main table: v5 and v4 of seed 0, seeds 0-1 across seeds, published numbers
@@ -503,12 +504,44 @@ def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):
             {"kind": "train", "step": 10100, "loss": 0.05}]
     (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     progress = campaign.run_progress(run_dir)
-    assert progress == {"state": "started", "step": 10100,
+    assert progress == {"state": "started", "step": 10100, "checkpoint": 0,
                         "normalized": {"5000": {"3600": 24.8, "1800": 23.3}, "10000": {"3600": 37.3, "1800": 30.1}}}
     [plan] = expand(load_spec({"name": "s", "settings": [{"name": "a"}], "seeds": [0]}))
     run = RunResult(plan, "started", progress["step"], normalized=progress["normalized"])
     assert _so_far(run) == "; normalized score so far, target 3600: 24.8 at 5000, 37.3 at 10000; target 1800: 23.3 at 5000, 30.1 at 10000"
     assert campaign.run_progress(tmp_path / "never started") is None
+
+
+def test_progress_says_which_checkpoint_an_unfinished_run_resumes_from(tmp_path):
+    """A run that logged steps past its last checkpoint goes on from the checkpoint; one that
+    logged steps but has none starts over (before, both showed only the logged step, so a run
+    that would start over read as nearly done)."""
+    from seqrl.experiments.campaign_report import RunResult, SpecResults, status_section
+    from seqrl.training import checkpoint as ckpt
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "metrics.jsonl").write_text(json.dumps({"kind": "train", "step": 2000, "loss": 0.1}) + "\n")
+    assert campaign.run_progress(run_dir)["checkpoint"] == 0
+    folder = run_dir / "checkpoints" / "step_00001000"
+    folder.mkdir(parents=True)
+    for name in ("model.safetensors", "model.json", "trainer.safetensors", "trainer.json"):
+        (folder / name).write_text("{}")
+    (run_dir / "checkpoints" / "latest.json").write_text(json.dumps({"step": 1000, "folder": folder.name}))
+    assert ckpt.latest_training_checkpoint(run_dir / "checkpoints") == folder
+    assert campaign.run_progress(run_dir)["checkpoint"] == 1000
+    (run_dir / "checkpoints" / "latest.json").write_text("{not json")  # the trainer would refuse it
+    assert campaign.run_progress(run_dir)["checkpoint"] == 0
+
+    spec = load_spec({"name": "s", "base": {"train": {"steps": 20000}}, "settings": [{"name": "a"}, {"name": "b"}, {"name": "c"}], "seeds": [0]})
+    a, b, c = expand(spec)
+    runs = [RunResult(a, "started", 2000, 0), RunResult(b, "started", 10900, 10000), RunResult(c, "started", 5000)]
+    lines = status_section([SpecResults(Path("s.yaml"), spec, runs)])
+    assert [x for x in lines if x.startswith("- ")] == ["- `s.yaml` (s, 3 runs): 0 done, 3 in progress, 0 pending"]
+    assert [x for x in lines if x.startswith("  - ")] == [
+        "  - a/seed=0: at step 2000 of 20000, no checkpoint yet: starts over",
+        "  - b/seed=0: at step 10900 of 20000, resumes from 10000",
+        "  - c/seed=0: at step 5000 of 20000"]  # a progress.json of before this change: no checkpoint recorded
 
 
 def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_runs(tmp_path):
