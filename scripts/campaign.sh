@@ -30,5 +30,5 @@ case "${1:-}" in
     bg_status "$LOG"
     # the runs a worker is training, at their last logged step
     (cd "$REPO" && OMP_NUM_THREADS=1 "${PYTHON:-python}" -m seqrl.cli campaign run --dry-run --root "$ROOT" | grep "^  running") || true ;;
-  *) echo "usage: scripts/campaign.sh start [--only SPEC ...] | stop | status" >&2; exit 2 ;;
+  *) echo "usage: scripts/campaign.sh start [--only SPEC[:GLOB] ...] | stop | status" >&2; exit 2 ;;
 esac

@@ -10,10 +10,10 @@
     seqrl sac ship RUN_DIR (--out DIR | --into-package) [--force]
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
-    seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--dry-run]
+    seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--runs GLOB] [--dry-run]
     seqrl report SWEEP_DIR | RUN_DIR [RUN_DIR ...]
     seqrl configs
-    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC ...] [--workers N] [--dry-run]
+    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC[:GLOB] ...] [--workers N] [--dry-run]
     seqrl campaign collect [--root DIR] [--dest results/campaign]
     seqrl campaign report [--check]
 """
@@ -365,7 +365,7 @@ def cmd_sweep(args) -> int:
     from seqrl.experiments import run_sweep
 
     result = run_sweep(args.spec, sweep_dir=args.sweep_dir, workers=args.workers, backend=args.backend,
-                       dry_run=args.dry_run, overrides=list(args.overrides), ray_address=args.ray_address)
+                       dry_run=args.dry_run, overrides=list(args.overrides), ray_address=args.ray_address, runs=args.runs)
     if args.dry_run:
         print(result.table())
         print(f"\n{result.summary()} (dry run: nothing was written)")
@@ -394,13 +394,16 @@ def cmd_campaign_run(args) -> int:
 
     if args.dry_run:
         from seqrl.experiments import run_sweep
+        from seqrl.experiments.runner import select_runs
         from seqrl.experiments.spec import expand, load_spec
 
-        for path in campaign.campaign_specs(args.specs, args.only):
+        for path, pattern in campaign.campaign_passes(args.specs, args.only):
             spec = load_spec(path, list(args.overrides))
+            runs = pattern and [pattern]
             result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True, make_datasets=not args.no_make_datasets,
-                               skip=campaign.committed_runs(spec, expand(spec), args.results))
-            print(f"{path.name}: {result.summary()}" + (f"\n{result.missing_report()}" if result.missing_datasets else ""))
+                               skip=campaign.committed_runs(spec, select_runs(expand(spec), runs), args.results), runs=runs)
+            missing = f"\n{result.missing_report()}" if result.missing_datasets else ""
+            print(f"{path.name}{f' ({pattern})' if pattern else ''}: {result.summary()}{missing}")
             for outcome in result.outcomes:
                 if outcome.status == "running":
                     print(f"  running {outcome.name}: {outcome.error}")
@@ -463,7 +466,9 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("overrides", nargs="*", help="section.key=value for every run (e.g. a smoke test's train.steps=20)")
     p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="the folder of campaign specs (default: %(default)s)")
     p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder (default: %(default)s)")
-    p.add_argument("--only", nargs="+", help="only these specs (file stem or spec name, e.g. 00_calibration)")
+    p.add_argument("--only", nargs="+", metavar="SPEC[:PATTERN]",
+                   help="only these specs (file stem or spec name, e.g. 00_calibration), in this order; "
+                        "SPEC:PATTERN only its runs matching the glob (e.g. '02_context_length:hopper,*')")
     p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
     p.add_argument("--results", default=str(campaign.RESULTS_DIR),
                    help="the committed results: a run finished there is not trained again (default: %(default)s)")
@@ -671,6 +676,8 @@ def add_sweep_parsers(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="validate and list the runs, run nothing")
     p.add_argument("--sweep-dir", help="the sweep's folder (default: the spec's output_dir, else sweeps/<name>)")
     p.add_argument("--ray-address", help="Ray cluster to use (default: RAY_ADDRESS, else a local instance)")
+    p.add_argument("--runs", action="append", metavar="PATTERN",
+                   help="only the runs whose name (SETTING/seed=N) matches this glob, e.g. 'hopper*' or '*/seed=0'; repeatable")
     p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("report", help="tables and plots of a sweep (aggregated over seeds) or of run folders")
     p.add_argument("folders", nargs="+", metavar="FOLDER",

@@ -26,7 +26,7 @@ from typing import Any
 
 from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
-from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep
+from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep, select_runs
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
 from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
@@ -62,6 +62,24 @@ def campaign_specs(specs_dir: str | Path = SPECS_DIR, only: list[str] | None = N
     return [path for path in paths if names[path] & set(only)]
 
 
+def campaign_passes(specs_dir: str | Path = SPECS_DIR, only: list[str] | None = None) -> list[tuple[Path, str | None]]:
+    """What ``run_campaign`` runs, in order: (spec file, run pattern or None for all its runs).
+    Without ``only``, every spec in campaign order; else one pass per entry, in the order given,
+    each ``SPEC`` (file stem or spec name) or ``SPEC:PATTERN`` (only its runs whose name matches
+    the glob, ``select_runs``). A spec may come more than once, so that some of its runs go first:
+    ``02_context_length:hopper,* 04_tokenization 02_context_length``."""
+    if not only:
+        return [(path, None) for path in campaign_specs(specs_dir)]
+    names = [entry.split(":", 1)[0] for entry in only]
+    paths = campaign_specs(specs_dir, names)
+    by_name = {name: next(p for p in paths if name in (p.stem, load_spec(p).name)) for name in dict.fromkeys(names)}
+    passes = [(by_name[name], entry.split(":", 1)[1] if ":" in entry else None) for name, entry in zip(names, only)]
+    for entry, (path, pattern) in zip(only, passes):  # a typo is reported now, not after the passes before it have run for hours
+        if pattern is not None:
+            select_runs(expand(load_spec(path)), [pattern], option=f"--only {entry.split(':', 1)[0]}:")
+    return passes
+
+
 def sweep_dir_of(root: str | Path, spec: SweepSpec) -> Path:
     return Path(root) / spec.name
 
@@ -93,14 +111,14 @@ def run_campaign(
     (``committed_runs``). ``collect_finished``: each run's result files are copied to
     ``results_dir`` as soon as it finishes (what ``collect`` copies), so that they outlive ``root``."""
     result = CampaignResult()
-    for path in campaign_specs(specs_dir, only):
+    for path, pattern in campaign_passes(specs_dir, only):
         spec = load_spec(path, overrides)
         plans = expand(spec)
-        committed = committed_runs(spec, plans, results_dir)
+        committed = committed_runs(spec, select_runs(plans, pattern and [pattern]), results_dir)
         if committed:
             log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
         sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed,
-                          make_datasets=make_datasets,
+                          make_datasets=make_datasets, runs=pattern and [pattern],
                           on_finished=_collector(spec, plans, results_dir, log) if collect_finished else None)
         result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
         result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]

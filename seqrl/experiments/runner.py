@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fnmatch
 import hashlib
 import json
 import multiprocessing as mp
@@ -140,6 +141,7 @@ def run_sweep(
     skip: list[str] | None = None,
     make_datasets: bool = False,
     on_finished: Callable[[RunOutcome], None] | None = None,
+    runs: list[str] | None = None,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
@@ -152,6 +154,8 @@ def run_sweep(
     evaluates each run's final model in another environment version as soon as it finishes, and
     first catches up on the finished runs that lack such an evaluation (``seqrl.experiments.other_envs``).
     ``on_finished`` is called with each run's outcome as it ends (the campaign copies its files).
+    ``runs``: only the runs whose name matches one of these glob patterns (``select_runs``); the
+    sweep is still the whole spec's, so that it shares its folder with a sweep of other runs of it.
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -160,20 +164,36 @@ def run_sweep(
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec, overrides)
     plans = expand(spec)
+    selected = select_runs(plans, runs)
     sweep_dir = Path(sweep_dir) if sweep_dir is not None else spec.default_sweep_dir()
     log = log or (lambda line: None)
     if dry_run:
-        return _dry_run(plans, sweep_dir, set(skip or ()), make_datasets)
+        return _dry_run(selected, sweep_dir, set(skip or ()), make_datasets)
 
+    if len(selected) < len(plans):
+        log(f"{spec.name}: {len(selected)} of its {len(plans)} runs match --runs {' '.join(runs)}")
     with sweep_lock(sweep_dir, study_key(plans)):
-        result = _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
+        prepare_sweep_dir(spec, plans, sweep_dir)
+        result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
                             on_finished)
     log(result.summary())
     return result
 
 
+def select_runs(plans: list[RunPlan], patterns: list[str] | None, option: str = "--runs ") -> list[RunPlan]:
+    """The plans whose name (``SETTING/seed=N``) matches one of the glob ``patterns``, e.g.
+    ``hopper,*`` or ``*/seed=0``; every plan where there are none. A pattern that matches no run
+    is an error, naming it: a typo would otherwise run nothing and report success."""
+    if not patterns:
+        return plans
+    for pattern in patterns:
+        if not any(fnmatch.fnmatchcase(plan.name, pattern) for plan in plans):
+            names = ", ".join(plan.name for plan in plans[:3]) + (", ..." if len(plans) > 3 else "")
+            raise ConfigError(f"{option}{pattern}: matches no run of this sweep (its runs: {names})")
+    return [plan for plan in plans if any(fnmatch.fnmatchcase(plan.name, pattern) for pattern in patterns)]
+
+
 def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets, on_finished) -> SweepResult:
-    prepare_sweep_dir(spec, plans, sweep_dir)
     extra_failed = run_extra_evaluations(spec, [plan for plan in plans if plan.name not in skip], sweep_dir, workers or 1, log)
     options = {"make_dataset": make_datasets, "also_evaluate": list(spec.also_evaluate)}
     outcomes: dict[str, RunOutcome] = {}

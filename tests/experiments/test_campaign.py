@@ -28,6 +28,23 @@ def spec_named(name):
 # The specs
 
 
+def test_only_runs_the_specs_in_the_order_given_and_a_pattern_picks_a_specs_runs(capsys):
+    """`--only 02_context_length:hopper,* 04_tokenization 02_context_length`: hopper's context
+    runs, then tokenization, then the rest of the context-length study (its runs not finished)."""
+    passes = campaign.campaign_passes(SPECS, ["02_context_length:hopper,*", "tokenization", "02_context_length"])
+    assert [(path.stem, pattern) for path, pattern in passes] == [
+        ("02_context_length", "hopper,*"), ("04_tokenization", None), ("02_context_length", None)]
+    assert [(p, None) for p in campaign.campaign_specs(SPECS)] == campaign.campaign_passes(SPECS)
+    with pytest.raises(ConfigError, match=r"^--only 02_context_length:hoper,\*: matches no run of this sweep"):
+        campaign.campaign_passes(SPECS, ["01_main_table", "02_context_length:hoper,*"])
+    # the dry run lists the passes so
+    assert main(["campaign", "run", "--dry-run", "--specs", str(SPECS), "--root", "/nonexistent/campaign",
+                 "--only", "02_context_length:hopper,context_length=10/*", "00_calibration"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("02_context_length.yaml (hopper,context_length=10/*): 3 runs in /nonexistent/campaign/context_length")
+    assert out[1].startswith("00_calibration.yaml: 2 runs")
+
+
 def test_campaign_specs_run_in_order_with_the_fast_settings():
     paths = campaign.campaign_specs(SPECS)
     assert [p.stem for p in paths] == ["00_calibration", "01_main_table", "02_context_length", "04_tokenization",

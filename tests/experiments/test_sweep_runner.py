@@ -311,3 +311,29 @@ def test_a_finished_runs_run_json_outlives_a_change_of_an_execution_key(tmp_path
     assert [o.status for o in again.outcomes] == ["skipped"]
     assert (run_dir / "run.json").read_text() == before
     assert json.loads(before)["config_sha256"] == json.loads((run_dir / "done.json").read_text())["config_sha256"]
+
+
+def test_runs_picks_the_runs_by_pattern_and_the_sweep_shares_its_folder_with_the_whole_specs(tmp_path, hopper_file, capsys):
+    """`seqrl sweep --runs GLOB` trains only the matching runs, while a sweep of the whole spec
+    holds the folder (the same study: the spec's runs and configs, not the runs picked)."""
+    import yaml
+
+    from seqrl.cli import main
+    from seqrl.experiments.runner import study_key
+
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump(tiny_spec(hopper_file, grid={"model.context_length": [4, 5]}, seeds=[0, 1])))
+    sweep_dir = tmp_path / "sweep"
+    with sweep_lock(sweep_dir, study_key(expand(load_spec(spec)))):  # the whole spec's sweep, in another terminal
+        assert main(["sweep", str(spec), "--sweep-dir", str(sweep_dir), "--workers", "1",
+                     "--runs", "context_length=5/*", "--runs", "*=4/seed=1"]) == 0
+    finished = sorted(str(p.parent.relative_to(sweep_dir / "runs")) for p in sweep_dir.glob("runs/*/seed=*/done.json"))
+    assert finished == ["context_length=4/seed=1", "context_length=5/seed=0", "context_length=5/seed=1"]
+    assert "tiny: 3 of its 4 runs match --runs context_length=5/* *=4/seed=1" in capsys.readouterr().out
+    assert len(json.loads((sweep_dir / "sweep.json").read_text())["runs"]) == 4  # the manifest is the whole spec's
+
+    assert main(["sweep", str(spec), "--sweep-dir", str(sweep_dir), "--runs", "context_length=6*"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == ("seqrl: error: --runs context_length=6*: matches no run of this sweep "
+                           "(its runs: context_length=4/seed=0, context_length=4/seed=1, context_length=5/seed=0, ...)")
+    assert not (sweep_dir / "runs/context_length=4/seed=0/done.json").exists()
