@@ -29,7 +29,6 @@ from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
 from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep, select_runs
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
-from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
 from seqrl.utils.io import atomic_write_bytes
 from seqrl.utils.logger import read_jsonl
 
@@ -240,6 +239,8 @@ def run_progress(run_dir: Path) -> dict[str, Any] | None:
 def checkpoint_step(run_dir: Path) -> int:
     """The step of a run folder's latest complete training checkpoint; 0 if it has none (or its
     pointer is corrupt, which the trainer refuses to resume from)."""
+    from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint  # torch: not at `seqrl --help`
+
     try:
         folder = latest_training_checkpoint(run_dir / "checkpoints")
     except CheckpointError:
