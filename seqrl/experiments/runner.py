@@ -51,6 +51,7 @@ RUNS_DIR = "runs"
 DONE = "done.json"
 FAILED = "failed.json"
 ELSEWHERE = "run by another seqrl sweep in this folder"
+EVALUATED_ELSEWHERE = "evaluated by another seqrl sweep in this folder"
 EXIT_NOT_OURS = 75  # a local worker's exit status: another process holds or has finished its run
 BACKENDS = ("local", "ray")
 
@@ -551,12 +552,26 @@ def run_extra_evaluations(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path
     log(f"{spec.name}: {len(todo)} evaluations in other environment versions")
     errors = []
     with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn")) as pool:
-        for job, error in zip(todo, pool.map(evaluate_elsewhere, todo), strict=True):
+        for job, error in zip(todo, pool.map(evaluate_held, todo), strict=True):
             where = f"{job.run_dir.relative_to(sweep_dir)} in {job.env_id}"
+            if error == EVALUATED_ELSEWHERE:
+                log(f"pass    {where}: {error}")
+                continue
             log(f"{'failed ' if error else 'done   '} {where}{': ' + error if error else ''}")
             if error:
                 errors.append(f"{where}: {error}")
     return errors
+
+
+def evaluate_held(job: ExtraEvaluation) -> str | None:
+    """``evaluate_elsewhere`` holding the run's lock, unless another sweep holds it or wrote the
+    file meanwhile (``EVALUATED_ELSEWHERE``): two sweeps that list a run's pending evaluation at
+    the same moment evaluate it once (before, both did, minutes of a core each)."""
+    try:
+        with run_lock(job.run_dir):
+            return EVALUATED_ELSEWHERE if job.path.exists() else evaluate_elsewhere(job)
+    except RunFolderBusy:
+        return EVALUATED_ELSEWHERE
 
 
 def make_dataset_of(config: dict[str, Any]) -> None:

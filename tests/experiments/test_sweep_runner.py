@@ -291,6 +291,31 @@ def test_each_run_is_evaluated_in_the_other_version_as_it_finishes(tmp_path, hop
     assert lines[0] == "tiny: 1 evaluations in other environment versions"
 
 
+def test_an_evaluation_another_sweep_took_since_it_was_listed_is_passed_over(tmp_path, hopper_file, monkeypatch):
+    """Two sweeps started together list the same pending also_evaluate evaluation: the one that
+    holds the run's lock evaluates it, the other passes (before, both evaluated it)."""
+    from seqrl.experiments import runner
+    from seqrl.experiments.other_envs import extra_evaluations
+
+    spec = tiny_spec(hopper_file, also_evaluate=[{"env_version": 4}])
+    assert [o.status for o in run_sweep(spec, tmp_path, workers=1, log=None).outcomes] == ["done"]
+    [plan] = expand(load_spec(spec))
+    run_dir = run_folder(tmp_path, plan)
+    [job] = extra_evaluations([{"env_version": 4}], plan.config, run_dir)
+    written = job.path.read_bytes()
+    assert runner.evaluate_held(job) == runner.EVALUATED_ELSEWHERE  # written meanwhile: not evaluated again
+    assert job.path.read_bytes() == written
+    job.path.unlink()
+    monkeypatch.setattr(runner, "_busy", lambda run_dir: False)  # listed before the other sweep took the run
+    released = []
+    hold_in_thread(run_dir, lambda: bool(released))
+    lines = []
+    errors = runner.run_extra_evaluations(load_spec(spec), [plan], tmp_path, 1, lines.append)
+    released.append(True)
+    assert errors == [] and not job.path.exists()
+    assert lines[-1] == f"pass    {run_dir.relative_to(tmp_path)} in Hopper-v4: evaluated by another seqrl sweep in this folder"
+
+
 def test_a_finished_run_without_evaluations_is_not_evaluated_elsewhere_and_the_worker_goes_on(tmp_path, capsys):
     from seqrl.experiments.runner import _evaluate_elsewhere_now
 
