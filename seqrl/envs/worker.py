@@ -53,6 +53,8 @@ class EnvSlotsWorker:
     def __init__(self, factory: Callable[[], gym.Env], num_envs: int):
         self.num_envs = num_envs
         self._connection, child = mp.Pipe()
+        # the default start method (fork on Linux), as Gymnasium's AsyncVectorEnv: spawn or forkserver would
+        # break every user script without an `if __name__ == "__main__":` guard; the child only steps environments
         self._process = mp.Process(target=_serve, args=(child, CloudpickleWrapper(factory), num_envs), daemon=True)
         self._process.start()
         child.close()
