@@ -69,13 +69,13 @@ def campaign_passes(specs_dir: str | Path = SPECS_DIR, only: list[str] | None = 
     ``02_context_length:hopper,* 04_tokenization 02_context_length``."""
     if not only:
         return [(path, None) for path in campaign_specs(specs_dir)]
-    names = [entry.split(":", 1)[0] for entry in only]
-    paths = campaign_specs(specs_dir, names)
-    by_name = {name: next(p for p in paths if name in (p.stem, load_spec(p).name)) for name in dict.fromkeys(names)}
-    passes = [(by_name[name], entry.split(":", 1)[1] if ":" in entry else None) for name, entry in zip(names, only)]
-    for entry, (path, pattern) in zip(only, passes):  # a typo is reported now, not after the passes before it have run for hours
-        if pattern is not None:
-            select_runs(expand(load_spec(path)), [pattern], option=f"--only {entry.split(':', 1)[0]}:")
+    passes = []
+    for entry in only:
+        name, _, pattern = entry.partition(":")
+        path = campaign_specs(specs_dir, [name])[0]
+        if pattern:  # a typo is reported now, not after the passes before it have run for hours
+            select_runs(expand(load_spec(path)), [pattern], option=f"--only {name}:")
+        passes.append((path, pattern or None))
     return passes
 
 
