@@ -370,11 +370,21 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
     out += curves_lines(runs, curves_image)
     pairs = [line for r in runs if (line := versions_compared(r))]
     if pairs:
+        envs = dict.fromkeys(final(r)["env_id"].rsplit("-v", 1)[0] for r in runs if versions_compared(r))
         out += ["v4 against v5, episode by episode (the same episode seeds):", "", *pairs, "",
-                "Gymnasium's v5 Hopper, Walker2d and Ant stopped paying the healthy reward on the step that ends "
-                "an episode by a fall (its v5 changelog); in MuJoCo 4.2.0 the two versions otherwise play the "
-                "same episodes, so a gap of 1.0 is that reward.", ""]
+                "What v5 changed that a policy meets, from each environment's version history in Gymnasium:", "",
+                *(f"- {env}: {VERSION_CHANGES[env]}" for env in envs if env in VERSION_CHANGES), ""]
     return out
+
+
+_HEALTHY = "the healthy reward (1 a step) is no longer paid on the step that ends an episode by a fall"
+VERSION_CHANGES = {  # Gymnasium 1.x, gymnasium/envs/mujoco/<env>_v5.py, "Version History", v5; asset XMLs
+    "Hopper": f"{_HEALTHY}; the dynamics are unchanged",
+    "HalfCheetah": "neither the dynamics nor the reward changed",
+    "Walker2d": f"{_HEALTHY}; the right foot's friction is 1.9, as the left's (0.9 in v4), so the dynamics differ",
+    "Ant": f"{_HEALTHY}; the contact cost is always in the reward (in v4 only with `use_contact_forces`); "
+           "the observation leaves out the world body's contact forces, always zero",
+}
 
 
 CALIBRATION_PLOT = "calibration.png"

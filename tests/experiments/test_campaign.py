@@ -382,6 +382,10 @@ def test_report_of_collected_results(collected, tmp_path):
     # v4 against v5 by episode seed (the fake v4 returns are 900-2700 lower; ant-medium's v4 was skipped)
     assert "- hopper-medium: the same length in 3 of 3 episodes; returns differ by at most 2700.0" in text
     assert "- ant-medium:" not in text
+    # what v5 changed, for the environments compared (before, one sentence said the versions play the
+    # same episodes, which Walker2d's foot friction makes untrue)
+    assert "- Hopper: the healthy reward (1 a step) is no longer paid on the step that ends an episode by a fall" in text
+    assert "- Ant:" not in text and "- Walker2d:" not in text
     # the calibration: every step, the plot
     first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
     assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
