@@ -1,6 +1,6 @@
 #!/bin/bash
 # Start (or resume) the results campaign in the background, or stop it.
-#   scripts/campaign.sh start [seqrl campaign run options, e.g. --only 00_calibration]
+#   scripts/campaign.sh start [seqrl campaign run options, e.g. --only 00_calibration --finish-by 12:25]
 #   scripts/campaign.sh stop
 #   scripts/campaign.sh status
 # CAMPAIGN_ROOT (default /work/campaign, outside the work tree) holds the sweeps, campaign.log and
@@ -30,5 +30,5 @@ case "${1:-}" in
     bg_status "$LOG"
     # the runs a worker is training, at their last logged step
     (cd "$REPO" && OMP_NUM_THREADS=1 "${PYTHON:-python}" -m seqrl.cli campaign run --dry-run --root "$ROOT" | grep "^  running") || true ;;
-  *) echo "usage: scripts/campaign.sh start [--only SPEC[:GLOB] ...] | stop | status" >&2; exit 2 ;;
+  *) echo "usage: scripts/campaign.sh start [--only SPEC[:GLOB] ...] [--finish-by HH:MM] | stop | status" >&2; exit 2 ;;
 esac

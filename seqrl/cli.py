@@ -13,7 +13,7 @@
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--runs GLOB] [--dry-run]
     seqrl report SWEEP_DIR | RUN_DIR [RUN_DIR ...]
     seqrl configs
-    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC[:GLOB] ...] [--workers N] [--dry-run]
+    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC[:GLOB] ...] [--workers N] [--finish-by HH:MM] [--dry-run]
     seqrl campaign collect [--root DIR] [--dest results/campaign]
     seqrl campaign report [--check]
 """
@@ -408,9 +408,10 @@ def cmd_campaign_run(args) -> int:
                 if outcome.status == "running":
                     print(f"  running {outcome.name}: {outcome.error}")
         return 0
+    finish_by = campaign.parse_finish_by(args.finish_by) if args.finish_by else None
     result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
                                    make_datasets=not args.no_make_datasets, results_dir=args.results,
-                                   collect_finished=args.collect)
+                                   collect_finished=args.collect, finish_by=finish_by)
     for line in result.failed:
         print(f"seqrl: failed: {line}", file=sys.stderr)
     return 1 if result.failed else 0
@@ -475,6 +476,10 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--collect", action="store_true",
                    help="copy each run's result files to --results as it finishes (what `campaign collect` copies)")
     p.add_argument("--no-make-datasets", action="store_true", help="a run whose dataset the store lacks fails, naming it, instead of making it first")
+    p.add_argument("--finish-by", metavar="HH:MM",
+                   help="until then, start only runs expected to end by then (from the spec's committed runs), "
+                        "in order across every spec; the others after them (for a machine whose run folders "
+                        "may not outlive that time; also YYYY-MM-DDTHH:MM)")
     p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
     p.set_defaults(func=cmd_campaign_run)
     p = commands.add_parser("collect", help="copy the finished runs' small result files and the local datasets' records into the repository")

@@ -6,7 +6,8 @@ folder outside the work tree, ``/work/campaign``), each run making its dataset f
 where the store lacks it and, where a spec has ``also_evaluate``, evaluating its final model in the
 other environment version too as soon as it finishes (``runs/<setting>/seed=<s>/eval_envs/Hopper-v4.json``,
 ``seqrl.experiments.other_envs``). Each step skips what is done, so starting it again resumes the
-campaign.
+campaign. With a ``finish_by`` time (``--finish-by``), a run expected to end after it waits until
+the runs that fit have run (``finish_by_deferral``): a run cut off with its folder lost is lost.
 
 ``collect`` copies the small result files of every finished run (``RESULT_FILES``,
 ``RESULT_GLOBS``: config, metrics, markers, every evaluation with its episodes) to
@@ -18,15 +19,18 @@ turns those files into the campaign part of ``docs/results.md``.
 
 from __future__ import annotations
 
+import glob
 import json
+import statistics
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
 from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
-from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep, select_runs
+from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_folder, run_state, run_sweep, select_runs
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.dataset_report import collect_datasets
 from seqrl.utils.io import atomic_write_bytes
@@ -102,26 +106,45 @@ def run_campaign(
     log: Callable[[str], None] = print,
     results_dir: str | Path = RESULTS_DIR,
     collect_finished: bool = False,
+    finish_by: datetime | None = None,
 ) -> CampaignResult:
     """Each spec in order, with ``run_sweep``: its runs, ``workers`` at once (with
     ``make_datasets``, each makes its dataset first where the store lacks it; each finished run is
     evaluated in the spec's ``also_evaluate`` environments at once). A run whose results are
     committed in ``results_dir`` is not trained again, even where ``root`` has lost its folder
     (``committed_runs``). ``collect_finished``: each run's result files are copied to
-    ``results_dir`` as soon as it finishes (what ``collect`` copies), so that they outlive ``root``."""
+    ``results_dir`` as soon as it finishes (what ``collect`` copies), so that they outlive ``root``.
+    ``finish_by``: until then, a run expected to end later is deferred and the next that fits is
+    started, through every spec; the deferred runs follow, in order, once nothing fits."""
     result = CampaignResult()
-    for path, pattern in campaign_passes(specs_dir, only):
-        spec = load_spec(path, overrides)
-        plans = expand(spec)
-        committed = committed_runs(spec, select_runs(plans, pattern and [pattern]), results_dir)
-        if committed:
-            log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
-        sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed,
-                          make_datasets=make_datasets, runs=pattern and [pattern],
-                          on_finished=_collector(spec, plans, results_dir, log) if collect_finished else None)
-        result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
-        result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]
+    passes = campaign_passes(specs_dir, only)
+    deferred: dict[Path, list[str]] = {}
+    for path, pattern in passes:
+        sweep = _campaign_sweep(path, [pattern] if pattern else None, root, workers, overrides, make_datasets, log,
+                                results_dir, collect_finished, finish_by, result)
+        if names := [o.name for o in sweep.outcomes if o.status == "deferred"]:
+            deferred[path] = list(dict.fromkeys(deferred.get(path, []) + names))  # a spec may have two passes
+    for path, names in deferred.items():  # nothing fits any more: better a run that may resume than none
+        log(f"{path.stem}: the {len(names)} deferred runs now")
+        _campaign_sweep(path, [glob.escape(name) for name in names], root, workers, overrides, make_datasets, log,
+                        results_dir, collect_finished, None, result)
     return result
+
+
+def _campaign_sweep(path, patterns, root, workers, overrides, make_datasets, log, results_dir, collect_finished,
+                    finish_by, result: CampaignResult):
+    spec = load_spec(path, overrides)
+    plans = expand(spec)
+    committed = committed_runs(spec, select_runs(plans, patterns), results_dir)
+    if committed:
+        log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
+    sweep_dir = sweep_dir_of(root, spec)
+    sweep = run_sweep(spec, sweep_dir, workers=workers, log=log, skip=committed, make_datasets=make_datasets,
+                      runs=patterns, on_finished=_collector(spec, plans, results_dir, log) if collect_finished else None,
+                      defer=finish_by and finish_by_deferral(spec, sweep_dir, results_dir, finish_by))
+    result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
+    result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]
+    return sweep
 
 
 def _collector(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path, log: Callable[[str], None]):
@@ -153,6 +176,75 @@ def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Pat
 def committed_folder(results_dir: str | Path, spec_name: str, setting: str, seed: int) -> Path:
     """Where ``collect`` puts a finished run's result files."""
     return Path(results_dir) / spec_name / setting / f"seed={seed}"
+
+
+# ----------------------------------------------------------------------------------------------
+# Fitting the runs into the time left
+
+
+def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, Any]]) -> float:
+    """The wall time a run's training and evaluations took: each training row's steps at the rate
+    it logged, plus each evaluation's seconds. Over every session a resumed run ran in, where
+    done.json's seconds are the last one's."""
+    seconds, step = 0.0, 0
+    for row in train_rows:
+        if row.get("steps_per_s"):
+            seconds += (row["step"] - step) / row["steps_per_s"]
+            step = row["step"]
+    return seconds + sum(e.get("seconds") or 0.0 for e in evaluations)
+
+
+def compute_seconds(folder: Path) -> float:
+    """``cost_seconds`` of a finished run's committed files: its metrics' training and evaluation
+    rows, and its evaluations in other environment versions."""
+    rows = read_jsonl(folder / "metrics.jsonl")
+    elsewhere = [json.loads(path.read_text()) for path in sorted((folder / EXTRA_EVAL_DIR).glob("*.json"))]
+    return cost_seconds([r for r in rows if r.get("kind") == "train"], [r for r in rows if r.get("kind") == "eval"] + elsewhere)
+
+
+def expected_seconds(spec: SweepSpec, plan: RunPlan, results_dir: str | Path = RESULTS_DIR) -> float | None:
+    """How long ``plan`` should take from the start: the median cost of the spec's committed runs
+    of its setting, else of all its committed runs; None while none has finished."""
+    spec_dir = Path(results_dir) / spec.name
+    same_setting = sorted(spec_dir.glob(f"{glob.escape(plan.setting)}/seed=*/{DONE}"))
+    finished = same_setting or sorted(spec_dir.glob(f"*/seed=*/{DONE}"))
+    if not finished:
+        return None
+    return statistics.median(compute_seconds(done.parent) for done in finished)
+
+
+def finish_by_deferral(spec: SweepSpec, sweep_dir: Path, results_dir: str | Path, finish_by: datetime,
+                       now: Callable[[], datetime] = datetime.now) -> Callable[[RunPlan], str | None]:
+    """``run_sweep``'s ``defer``: why ``plan`` should wait (it would end after ``finish_by``, a
+    resumed run counting only the steps after its checkpoint), or None to start it now. A run of
+    a spec with no finished run yet is started: nothing says how long it takes."""
+    def reason(plan: RunPlan) -> str | None:
+        expected = expected_seconds(spec, plan, results_dir)
+        if expected is None:
+            return None
+        steps = plan.config.get("train", {}).get("steps")
+        if steps:
+            expected *= 1 - min(checkpoint_step(run_folder(sweep_dir, plan)), steps) / steps
+        left = (finish_by - now()).total_seconds()
+        if expected <= left:
+            return None
+        return (f"expected to take {expected / 60:.0f} min, {max(left, 0) / 60:.0f} min left before "
+                f"--finish-by {finish_by:%Y-%m-%d %H:%M}: runs once nothing else fits")
+    return reason
+
+
+def parse_finish_by(text: str, now: datetime | None = None) -> datetime:
+    """``--finish-by``: ``HH:MM`` (the next such time: today, or tomorrow if it has passed) or
+    ``YYYY-MM-DDTHH:MM``, in local time."""
+    now = now or datetime.now()
+    try:
+        if "T" in text or "-" in text:
+            return datetime.fromisoformat(text)
+        clock = datetime.strptime(text, "%H:%M")
+    except ValueError:
+        raise ConfigError(f"--finish-by {text}: not a time (HH:MM, or YYYY-MM-DDTHH:MM)") from None
+    at = now.replace(hour=clock.hour, minute=clock.minute, second=0, microsecond=0)
+    return at if at > now else at + timedelta(days=1)
 
 
 # ----------------------------------------------------------------------------------------------

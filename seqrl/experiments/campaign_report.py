@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.experiments.campaign import DATASETS_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder
+from seqrl.experiments.campaign import (DATASETS_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder,
+                                       cost_seconds)
 from seqrl.envs.scores import normalized_score
 from seqrl.experiments.dataset_report import D4RL_RETURNS, load_records
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, other_version
@@ -225,16 +226,8 @@ def status_section(specs: list[SpecResults]) -> list[str]:
 
 
 def run_seconds(run: RunResult) -> float:
-    """The wall time a run's training and evaluations took, from its committed files: each
-    training row's steps at the rate it logged, and each evaluation's seconds (its other versions'
-    too). Over every session a resumed run ran in, where done.json's seconds are the last one's."""
-    seconds, step = 0.0, 0
-    for row in run.record.train_rows:
-        if row.get("steps_per_s"):
-            seconds += (row["step"] - step) / row["steps_per_s"]
-            step = row["step"]
-    evaluations = [*run.record.evaluations, *run.extra.values()]
-    return seconds + sum(e.get("seconds") or 0.0 for e in evaluations)
+    """``cost_seconds`` of a run's committed files (its evaluations in other versions too)."""
+    return cost_seconds(run.record.train_rows, [*run.record.evaluations, *run.extra.values()])
 
 
 def _time_left(s: SpecResults) -> str:

@@ -59,7 +59,7 @@ BACKENDS = ("local", "ray")
 @dataclass
 class RunOutcome:
     name: str
-    status: str  # done | skipped | failed | busy (another sweep trains it); a dry run's:
+    status: str  # done | skipped | failed | busy (another sweep trains it) | deferred; a dry run's:
     #              pending | started | running | done | failed | changed | committed | no dataset
     run_dir: Path
     seconds: float = 0.0
@@ -143,6 +143,7 @@ def run_sweep(
     make_datasets: bool = False,
     on_finished: Callable[[RunOutcome], None] | None = None,
     runs: list[str] | None = None,
+    defer: Callable[[RunPlan], str | None] | None = None,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
@@ -157,11 +158,16 @@ def run_sweep(
     ``on_finished`` is called with each run's outcome as it ends (the campaign copies its files).
     ``runs``: only the runs whose name matches one of these glob patterns (``select_runs``); the
     sweep is still the whole spec's, so that it shares its folder with a sweep of other runs of it.
+    ``defer`` (local backend): asked about each run as its turn comes; a run it gives a reason
+    for is not started now but recorded as ``deferred`` with that reason (the campaign's
+    ``--finish-by`` defers a run that would not end in the time left).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if defer is not None and backend != "local":
+        raise ConfigError("deferring runs (--finish-by) needs --backend local: Ray places its runs itself")
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec, overrides)
     plans = expand(spec)
@@ -176,7 +182,7 @@ def run_sweep(
     with sweep_lock(sweep_dir, study_key(plans)):
         prepare_sweep_dir(spec, plans, sweep_dir)
         result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
-                            on_finished)
+                            on_finished, defer)
     log(result.summary())
     return result
 
@@ -194,7 +200,8 @@ def select_runs(plans: list[RunPlan], patterns: list[str] | None, option: str = 
     return [plan for plan in plans if any(fnmatch.fnmatchcase(plan.name, pattern) for pattern in patterns)]
 
 
-def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets, on_finished) -> SweepResult:
+def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets, on_finished,
+               defer=None) -> SweepResult:
     extra_failed = run_extra_evaluations(spec, [plan for plan in plans if plan.name not in skip], sweep_dir, workers or 1, log)
     options = {"make_dataset": make_datasets, "also_evaluate": list(spec.also_evaluate)}
     outcomes: dict[str, RunOutcome] = {}
@@ -217,7 +224,7 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip,
             log(f"failed  {outcome.name}: {outcome.error}")
     if todo:
         if backend == "local":
-            done = run_local(sweep_dir, todo, workers or default_workers(), log, options, on_finished)
+            done = run_local(sweep_dir, todo, workers or default_workers(), log, options, on_finished, defer)
         else:
             done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, options, on_finished)
         outcomes.update({o.name: o for o in done})
@@ -618,7 +625,8 @@ def outcome_from_markers(run_dir: Path, name: str, config_sha256: str, seconds: 
 
 
 def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable[[str], None],
-              options: dict[str, Any] | None = None, on_finished: Callable[[RunOutcome], None] | None = None) -> list[RunOutcome]:
+              options: dict[str, Any] | None = None, on_finished: Callable[[RunOutcome], None] | None = None,
+              defer: Callable[[RunPlan], str | None] | None = None) -> list[RunOutcome]:
     workers = max(1, min(workers, len(plans)))
     threads = max(1, (os.cpu_count() or 1) // workers)
     # spawn: a clean interpreter per run (no forked torch or MuJoCo state); not daemonic, so a run
@@ -659,6 +667,10 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
                 run_dir = run_folder(sweep_dir, plan)
                 if _finished(run_dir, plan.config_sha256) or _busy(run_dir):
                     not_ours(plan)
+                    continue
+                if defer is not None and (reason := defer(plan)):
+                    outcomes.append(RunOutcome(plan.name, "deferred", run_dir, error=reason))
+                    log(f"defer   {plan.name}: {reason}")
                     continue
                 payload = {**payload_for(sweep_dir, plan, threads, options), "die_with_parent": True}
                 process = ctx.Process(target=_run_in_child, args=(payload,), name=f"seqrl-run:{plan.name}")

@@ -278,7 +278,7 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
 
     specs_dir, _, dest, _ = collected
     trained = []
-    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log, options, on_finished: trained.extend(
+    monkeypatch.setattr(runner, "run_local", lambda sweep_dir, todo, workers, log, options, on_finished, defer=None: trained.extend(
         p.name for p in todo) or [runner.RunOutcome(p.name, "done", runner.run_folder(sweep_dir, p)) for p in todo])
 
     def run_on_a_wiped_machine(*overrides):
@@ -312,7 +312,7 @@ def test_each_finished_run_is_collected_as_it_finishes(tmp_path, monkeypatch):
     specs_dir, results = tiny_specs(tmp_path / "specs"), tmp_path / "results"
     seen_at_second_start = []
 
-    def fake_run_local(sweep_dir, todo, workers, log, options, on_finished):
+    def fake_run_local(sweep_dir, todo, workers, log, options, on_finished, defer=None):
         outcomes = []
         for plan in todo:  # the worker writes the run's folder, v4 evaluation included
             seen_at_second_start.append(sorted(p.name for p in (results / "main_table").glob("*")) if outcomes else None)
@@ -662,6 +662,118 @@ def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
     assert line.endswith("4 pending")
+
+
+# ----------------------------------------------------------------------------------------------
+# --finish-by: the runs that fit the time left first
+
+
+def commit_run_that_took(results, spec, plan, seconds):
+    """A committed run whose metrics say it cost ``seconds``: its 20 steps, then a 1 s evaluation."""
+    folder = campaign.committed_folder(results, spec.name, plan.setting, plan.seed)
+    write_run(folder, plan, [evaluation("Hopper-v5", {3600: [1000.0]}, 20)])
+    rows = [{"kind": "train", "step": 10, "steps_per_s": 20 / (seconds - 1)},
+            {"kind": "train", "step": 20, "steps_per_s": 20 / (seconds - 1)}, {"kind": "eval", "step": 20, "seconds": 1.0}]
+    (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert campaign.compute_seconds(folder) == pytest.approx(seconds)
+
+
+def test_finish_by_defers_a_run_expected_to_end_after_it(tmp_path):
+    """A run waits when the median cost of its spec's committed runs (its own setting's where
+    there are some) is more than the time left; a resumed run counts only the steps after its
+    checkpoint; a spec with no finished run says nothing about how long its runs take."""
+    from datetime import datetime, timedelta
+
+    from seqrl.experiments.runner import run_folder
+
+    specs_dir, results, sweep_dir = tiny_specs(tmp_path / "specs"), tmp_path / "results", tmp_path / "root/main_table"
+    spec = load_spec(specs_dir / "01_main_table.yaml")
+    hopper, ant = expand(spec)
+    at = datetime(2026, 12, 22, 12, 30)
+    assert campaign.finish_by_deferral(spec, sweep_dir, results, at, now=lambda: at)(ant) is None
+    commit_run_that_took(results, spec, hopper, 3600.0)
+    with_minutes_left = {m: campaign.finish_by_deferral(spec, sweep_dir, results, at, now=lambda m=m: at - timedelta(minutes=m))
+                         for m in (30, 60, 90)}
+    assert with_minutes_left[30](ant) == ("expected to take 60 min, 30 min left before --finish-by 2026-12-22 12:30: "
+                                          "runs once nothing else fits")
+    assert with_minutes_left[60](ant) is None and with_minutes_left[90](ant) is None
+    # half its steps behind a checkpoint: half the time
+    folder = run_folder(sweep_dir, ant) / "checkpoints" / "step_00000010"
+    folder.mkdir(parents=True)
+    for name in ("model.safetensors", "model.json", "trainer.safetensors", "trainer.json"):
+        (folder / name).write_text("{}")
+    (folder.parent / "latest.json").write_text(json.dumps({"step": 10, "folder": folder.name}))
+    assert with_minutes_left[30](ant) is None
+    # its own setting's runs first: a committed ant run of 100 minutes says more than hopper's 60
+    seeds_spec = load_spec({"name": "main_table", "settings": [{"name": "hopper-medium"}, {"name": "ant-medium"}], "seeds": [0, 1],
+                            "base": {"train": {"steps": 20}}})
+    ant0, ant1 = (p for p in expand(seeds_spec) if p.setting == "ant-medium")
+    commit_run_that_took(results, seeds_spec, ant0, 6000.0)
+    assert campaign.expected_seconds(seeds_spec, ant1, results) == pytest.approx(6000.0)
+    assert campaign.expected_seconds(seeds_spec, next(p for p in expand(seeds_spec) if p.name == "hopper-medium/seed=1"),
+                                     results) == pytest.approx(3600.0)
+
+
+def test_finish_by_runs_what_fits_across_the_specs_first_and_the_rest_after(tmp_path, monkeypatch):
+    """An hour before --finish-by, a main-table run (2 hours) waits and the tokenization runs (a
+    minute each) go first; then the main-table run, rather than an idle core."""
+    from datetime import datetime, timedelta
+
+    from seqrl.experiments import runner
+
+    specs_dir, results = tiny_specs(tmp_path / "specs"), tmp_path / "results"
+    main_table, tokenization = (load_spec(specs_dir / f"{stem}.yaml") for stem in ("01_main_table", "04_tokenization"))
+    commit_run_that_took(results, main_table, expand(main_table)[0], 7200.0)
+    (campaign.committed_folder(results, "main_table", "hopper-medium", 0) / "eval_envs").mkdir()
+    (campaign.committed_folder(results, "main_table", "hopper-medium", 0) / "eval_envs/Hopper-v4.json").write_text(
+        json.dumps(evaluation("Hopper-v4", {3600: [900.0]}, 20) | {"seconds": 0.0}))
+    commit_run_that_took(results, tokenization, expand(tokenization)[0], 60.0)
+    trained = []
+
+    def fake_run_local(sweep_dir, todo, workers, log, options, on_finished, defer=None):
+        outcomes = []
+        for plan in todo:
+            if defer is not None and (reason := defer(plan)):
+                outcomes.append(runner.RunOutcome(plan.name, "deferred", runner.run_folder(sweep_dir, plan), error=reason))
+                log(f"defer   {plan.name}: {reason}")
+                continue
+            trained.append(f"{sweep_dir.name}: {plan.name}")
+            outcomes.append(runner.RunOutcome(plan.name, "done", runner.run_folder(sweep_dir, plan)))
+        return outcomes
+
+    monkeypatch.setattr(runner, "run_local", fake_run_local)
+    lines = []
+    campaign.run_campaign(specs_dir, tmp_path / "root", only=["main_table", "tokenization"], log=lines.append,
+                          results_dir=results, finish_by=datetime.now() + timedelta(hours=1))
+    assert trained == ["tokenization: token_order=RSA/seed=1", "tokenization: token_order=SAR/seed=0",
+                       "tokenization: token_order=SAR/seed=1", "main_table: ant-medium/seed=0"]
+    [deferred] = [x for x in lines if x.startswith("defer")]
+    assert deferred.startswith("defer   ant-medium/seed=0: expected to take 120 min, 60 min left before --finish-by ")
+    assert "01_main_table: the 1 deferred runs now" in lines
+
+
+def test_a_deferred_run_is_not_started(tmp_path):
+    from seqrl.experiments import runner
+
+    plans = expand(load_spec(tiny_specs(tmp_path / "specs") / "04_tokenization.yaml"))
+    lines = []
+    outcomes = runner.run_local(tmp_path / "sweep", plans, 1, lines.append, {}, None, defer=lambda plan: "not now")
+    assert [(o.name, o.status, o.error) for o in outcomes] == [(p.name, "deferred", "not now") for p in plans]
+    assert lines == [f"defer   {p.name}: not now" for p in plans]
+    assert not (tmp_path / "sweep").exists()
+
+
+def test_finish_by_takes_a_clock_time_or_a_date_and_names_a_bad_one(tmp_path, capsys):
+    from datetime import datetime
+
+    now = datetime(2026, 12, 22, 11, 0, 30)
+    assert campaign.parse_finish_by("12:30", now) == datetime(2026, 12, 22, 12, 30)
+    assert campaign.parse_finish_by("09:15", now) == datetime(2026, 12, 23, 9, 15)  # passed today: tomorrow's
+    assert campaign.parse_finish_by("2026-12-24T08:00", now) == datetime(2026, 12, 24, 8, 0)
+    assert main(["campaign", "run", "--specs", str(SPECS), "--root", str(tmp_path / "root"), "--finish-by", "25:61"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--finish-by 25:61: not a time (HH:MM, or YYYY-MM-DDTHH:MM)" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "root").exists()
 
 
 @pytest.mark.parametrize("option", ["--results", "--specs", "--odt-results", "--doc", "--datasets-doc"])
