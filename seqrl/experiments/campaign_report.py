@@ -343,18 +343,21 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
     if not runs:
         return out + ["No finished runs committed yet.", ""]
     others = [] if seeds is None else seeds.finished()
-    out += ["| dataset | target | v5, seed 0 | v4, seed 0 | seeds 0-2 | data's mean: seqrl / D4RL v2 "
-            "| DT paper (D4RL v2) | CORL last / best (D4RL v2) |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    out += ["| dataset | target | v5, seed 0 | v5 best evaluation (step) | v4, seed 0 | seeds 0-2 "
+            "| data's mean: seqrl / D4RL v2 | DT paper (D4RL v2) | CORL last / best (D4RL v2) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in runs:
         for i, (target, groups) in enumerate(by_target(final(r)).items()):
             published = PUBLISHED.get(r.plan.setting, ("", "")) if i == 0 else ("", "")
             data = data_mean_cell(r.plan.config["data"]["dataset"], final(r)["env_id"], records) if i == 0 else ""
-            out.append(f"| {r.plan.setting} | {target:g} | {_pm(groups['normalized'])} | {_v4_cell(r, target)} "
+            out.append(f"| {r.plan.setting} | {target:g} | {_pm(groups['normalized'])} | {_best_cell(r, target)} "
+                       f"| {_v4_cell(r, target)} "
                        f"| {_seeds_cell([r, *(o for o in others if o.plan.setting == r.plan.setting)], target)} | {data} "
                        f"| {published[0]} | {published[1]} |")
     out += ["", "D4RL-normalized scores (0 = random, 100 = expert, D4RL's reference returns) of the final model; "
-            "v5 and v4: mean ± std over the episodes of seed 0 (the same episode seeds in both); seeds 0-2: "
+            "v5 and v4: mean ± std over the episodes of seed 0 (the same episode seeds in both); best evaluation: "
+            "the highest mean of seed 0's evaluations during training and at the end, as CORL's \"best\" (a "
+            "maximum over noisy evaluations, biased upward; those before the last have fewer episodes); seeds 0-2: "
             "mean ± std across the seeds' means, where seeds 1 and 2 are done (`06_main_table_seeds.yaml`). "
             "Data's mean: the normalized mean return of the dataset's episodes (seqrl's from its committed record, "
             "D4RL's from the seed-001 report's Table 2), what imitating the data would score. "
@@ -506,6 +509,15 @@ def _v4_cell(run: RunResult, target: float) -> str:
         return f"skipped ({data['skipped']})"
     groups = by_target(data).get(target)
     return "n/a" if groups is None else _pm(groups["normalized"])
+
+
+def _best_cell(run: RunResult, target: float) -> str:
+    """'82.5 (15000)': a run's highest mean score over its evaluations at ``target``, and its step."""
+    steps, means = curve(run, target)
+    if not steps:
+        return ""
+    best = int(np.argmax(means))
+    return f"{means[best]:.1f} ({steps[best]})"
 
 
 def _seeds_cell(runs: list[RunResult], target: float) -> str:

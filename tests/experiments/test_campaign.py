@@ -186,7 +186,7 @@ def tiny_specs(folder):
 
 
 RETURNS = {"hopper-medium/seed=0": [1000.0, 2000.0, 3000.0], "hopper-medium/seed=1": [1500.0, 1500.0, 1500.0]}
-CURVE_START = [400.0, 600.0, 800.0]  # the main table's hopper-medium at its first evaluation, step 10
+CURVE_START = [2400.0, 2600.0, 2800.0]  # the main table's hopper-medium at its first evaluation, step 10: its best
 
 
 def fake_campaign_root(root, specs_dir):
@@ -372,7 +372,8 @@ def test_report_of_collected_results(collected, tmp_path):
     v5 = np.array([normalized_score("Hopper-v5", r) for r in RETURNS["hopper-medium/seed=0"]])
     v4 = np.array([normalized_score("Hopper-v4", r) for r in (100.0, 200.0, 300.0)])
     seed_means = np.array([v5.mean(), normalized_score("Hopper-v5", 1500.0)])
-    row = (f"| hopper-medium | 3600 | {v5.mean():.1f} ± {v5.std():.1f} | {v4.mean():.1f} ± {v4.std():.1f} "
+    row = (f"| hopper-medium | 3600 | {v5.mean():.1f} ± {v5.std():.1f} | {normalized_score('Hopper-v5', 2600.0):.1f} (10) "
+           f"| {v4.mean():.1f} ± {v4.std():.1f} "
            f"| {seed_means.mean():.1f} ± {seed_means.std():.1f} (2 seeds) "
            f"| {normalized_score('Hopper-v5', 1600.0):.1f} / {normalized_score('Hopper-v5', 1422.1):.1f} "
            "| 67.6 ± 1.0 | 65.10 / 69.42 |")
