@@ -10,7 +10,7 @@
     seqrl sac ship RUN_DIR (--out DIR | --into-package) [--force]
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
-    seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--runs GLOB] [--dry-run]
+    seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--runs GLOB] [--finish-by HH:MM] [--dry-run]
     seqrl report SWEEP_DIR | RUN_DIR [RUN_DIR ...]
     seqrl configs
     seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC[:GLOB] ...] [--workers N] [--finish-by HH:MM] [--dry-run]
@@ -364,8 +364,11 @@ def cmd_configs(args) -> int:
 def cmd_sweep(args) -> int:
     from seqrl.experiments import run_sweep
 
+    from seqrl.experiments.timing import parse_finish_by
+
     result = run_sweep(args.spec, sweep_dir=args.sweep_dir, workers=args.workers, backend=args.backend,
-                       dry_run=args.dry_run, overrides=list(args.overrides), ray_address=args.ray_address, runs=args.runs)
+                       dry_run=args.dry_run, overrides=list(args.overrides), ray_address=args.ray_address, runs=args.runs,
+                       finish_by=parse_finish_by(args.finish_by) if args.finish_by else None)
     if args.dry_run:
         print(result.table())
         print(f"\n{result.summary()} (dry run: nothing was written)")
@@ -408,7 +411,9 @@ def cmd_campaign_run(args) -> int:
                 if outcome.status == "running":
                     print(f"  running {outcome.name}: {outcome.error}")
         return 0
-    finish_by = campaign.parse_finish_by(args.finish_by) if args.finish_by else None
+    from seqrl.experiments.timing import parse_finish_by
+
+    finish_by = parse_finish_by(args.finish_by) if args.finish_by else None
     result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
                                    make_datasets=not args.no_make_datasets, results_dir=args.results,
                                    collect_finished=args.collect, finish_by=finish_by)
@@ -477,8 +482,8 @@ def add_campaign_parser(sub) -> None:
                    help="copy each run's result files to --results as it finishes (what `campaign collect` copies)")
     p.add_argument("--no-make-datasets", action="store_true", help="a run whose dataset the store lacks fails, naming it, instead of making it first")
     p.add_argument("--finish-by", metavar="HH:MM",
-                   help="until then, start only runs expected to end by then (from the spec's committed runs), "
-                        "in order across every spec; the others after them (for a machine whose run folders "
+                   help="until then, start only runs expected to end by then (from the spec's finished and committed "
+                        "runs), in order across every spec; the others after them (for a machine whose run folders "
                         "may not outlive that time; also YYYY-MM-DDTHH:MM)")
     p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
     p.set_defaults(func=cmd_campaign_run)
@@ -683,6 +688,9 @@ def add_sweep_parsers(sub) -> None:
     p.add_argument("--ray-address", help="Ray cluster to use (default: RAY_ADDRESS, else a local instance)")
     p.add_argument("--runs", action="append", metavar="PATTERN",
                    help="only the runs whose name (SETTING/seed=N) matches this glob, e.g. 'hopper*' or '*/seed=0'; repeatable")
+    p.add_argument("--finish-by", metavar="HH:MM",
+                   help="until then, start only runs expected to end by then (from the sweep's finished runs), the "
+                        "others after them (for a machine or allocation whose time ends; also YYYY-MM-DDTHH:MM)")
     p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("report", help="tables and plots of a sweep (aggregated over seeds) or of run folders")
     p.add_argument("folders", nargs="+", metavar="FOLDER",

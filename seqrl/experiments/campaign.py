@@ -7,7 +7,7 @@ where the store lacks it and, where a spec has ``also_evaluate``, evaluating its
 other environment version too as soon as it finishes (``runs/<setting>/seed=<s>/eval_envs/Hopper-v4.json``,
 ``seqrl.experiments.other_envs``). Each step skips what is done, so starting it again resumes the
 campaign. With a ``finish_by`` time (``--finish-by``), a run expected to end after it waits until
-the runs that fit have run (``finish_by_deferral``): a run cut off with its folder lost is lost.
+the runs that fit have run, through every spec (``seqrl.experiments.timing``).
 
 ``collect`` copies the small result files of every finished run (``RESULT_FILES``,
 ``RESULT_GLOBS``: config, metrics, markers, every evaluation with its episodes) to
@@ -21,17 +21,17 @@ from __future__ import annotations
 
 import glob
 import json
-import statistics
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime, timedelta
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 from seqrl.config import CONFIGS_DIR, ConfigError
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
-from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_folder, run_state, run_sweep, select_runs
+from seqrl.experiments.runner import DONE, FAILED, RunOutcome, run_state, run_sweep, select_runs
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
+from seqrl.experiments.timing import checkpoint_step
 from seqrl.experiments.dataset_report import collect_datasets
 from seqrl.utils.io import atomic_write_bytes
 from seqrl.utils.logger import read_jsonl
@@ -138,10 +138,10 @@ def _campaign_sweep(path, patterns, root, workers, overrides, make_datasets, log
     committed = committed_runs(spec, select_runs(plans, patterns), results_dir)
     if committed:
         log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
-    sweep_dir = sweep_dir_of(root, spec)
-    sweep = run_sweep(spec, sweep_dir, workers=workers, log=log, skip=committed, make_datasets=make_datasets,
+    sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed, make_datasets=make_datasets,
                       runs=patterns, on_finished=_collector(spec, plans, results_dir, log) if collect_finished else None,
-                      defer=finish_by and finish_by_deferral(spec, sweep_dir, results_dir, finish_by))
+                      finish_by=finish_by, finished_elsewhere=lambda plan: _committed(results_dir, spec, plan),
+                      run_deferred=False)
     result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
     result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]
     return sweep
@@ -173,78 +173,15 @@ def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Pat
     return names
 
 
+def _committed(results_dir: str | Path, spec: SweepSpec, plan: RunPlan) -> Path | None:
+    """A run's committed folder if it holds the run finished with the plan's config."""
+    folder = committed_folder(results_dir, spec.name, plan.setting, plan.seed)
+    return folder if run_state(folder, plan) == "done" else None
+
+
 def committed_folder(results_dir: str | Path, spec_name: str, setting: str, seed: int) -> Path:
     """Where ``collect`` puts a finished run's result files."""
     return Path(results_dir) / spec_name / setting / f"seed={seed}"
-
-
-# ----------------------------------------------------------------------------------------------
-# Fitting the runs into the time left
-
-
-def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, Any]]) -> float:
-    """The wall time a run's training and evaluations took: each training row's steps at the rate
-    it logged, plus each evaluation's seconds. Over every session a resumed run ran in, where
-    done.json's seconds are the last one's."""
-    seconds, step = 0.0, 0
-    for row in train_rows:
-        if row.get("steps_per_s"):
-            seconds += (row["step"] - step) / row["steps_per_s"]
-            step = row["step"]
-    return seconds + sum(e.get("seconds") or 0.0 for e in evaluations)
-
-
-def compute_seconds(folder: Path) -> float:
-    """``cost_seconds`` of a finished run's committed files: its metrics' training and evaluation
-    rows, and its evaluations in other environment versions."""
-    rows = read_jsonl(folder / "metrics.jsonl")
-    elsewhere = [json.loads(path.read_text()) for path in sorted((folder / EXTRA_EVAL_DIR).glob("*.json"))]
-    return cost_seconds([r for r in rows if r.get("kind") == "train"], [r for r in rows if r.get("kind") == "eval"] + elsewhere)
-
-
-def expected_seconds(spec: SweepSpec, plan: RunPlan, results_dir: str | Path = RESULTS_DIR) -> float | None:
-    """How long ``plan`` should take from the start: the median cost of the spec's committed runs
-    of its setting, else of all its committed runs; None while none has finished."""
-    spec_dir = Path(results_dir) / spec.name
-    same_setting = sorted(spec_dir.glob(f"{glob.escape(plan.setting)}/seed=*/{DONE}"))
-    finished = same_setting or sorted(spec_dir.glob(f"*/seed=*/{DONE}"))
-    if not finished:
-        return None
-    return statistics.median(compute_seconds(done.parent) for done in finished)
-
-
-def finish_by_deferral(spec: SweepSpec, sweep_dir: Path, results_dir: str | Path, finish_by: datetime,
-                       now: Callable[[], datetime] = datetime.now) -> Callable[[RunPlan], str | None]:
-    """``run_sweep``'s ``defer``: why ``plan`` should wait (it would end after ``finish_by``, a
-    resumed run counting only the steps after its checkpoint), or None to start it now. A run of
-    a spec with no finished run yet is started: nothing says how long it takes."""
-    def reason(plan: RunPlan) -> str | None:
-        expected = expected_seconds(spec, plan, results_dir)
-        if expected is None:
-            return None
-        steps = plan.config.get("train", {}).get("steps")
-        if steps:
-            expected *= 1 - min(checkpoint_step(run_folder(sweep_dir, plan)), steps) / steps
-        left = (finish_by - now()).total_seconds()
-        if expected <= left:
-            return None
-        return (f"expected to take {expected / 60:.0f} min, {max(left, 0) / 60:.0f} min left before "
-                f"--finish-by {finish_by:%Y-%m-%d %H:%M}: runs once nothing else fits")
-    return reason
-
-
-def parse_finish_by(text: str, now: datetime | None = None) -> datetime:
-    """``--finish-by``: ``HH:MM`` (the next such time: today, or tomorrow if it has passed) or
-    ``YYYY-MM-DDTHH:MM``, in local time."""
-    now = now or datetime.now()
-    try:
-        if "T" in text or "-" in text:
-            return datetime.fromisoformat(text)
-        clock = datetime.strptime(text, "%H:%M")
-    except ValueError:
-        raise ConfigError(f"--finish-by {text}: not a time (HH:MM, or YYYY-MM-DDTHH:MM)") from None
-    at = now.replace(hour=clock.hour, minute=clock.minute, second=0, microsecond=0)
-    return at if at > now else at + timedelta(days=1)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -326,18 +263,6 @@ def run_progress(run_dir: Path) -> dict[str, Any] | None:
     if any(scores.values()):
         progress["normalized"] = scores
     return progress
-
-
-def checkpoint_step(run_dir: Path) -> int:
-    """The step of a run folder's latest complete training checkpoint; 0 if it has none (or its
-    pointer is corrupt, which the trainer refuses to resume from)."""
-    from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint  # torch: not at `seqrl --help`
-
-    try:
-        folder = latest_training_checkpoint(run_dir / "checkpoints")
-    except CheckpointError:
-        return 0
-    return 0 if folder is None else int(folder.name.removeprefix("step_"))
 
 
 def write_progress(path: Path, progress: dict[str, Any]) -> list[Path]:

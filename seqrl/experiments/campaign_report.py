@@ -19,13 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.experiments.campaign import (DATASETS_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder,
-                                       cost_seconds)
+from seqrl.experiments.campaign import DATASETS_DIR, PROGRESS, RESULTS_DIR, SPECS_DIR, campaign_specs, committed_folder
 from seqrl.envs.scores import normalized_score
 from seqrl.experiments.dataset_report import D4RL_RETURNS, load_records
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec, ran_as_planned
+from seqrl.experiments.timing import cost_seconds
 from seqrl.experiments.docblocks import current_block, replace_block
 from seqrl.utils.io import atomic_write_text
 

@@ -43,6 +43,7 @@ from seqrl.config import ConfigError
 from seqrl.experiments.spec import (RunPlan, ran_as_planned, SweepSpec, config_from_dict, dotted_overrides, expand, kind,
                                    load_spec)
 from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere, extra_evaluations
+from seqrl.experiments.timing import finish_by_deferral
 from seqrl.utils.io import atomic_write_json, atomic_write_text
 from seqrl.utils.runs import RunFolderBusy, probe_lock, run_lock
 from seqrl.utils.versions import library_versions
@@ -143,7 +144,9 @@ def run_sweep(
     make_datasets: bool = False,
     on_finished: Callable[[RunOutcome], None] | None = None,
     runs: list[str] | None = None,
-    defer: Callable[[RunPlan], str | None] | None = None,
+    finish_by: _dt.datetime | None = None,
+    finished_elsewhere: Callable[[RunPlan], Path | None] | None = None,
+    run_deferred: bool = True,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
@@ -158,16 +161,18 @@ def run_sweep(
     ``on_finished`` is called with each run's outcome as it ends (the campaign copies its files).
     ``runs``: only the runs whose name matches one of these glob patterns (``select_runs``); the
     sweep is still the whole spec's, so that it shares its folder with a sweep of other runs of it.
-    ``defer`` (local backend): asked about each run as its turn comes; a run it gives a reason
-    for is not started now but recorded as ``deferred`` with that reason (the campaign's
-    ``--finish-by`` defers a run that would not end in the time left).
+    ``finish_by`` (local backend): until then, a run expected to end later waits while another
+    fits (``seqrl.experiments.timing``; the estimate reads the sweep's finished runs, and the
+    folder ``finished_elsewhere`` gives for a run finished elsewhere, the campaign's committed
+    copy); the waiting runs follow once nothing else fits, or with ``run_deferred=False`` are left
+    ``deferred`` for the caller (the campaign fills the time with its later specs' runs first).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if defer is not None and backend != "local":
-        raise ConfigError("deferring runs (--finish-by) needs --backend local: Ray places its runs itself")
+    if finish_by is not None and backend != "local":
+        raise ConfigError("--finish-by needs --backend local: Ray places and times its runs itself")
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec, overrides)
     plans = expand(spec)
@@ -179,10 +184,12 @@ def run_sweep(
 
     if len(selected) < len(plans):
         log(f"{spec.name}: {len(selected)} of its {len(plans)} runs match --runs {' '.join(runs)}")
+    defer = None if finish_by is None else finish_by_deferral(
+        lambda: finished_runs(plans, sweep_dir, finished_elsewhere), lambda plan: run_folder(sweep_dir, plan), finish_by)
     with sweep_lock(sweep_dir, study_key(plans)):
         prepare_sweep_dir(spec, plans, sweep_dir)
         result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
-                            on_finished, defer)
+                            on_finished, defer, run_deferred)
     log(result.summary())
     return result
 
@@ -200,8 +207,21 @@ def select_runs(plans: list[RunPlan], patterns: list[str] | None, option: str = 
     return [plan for plan in plans if any(fnmatch.fnmatchcase(plan.name, pattern) for pattern in patterns)]
 
 
+def finished_runs(plans: list[RunPlan], sweep_dir: Path,
+                  elsewhere: Callable[[RunPlan], Path | None] | None = None) -> list[tuple[RunPlan, Path]]:
+    """The plans finished in ``sweep_dir`` (or, where not, in the folder ``elsewhere`` gives), each
+    with the folder that holds it."""
+    found = []
+    for plan in plans:
+        run_dir = run_folder(sweep_dir, plan)
+        folder = run_dir if _finished(run_dir, plan.config_sha256) else elsewhere and elsewhere(plan)
+        if folder:
+            found.append((plan, folder))
+    return found
+
+
 def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip, make_datasets, on_finished,
-               defer=None) -> SweepResult:
+               defer=None, run_deferred=True) -> SweepResult:
     extra_failed = run_extra_evaluations(spec, [plan for plan in plans if plan.name not in skip], sweep_dir, workers or 1, log)
     options = {"make_dataset": make_datasets, "also_evaluate": list(spec.also_evaluate)}
     outcomes: dict[str, RunOutcome] = {}
@@ -225,6 +245,10 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip,
     if todo:
         if backend == "local":
             done = run_local(sweep_dir, todo, workers or default_workers(), log, options, on_finished, defer)
+            waiting = [plan for plan in todo if plan.name in {o.name for o in done if o.status == "deferred"}]
+            if waiting and run_deferred:  # nothing else fits: better a run that may resume than an idle core
+                log(f"{spec.name}: the {len(waiting)} deferred runs now")
+                done += run_local(sweep_dir, waiting, workers or default_workers(), log, options, on_finished)
         else:
             done = run_ray(sweep_dir, todo, spec.resources, workers, ray_address, log, options, on_finished)
         outcomes.update({o.name: o for o in done})

@@ -676,43 +676,6 @@ def commit_run_that_took(results, spec, plan, seconds):
     rows = [{"kind": "train", "step": 10, "steps_per_s": 20 / (seconds - 1)},
             {"kind": "train", "step": 20, "steps_per_s": 20 / (seconds - 1)}, {"kind": "eval", "step": 20, "seconds": 1.0}]
     (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    assert campaign.compute_seconds(folder) == pytest.approx(seconds)
-
-
-def test_finish_by_defers_a_run_expected_to_end_after_it(tmp_path):
-    """A run waits when the median cost of its spec's committed runs (its own setting's where
-    there are some) is more than the time left; a resumed run counts only the steps after its
-    checkpoint; a spec with no finished run says nothing about how long its runs take."""
-    from datetime import datetime, timedelta
-
-    from seqrl.experiments.runner import run_folder
-
-    specs_dir, results, sweep_dir = tiny_specs(tmp_path / "specs"), tmp_path / "results", tmp_path / "root/main_table"
-    spec = load_spec(specs_dir / "01_main_table.yaml")
-    hopper, ant = expand(spec)
-    at = datetime(2026, 12, 22, 12, 30)
-    assert campaign.finish_by_deferral(spec, sweep_dir, results, at, now=lambda: at)(ant) is None
-    commit_run_that_took(results, spec, hopper, 3600.0)
-    with_minutes_left = {m: campaign.finish_by_deferral(spec, sweep_dir, results, at, now=lambda m=m: at - timedelta(minutes=m))
-                         for m in (30, 60, 90)}
-    assert with_minutes_left[30](ant) == ("expected to take 60 min, 30 min left before --finish-by 2026-12-22 12:30: "
-                                          "runs once nothing else fits")
-    assert with_minutes_left[60](ant) is None and with_minutes_left[90](ant) is None
-    # half its steps behind a checkpoint: half the time
-    folder = run_folder(sweep_dir, ant) / "checkpoints" / "step_00000010"
-    folder.mkdir(parents=True)
-    for name in ("model.safetensors", "model.json", "trainer.safetensors", "trainer.json"):
-        (folder / name).write_text("{}")
-    (folder.parent / "latest.json").write_text(json.dumps({"step": 10, "folder": folder.name}))
-    assert with_minutes_left[30](ant) is None
-    # its own setting's runs first: a committed ant run of 100 minutes says more than hopper's 60
-    seeds_spec = load_spec({"name": "main_table", "settings": [{"name": "hopper-medium"}, {"name": "ant-medium"}], "seeds": [0, 1],
-                            "base": {"train": {"steps": 20}}})
-    ant0, ant1 = (p for p in expand(seeds_spec) if p.setting == "ant-medium")
-    commit_run_that_took(results, seeds_spec, ant0, 6000.0)
-    assert campaign.expected_seconds(seeds_spec, ant1, results) == pytest.approx(6000.0)
-    assert campaign.expected_seconds(seeds_spec, next(p for p in expand(seeds_spec) if p.name == "hopper-medium/seed=1"),
-                                     results) == pytest.approx(3600.0)
 
 
 def test_finish_by_runs_what_fits_across_the_specs_first_and_the_rest_after(tmp_path, monkeypatch):
@@ -753,24 +716,7 @@ def test_finish_by_runs_what_fits_across_the_specs_first_and_the_rest_after(tmp_
     assert "01_main_table: the 1 deferred runs now" in lines
 
 
-def test_a_deferred_run_is_not_started(tmp_path):
-    from seqrl.experiments import runner
-
-    plans = expand(load_spec(tiny_specs(tmp_path / "specs") / "04_tokenization.yaml"))
-    lines = []
-    outcomes = runner.run_local(tmp_path / "sweep", plans, 1, lines.append, {}, None, defer=lambda plan: "not now")
-    assert [(o.name, o.status, o.error) for o in outcomes] == [(p.name, "deferred", "not now") for p in plans]
-    assert lines == [f"defer   {p.name}: not now" for p in plans]
-    assert not (tmp_path / "sweep").exists()
-
-
-def test_finish_by_takes_a_clock_time_or_a_date_and_names_a_bad_one(tmp_path, capsys):
-    from datetime import datetime
-
-    now = datetime(2026, 12, 22, 11, 0, 30)
-    assert campaign.parse_finish_by("12:30", now) == datetime(2026, 12, 22, 12, 30)
-    assert campaign.parse_finish_by("09:15", now) == datetime(2026, 12, 23, 9, 15)  # passed today: tomorrow's
-    assert campaign.parse_finish_by("2026-12-24T08:00", now) == datetime(2026, 12, 24, 8, 0)
+def test_a_bad_finish_by_is_one_line_and_nothing_runs(tmp_path, capsys):
     assert main(["campaign", "run", "--specs", str(SPECS), "--root", str(tmp_path / "root"), "--finish-by", "25:61"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--finish-by 25:61: not a time (HH:MM, or YYYY-MM-DDTHH:MM)" in err and len(err.splitlines()) == 1

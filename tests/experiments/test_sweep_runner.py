@@ -1,5 +1,6 @@
 """Running sweeps locally: parallel runs, skip on re-run, failure isolation, and the report of a real sweep."""
 
+import datetime
 import json
 import os
 import socket
@@ -362,3 +363,39 @@ def test_runs_picks_the_runs_by_pattern_and_the_sweep_shares_its_folder_with_the
     assert err.strip() == ("seqrl: error: --runs context_length=6*: matches no run of this sweep "
                            "(its runs: context_length=4/seed=0, context_length=4/seed=1, context_length=5/seed=0, ...)")
     assert not (sweep_dir / "runs/context_length=4/seed=0/done.json").exists()
+
+
+def test_finish_by_starts_the_runs_that_fit_first_and_then_the_others(tmp_path, hopper_file, capsys):
+    """`seqrl sweep --finish-by`: an hour before it, a run whose setting's finished run took two
+    hours waits while one of a setting that took seconds trains; then it trains too (a run that
+    may resume beats an idle core). The estimate reads the finished runs' metrics."""
+    import yaml
+
+    from seqrl.cli import main
+
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump(tiny_spec(hopper_file, grid={"model.context_length": [4, 5]}, seeds=[0, 1])))
+    sweep_dir = tmp_path / "sweep"
+    assert main(["sweep", str(spec), "--sweep-dir", str(sweep_dir), "--workers", "1", "--runs", "*/seed=0"]) == 0
+    slow = sweep_dir / "runs/context_length=4/seed=0/metrics.jsonl"
+    slow.write_text(json.dumps({"kind": "train", "step": 10, "steps_per_s": 10 / 7200}) + "\n")
+    capsys.readouterr()
+    finish_by = (datetime.datetime.now() + datetime.timedelta(hours=1)).strftime("%Y-%m-%dT%H:%M")
+    assert main(["sweep", str(spec), "--sweep-dir", str(sweep_dir), "--workers", "1", "--finish-by", finish_by]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith(("start", "defer", "tiny: the"))]
+    assert lines[0].startswith("defer   context_length=4/seed=1: expected to take 120 min, ")
+    assert lines[1:] == ["start   context_length=5/seed=1", "tiny: the 1 deferred runs now", "start   context_length=4/seed=1"]
+    assert (sweep_dir / "runs/context_length=4/seed=1/done.json").exists()
+    assert main(["sweep", str(spec), "--backend", "ray", "--finish-by", "12:00", "--sweep-dir", str(sweep_dir)]) == 2
+    assert "--finish-by needs --backend local" in capsys.readouterr().err
+
+
+def test_a_deferred_run_is_not_started(tmp_path):
+    from seqrl.experiments.runner import run_local
+
+    plans = expand(load_spec(tiny_spec("hopper-medium-v5", grid={"model.context_length": [4, 5]})))
+    lines = []
+    outcomes = run_local(tmp_path / "sweep", plans, 1, lines.append, {}, None, defer=lambda plan: "not now")
+    assert [(o.name, o.status, o.error) for o in outcomes] == [(p.name, "deferred", "not now") for p in plans]
+    assert lines == [f"defer   {p.name}: not now" for p in plans]
+    assert not (tmp_path / "sweep").exists()

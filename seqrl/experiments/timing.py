@@ -1,0 +1,97 @@
+"""How long a run takes, read from its files, and which runs fit the time left (``--finish-by``).
+
+A machine whose run folders may not outlive a time (a session's end, a batch allocation) loses
+the run in progress then. With ``--finish-by``, ``seqrl sweep`` and ``seqrl campaign run`` start
+only runs expected to end before it while there are any, and the others after them: a run that
+may resume beats an idle core. A run is expected to take the median wall time of the finished
+runs of its setting (of every setting where its own has none), less the steps behind its
+checkpoint; with no finished run yet, nothing says how long it takes and it starts.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections.abc import Callable
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+from seqrl.config import ConfigError
+from seqrl.experiments.other_envs import EXTRA_EVAL_DIR
+from seqrl.experiments.spec import RunPlan
+from seqrl.utils.logger import read_jsonl
+
+
+def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, Any]]) -> float:
+    """The wall time a run's training and evaluations took: each training row's steps at the rate
+    it logged, plus each evaluation's seconds. Over every session a resumed run ran in, where
+    done.json's seconds are the last one's."""
+    seconds, step = 0.0, 0
+    for row in train_rows:
+        if row.get("steps_per_s"):
+            seconds += (row["step"] - step) / row["steps_per_s"]
+            step = row["step"]
+    return seconds + sum(e.get("seconds") or 0.0 for e in evaluations)
+
+
+def run_cost(run_dir: Path) -> float:
+    """``cost_seconds`` of a finished run's folder: its metrics' training and evaluation rows, and
+    its evaluations in other environment versions."""
+    rows = read_jsonl(run_dir / "metrics.jsonl")
+    elsewhere = [json.loads(path.read_text()) for path in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))]
+    return cost_seconds([r for r in rows if r.get("kind") == "train"], [r for r in rows if r.get("kind") == "eval"] + elsewhere)
+
+
+def checkpoint_step(run_dir: Path) -> int:
+    """The step of a run folder's latest complete training checkpoint; 0 if it has none (or its
+    pointer is corrupt, which the trainer refuses to resume from)."""
+    from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint  # torch: not at `seqrl --help`
+
+    try:
+        folder = latest_training_checkpoint(run_dir / "checkpoints")
+    except CheckpointError:
+        return 0
+    return 0 if folder is None else int(folder.name.removeprefix("step_"))
+
+
+def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]]) -> float | None:
+    """How long ``plan`` should take from its start: the median ``run_cost`` of the ``finished``
+    runs (plan, folder) of its setting, else of all of them; None where there are none."""
+    same_setting = [folder for other, folder in finished if other.setting == plan.setting]
+    folders = same_setting or [folder for _, folder in finished]
+    return statistics.median(run_cost(folder) for folder in folders) if folders else None
+
+
+def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_dir_of: Callable[[RunPlan], Path],
+                       finish_by: datetime, now: Callable[[], datetime] = datetime.now) -> Callable[[RunPlan], str | None]:
+    """A sweep's ``defer``: why ``plan`` should wait (``expected_seconds`` of the runs ``finished()``
+    lists, less its checkpoint's share of its steps, is more than the time left before
+    ``finish_by``), or None to start it now."""
+    def reason(plan: RunPlan) -> str | None:
+        expected = expected_seconds(plan, finished())
+        if expected is None:
+            return None
+        steps = plan.config.get("train", {}).get("steps")
+        if steps:
+            expected *= 1 - min(checkpoint_step(run_dir_of(plan)), steps) / steps
+        left = (finish_by - now()).total_seconds()
+        if expected <= left:
+            return None
+        return (f"expected to take {expected / 60:.0f} min, {max(left, 0) / 60:.0f} min left before "
+                f"--finish-by {finish_by:%Y-%m-%d %H:%M}: runs once nothing else fits")
+    return reason
+
+
+def parse_finish_by(text: str, now: datetime | None = None) -> datetime:
+    """``--finish-by``: ``HH:MM`` (the next such time: today, or tomorrow if it has passed) or
+    ``YYYY-MM-DDTHH:MM``, in local time."""
+    now = now or datetime.now()
+    try:
+        if "T" in text or "-" in text:
+            return datetime.fromisoformat(text)
+        clock = datetime.strptime(text, "%H:%M")
+    except ValueError:
+        raise ConfigError(f"--finish-by {text}: not a time (HH:MM, or YYYY-MM-DDTHH:MM)") from None
+    at = now.replace(hour=clock.hour, minute=clock.minute, second=0, microsecond=0)
+    return at if at > now else at + timedelta(days=1)
