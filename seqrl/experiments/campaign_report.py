@@ -413,7 +413,38 @@ def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
     out += [""]
     if image:
         out += [f"![Main table: normalized score vs. training step]({image})", ""]
-    return out
+    return out + falls_lines(runs, steps)
+
+
+def falls(evaluation: dict[str, Any], target: float) -> tuple[int, int, float | None]:
+    """(episodes that ended by termination, i.e. a fall, episodes, the fallen ones' median length)
+    of one evaluation at a target return."""
+    episodes = [e for e in evaluation["episodes"] if float(e["target_return"]) == target]
+    fell = [e["length"] for e in episodes if e.get("terminated")]
+    return len(fell), len(episodes), float(np.median(fell)) if fell else None
+
+
+def _falls_cell(evaluation: dict[str, Any], target: float) -> str:
+    fell, episodes, length = falls(evaluation, target)
+    return f"{fell / episodes:.0%}" + (f" at {length:.0f}" if fell else "")
+
+
+def falls_lines(runs: list[RunResult], steps: list[int]) -> list[str]:
+    """Where a curve dips, the policy often falls early in every episode (imitating the data's
+    falls): for each run any of whose evaluations has a fall, the share of episodes that fell at
+    each evaluation and their median length, at the higher target return."""
+    runs = [r for r in runs if any(falls(e, _first_target(r))[0] for e in r.record.evaluations)]
+    if not runs:
+        return []
+    out = ["Falls along the curves: the share of the evaluation's episodes that ended by a fall (termination) "
+           "and the median length of those, at the higher target return, seed 0 (episodes last at most 1000 steps).", "",
+           "| dataset | target | " + " | ".join(f"step {s}" for s in steps) + " |",
+           "| --- | ---: |" + " ---: |" * len(steps)]
+    for r in runs:
+        target = _first_target(r)
+        at = {int(e["step"]): e for e in r.record.evaluations}
+        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(_falls_cell(at[s], target) if s in at else "" for s in steps) + " |")
+    return out + [""]
 
 
 Line = tuple[list[RunResult], float]  # the runs whose episodes a line pools, and its target return

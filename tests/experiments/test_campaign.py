@@ -723,6 +723,32 @@ def test_a_bad_finish_by_is_one_line_and_nothing_runs(tmp_path, capsys):
     assert not (tmp_path / "root").exists()
 
 
+def test_falls_along_the_curves_show_a_dip_where_every_episode_falls_early():
+    """walker2d-medium's curve went 58, 1, 30, 48: at 1 every episode fell within a dozen steps.
+    The falls table says so; a run whose episodes never fell (HalfCheetah's) has no row."""
+    from seqrl.experiments.campaign_report import RunResult
+    from seqrl.experiments.report import RunRecord
+
+    walker, cheetah = expand(load_spec({"name": "s", "settings": [{"name": "walker"}, {"name": "cheetah"}], "seeds": [0]}))
+
+    def evaluation_of(step, episodes):  # (length, terminated) at target 5000, and one fall at 2500
+        return {"env_id": "Walker2d-v5", "step": step, "episodes": [
+            *({"target_return": 5000.0, "return": 1.0, "length": n, "terminated": t, "seed": i} for i, (n, t) in enumerate(episodes)),
+            {"target_return": 2500.0, "return": 1.0, "length": 5, "terminated": True, "seed": 0}]}
+
+    def run(plan, evaluations):
+        return RunResult(plan, "done", record=RunRecord(plan.name, plan.setting, 0, "done", None, evaluations, [], plan.config))
+
+    walker_run = run(walker, [evaluation_of(5, [(1000, False), (1000, False), (300, True), (200, True)]),
+                              evaluation_of(10, [(11, True), (12, True), (10, True)])])
+    cheetah_run = run(cheetah, [{"env_id": "HalfCheetah-v5", "step": 10, "episodes": [
+        {"target_return": 6000.0, "return": 1.0, "length": 1000, "terminated": False, "seed": 0}]}])
+    lines = report.falls_lines([walker_run, cheetah_run], [5, 10])
+    assert lines[2:] == ["| dataset | target | step 5 | step 10 |", "| --- | ---: | ---: | ---: |",
+                         "| walker | 5000 | 50% at 250 | 100% at 11 |", ""]
+    assert report.falls_lines([cheetah_run], [10]) == []
+
+
 @pytest.mark.parametrize("option", ["--results", "--specs", "--odt-results", "--doc", "--datasets-doc"])
 def test_report_with_a_mistyped_path_names_it_and_leaves_the_page(tmp_path, capsys, option):
     """A mistyped --results once gave a page of pending runs, written over the real one."""
