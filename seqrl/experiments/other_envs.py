@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -75,7 +76,9 @@ def _evaluation_elsewhere(job: ExtraEvaluation) -> dict[str, Any]:
     own = final_evaluation(job.run_dir)
     common = {"env_id": job.env_id, "trained_env_id": own["env_id"], "step": own.get("step")}
     try:
-        result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
+        with warnings.catch_warnings():  # the older version is what the spec asks for: no news to its log
+            warnings.filterwarnings("ignore", message=r".*is out of date", category=DeprecationWarning)
+            result = evaluate_checkpoint(job.run_dir, env_id=job.env_id, episodes=job.episodes, precision=job.precision)
     except EnvMismatchError as exc:
         return {**common, "skipped": str(exc)}
     return {**result.to_dict(), **common}

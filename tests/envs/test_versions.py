@@ -2,6 +2,7 @@
 model trained on Ant-v5 evaluated in Ant-v4 by a spec's ``also_evaluate``."""
 
 import json
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -69,7 +70,11 @@ def test_a_model_trained_on_ant_v5_is_evaluated_in_ant_v4(tmp_path):
     own = evaluate_checkpoint(run, device="cpu", precision="fp32")
     (run / "eval").mkdir()
     (run / "eval" / "step_00000010.json").write_text(json.dumps({**own.to_dict(), "step": 10}))
-    assert evaluate_elsewhere(ExtraEvaluation(run, "Ant-v4", None, "fp32")) is None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert evaluate_elsewhere(ExtraEvaluation(run, "Ant-v4", None, "fp32")) is None
+    # v4 is what also_evaluate asks for: Gymnasium's "out of date" notice (in ANSI colours) stays out of the run's log
+    assert not [w for w in caught if "is out of date" in str(w.message)]
     v4 = json.loads((run / "eval_envs" / "Ant-v4.json").read_text())
     assert (v4["env_id"], v4["trained_env_id"], v4["env_kwargs"], v4["step"]) == ("Ant-v4", "Ant-v5", {"observe_as": "Ant-v5"}, 10)
     assert "skipped" not in v4 and len(v4["episodes"]) == 2
