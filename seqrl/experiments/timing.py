@@ -4,8 +4,8 @@ A machine whose run folders may not outlive a time (a session's end, a batch all
 the run in progress then. With ``--finish-by``, ``seqrl sweep`` and ``seqrl campaign run`` start
 only runs expected to end before it while there are any, and the others after them: a run that
 may resume beats an idle core. A run is expected to take the median wall time of the finished
-runs of its setting (of every setting where its own has none), less the steps behind its
-checkpoint; with no finished run yet, nothing says how long it takes and it starts.
+runs of its setting (the longest finished run's where its own setting has none), less the steps
+behind its checkpoint; with no finished run yet, nothing says how long it takes and it starts.
 """
 
 from __future__ import annotations
@@ -57,10 +57,13 @@ def checkpoint_step(run_dir: Path) -> int:
 
 def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]]) -> float | None:
     """How long ``plan`` should take from its start: the median ``run_cost`` of the ``finished``
-    runs (plan, folder) of its setting, else of all of them; None where there are none."""
-    same_setting = [folder for other, folder in finished if other.setting == plan.setting]
-    folders = same_setting or [folder for _, folder in finished]
-    return statistics.median(run_cost(folder) for folder in folders) if folders else None
+    runs (plan, folder) of its setting; for a setting none has finished yet, the longest of them
+    all (a longer context or a bigger model takes longer: better to wait behind runs known to fit
+    than to be cut off); None where there are none."""
+    same_setting = [run_cost(folder) for other, folder in finished if other.setting == plan.setting]
+    if same_setting:
+        return statistics.median(same_setting)
+    return max((run_cost(folder) for _, folder in finished), default=None)
 
 
 def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_dir_of: Callable[[RunPlan], Path],

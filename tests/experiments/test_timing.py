@@ -41,7 +41,9 @@ def write_checkpoint(run_dir, step):
     (folder.parent / "latest.json").write_text(json.dumps({"step": step, "folder": folder.name}))
 
 
-def test_expected_time_is_the_median_of_its_settings_finished_runs_else_of_all(tmp_path):
+def test_expected_time_is_the_median_of_its_settings_finished_runs_else_the_longest_run(tmp_path):
+    """The longest, not the median of all: hopper's K = 30 context-length runs had none finished
+    and took 50 minutes, where the median of the finished K = 10 and 20 runs said 20."""
     a0, a1, a2, b0, b1 = plans_of(["a", "b"], [0, 1, 2])[:5]
     assert timing.expected_seconds(a2, []) is None
     finished = [(a0, finished_run(tmp_path / "a0", [1.0], [0.0])),  # 1000 s
@@ -50,7 +52,7 @@ def test_expected_time_is_the_median_of_its_settings_finished_runs_else_of_all(t
     assert timing.expected_seconds(a2, finished) == 1500.0  # a's own: the median of 1000 and 2000
     assert timing.expected_seconds(b1, finished) == 10000.0
     c0 = plans_of(["c"], [0])[0]
-    assert timing.expected_seconds(c0, finished) == 2000.0  # no c yet: the median of all three
+    assert timing.expected_seconds(c0, finished) == 10000.0  # no c yet: the longest
 
 
 def test_a_run_waits_when_it_would_end_after_finish_by(tmp_path):
