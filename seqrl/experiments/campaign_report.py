@@ -155,6 +155,10 @@ def _se(values: np.ndarray) -> str:
     return f"{values.mean():.1f} ± {values.std() / np.sqrt(len(values)):.1f}"
 
 
+def _se_cell(values: np.ndarray | None) -> str:
+    return "" if values is None else _se(values)
+
+
 PLATEAU_MIN_NOISE = 1.0  # normalized points: the smallest difference judged real, as the bf16-quality benchmark's goal
 
 
@@ -404,13 +408,7 @@ def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
     steps = sorted({int(e["step"]) for r in runs for e in r.record.evaluations})
     out = ["Learning curves (the seed-001 report's Figures 3-5): D4RL-normalized score at each evaluation, "
            "mean ± standard error over its episodes, at the environment's higher target return, seed 0.", "",
-           "| dataset | target | " + " | ".join(f"step {s}" for s in steps) + " |",
-           "| --- | ---: |" + " ---: |" * len(steps)]
-    for r in runs:
-        target = _first_target(r)
-        scores = scores_by_step(r, target)
-        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(_se(scores[s]) if s in scores else "" for s in steps) + " |")
-    out += [""]
+           *by_step_table(runs, steps, lambda r, target, e: _se_cell(_scores(e, target))), ""]
     if image:
         out += [f"![Main table: normalized score vs. training step]({image})", ""]
     return out + falls_lines(runs, steps)
@@ -438,13 +436,19 @@ def falls_lines(runs: list[RunResult], steps: list[int]) -> list[str]:
         return []
     out = ["Falls along the curves: the share of the evaluation's episodes that ended by a fall (termination) "
            "and the median length of those, at the higher target return, seed 0 (episodes last at most 1000 steps).", "",
-           "| dataset | target | " + " | ".join(f"step {s}" for s in steps) + " |",
-           "| --- | ---: |" + " ---: |" * len(steps)]
+           *by_step_table(runs, steps, lambda r, target, e: _falls_cell(e, target))]
+    return out + [""]
+
+
+def by_step_table(runs: list[RunResult], steps: list[int], cell) -> list[str]:
+    """A row per run, a column per evaluation step: ``cell(run, target, evaluation)`` at the run's
+    higher target return, empty where the run has no evaluation at that step."""
+    out = ["| dataset | target | " + " | ".join(f"step {s}" for s in steps) + " |", "| --- | ---: |" + " ---: |" * len(steps)]
     for r in runs:
         target = _first_target(r)
         at = {int(e["step"]): e for e in r.record.evaluations}
-        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(_falls_cell(at[s], target) if s in at else "" for s in steps) + " |")
-    return out + [""]
+        out.append(f"| {r.plan.setting} | {target:g} | " + " | ".join(cell(r, target, at[s]) if s in at else "" for s in steps) + " |")
+    return out
 
 
 Line = tuple[list[RunResult], float]  # the runs whose episodes a line pools, and its target return
