@@ -363,7 +363,6 @@ def cmd_configs(args) -> int:
 
 def cmd_sweep(args) -> int:
     from seqrl.experiments import run_sweep
-
     from seqrl.experiments.timing import parse_finish_by
 
     result = run_sweep(args.spec, sweep_dir=args.sweep_dir, workers=args.workers, backend=args.backend,
