@@ -166,9 +166,8 @@ def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Pat
     checkpoints and models are never committed) does not train them again."""
     names = []
     for plan in plans:
-        folder = committed_folder(results_dir, spec.name, plan.setting, plan.seed)
-        if run_state(folder, plan) == "done" and all(
-                job.path.exists() for job in extra_evaluations(spec.also_evaluate, plan.config, folder)):
+        folder = _committed(results_dir, spec, plan)
+        if folder and all(job.path.exists() for job in extra_evaluations(spec.also_evaluate, plan.config, folder)):
             names.append(plan.name)
     return names
 

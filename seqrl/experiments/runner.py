@@ -245,7 +245,8 @@ def _run_plans(spec, plans, sweep_dir, workers, backend, ray_address, log, skip,
     if todo:
         if backend == "local":
             done = run_local(sweep_dir, todo, workers or default_workers(), log, options, on_finished, defer)
-            waiting = [plan for plan in todo if plan.name in {o.name for o in done if o.status == "deferred"}]
+            deferred = {o.name for o in done if o.status == "deferred"}
+            waiting = [plan for plan in todo if plan.name in deferred]
             if waiting and run_deferred:  # nothing else fits: better a run that may resume than an idle core
                 log(f"{spec.name}: the {len(waiting)} deferred runs now")
                 done += run_local(sweep_dir, waiting, workers or default_workers(), log, options, on_finished)
