@@ -77,6 +77,9 @@ class TrainConfig:
     return_loss_weight: float = 0.0
     log_every: int = 100
     checkpoint_every: int = 10_000
+    # how many of the newest training checkpoints stay in checkpoints/; 0 keeps every one (to
+    # evaluate an earlier step again: seqrl eval RUN/checkpoints/step_XXXXXXXX)
+    keep_checkpoints: int = 1
     eval_every: int = 0  # evaluate every this many steps; 0: only at the end (see eval_at_end)
     eval_at_end: bool = True  # evaluate after the last step (false: no final evaluation, unless eval_every hits it)
     seed: int = 0
@@ -93,8 +96,8 @@ class TrainConfig:
         for key in ("steps", "batch_size", "log_every", "checkpoint_every"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"train.{key} must be >= 1, got {getattr(self, key)}")
-        if self.warmup_steps < 0 or self.eval_every < 0:
-            raise ConfigError("train.warmup_steps and train.eval_every must be >= 0")
+        if self.warmup_steps < 0 or self.eval_every < 0 or self.keep_checkpoints < 0:
+            raise ConfigError("train.warmup_steps, train.eval_every and train.keep_checkpoints must be >= 0")
         if self.learning_rate <= 0:
             raise ConfigError(f"train.learning_rate must be > 0, got {self.learning_rate}")
         if self.weight_decay < 0:
@@ -200,9 +203,10 @@ class ExperimentConfig:
 # how a run computes and how often it saves its state, not what it is: a finished run that differs
 # from a plan only in these ran that plan, and a run resumes with other values (another machine:
 # its device, its cores, whether its CPU computes bf16 natively; bf16 training keeps the evaluation
-# return, BENCHMARKS.md's bf16-quality; a checkpoint changes nothing the run computes,
+# return, BENCHMARKS.md's bf16-quality; a checkpoint, kept or not, changes nothing the run computes,
 # tests/reliability/test_kill_resume.py)
-EXECUTION_KEYS = ("train.device", "train.num_threads", "train.precision", "train.compile", "train.checkpoint_every")
+EXECUTION_KEYS = ("train.device", "train.num_threads", "train.precision", "train.compile", "train.checkpoint_every",
+                  "train.keep_checkpoints")
 
 
 def without_execution_keys(data: dict[str, Any]) -> dict[str, Any]:

@@ -141,7 +141,8 @@ def save_training_checkpoint(
     state: dict[str, Any],
     keep: int = 1,
 ) -> Path:
-    """``root/step_XXXXXXXX/`` with the model folder files plus trainer state; then ``latest.json``."""
+    """``root/step_XXXXXXXX/`` with the model folder files plus trainer state; then ``latest.json``;
+    then all but the newest ``keep`` step folders are removed (``keep=0``: none is)."""
     root = Path(root)
     folder = root / f"step_{step:08d}"
     save_model(folder, model, model_info)
@@ -151,7 +152,7 @@ def save_training_checkpoint(
     atomic_write_json(folder / "trainer.json", json_ready({"step": step, **state, **digests}))
     atomic_write_json(root / "latest.json", {"step": step, "folder": folder.name})
     steps = sorted(root.glob("step_*"))
-    for old in steps[:-keep]:
+    for old in steps[:-keep] if keep else []:
         if old.name != folder.name:
             shutil.rmtree(old, ignore_errors=True)
     return folder

@@ -244,7 +244,8 @@ class Trainer:
             "source_state": source_state,
             "objective": objective_state.get("plain", {}),
         }
-        return ckpt.save_training_checkpoint(self.checkpoint_root, self.step, self.model, self.model_info, tensors, state)
+        return ckpt.save_training_checkpoint(self.checkpoint_root, self.step, self.model, self.model_info, tensors, state,
+                                             keep=self.config.keep_checkpoints)
 
     def resume(self, source: BatchSource) -> bool:
         """Restore the latest checkpoint under run_dir, if any; returns whether one was found."""

@@ -294,7 +294,8 @@ def test_committed_runs_are_not_trained_again_where_the_campaign_folder_was_lost
     assert main(["campaign", "run", "--dry-run", "--specs", str(specs_dir), "--only", "main_table",
                  "--root", str(tmp_path / "wiped"), "--results", str(dest)]) == 0
     assert "main_table: 2 committed" in capsys.readouterr().out
-    run_on_a_wiped_machine("train.precision=fp32", "train.num_threads=2", "train.device=cpu", "train.checkpoint_every=7")
+    run_on_a_wiped_machine("train.precision=fp32", "train.num_threads=2", "train.device=cpu", "train.checkpoint_every=7",
+                          "train.keep_checkpoints=0")
     assert trained == []  # how a run computes (seqrl.config.EXECUTION_KEYS) does not make it another run
     run_on_a_wiped_machine("train.steps=30")  # another config: not the committed runs
     assert trained == ["hopper-medium/seed=0", "ant-medium/seed=0"]

@@ -84,3 +84,29 @@ def test_read_jsonl_leaves_out_a_row_being_written_and_names_a_damaged_line(tmp_
     with pytest.raises(RunFolderError, match=f"^{path}: line 2 is not JSON"):
         read_jsonl(path)
     assert read_jsonl(tmp_path / "missing.jsonl") == []
+
+
+@pytest.mark.parametrize("keep, kept", [(1, [30]), (2, [20, 30]), (0, [10, 20, 30])])
+def test_keep_checkpoints_keeps_the_newest_n_or_all(hopper_hdf5, tmp_path, keep, kept):
+    from seqrl.training.checkpoint import latest_training_checkpoint
+    from seqrl.training.checkpoint import load_model
+
+    cfg = TrainConfig(steps=30, batch_size=16, warmup_steps=5, log_every=10, checkpoint_every=10,
+                      keep_checkpoints=keep, num_threads=1)
+    sampler, model = setup(hopper_hdf5)
+    trainer = Trainer(model, cfg, run_dir=tmp_path, progress=False)
+    trainer.fit(sampler)
+    folders = sorted((tmp_path / "checkpoints").glob("step_*"))
+    assert [int(f.name.split("_")[1]) for f in folders] == kept
+    assert latest_training_checkpoint(tmp_path / "checkpoints").name == "step_00000030"
+    # an older kept checkpoint is a model folder of its own, with other weights than the last
+    if len(folders) > 1:
+        older, _ = load_model(folders[0], "cpu")
+        assert not all(torch.equal(p, q) for p, q in zip(older.parameters(), trainer.model.parameters()))
+
+
+def test_keep_checkpoints_must_not_be_negative():
+    from seqrl.config import ConfigError
+
+    with pytest.raises(ConfigError, match="train.keep_checkpoints"):
+        TrainConfig(keep_checkpoints=-1)
