@@ -6,6 +6,7 @@
     action = policy.act(obs)                       # first step: no reward yet
     obs, reward, terminated, truncated, _ = env.step(action)
     action = policy.act(obs, reward)               # later steps: the reward of the last step
+    policy.replace_action(other_action)            # optional: the episode took another action
 """
 
 from __future__ import annotations
@@ -43,6 +44,13 @@ class Policy:
             self.agent.observe(np.array([float(reward)]), self._live)
         self._started = True
         return self.agent.act(np.asarray(observation)[None], self._live)[0]
+
+    def replace_action(self, action: np.ndarray) -> None:
+        """The episode took ``action`` at this step, not the one ``act`` returned: the policy's
+        history holds it from now on (call it before the next ``act``)."""
+        if not self._started:
+            raise ValueError("replace_action() replaces the action of a step: call act() first")
+        self.agent.replace_actions(np.asarray(action)[None], self._live)
 
 
 def load_policy(path: str | Path, device: str = "cpu", deterministic: bool = True,

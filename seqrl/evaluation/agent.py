@@ -144,9 +144,7 @@ class DTAgent:
         """Actions for the live episodes ``live`` (indices into 0..N-1) given their observations."""
         live = np.asarray(live)
         t = self.t[live]
-        rows = torch.as_tensor(live, device=self.device)
-        now = torch.as_tensor(np.minimum(t, self.config.timestep_table_size - 1)[:, None], device=self.device)
-        slot = torch.as_tensor(t % self.K, device=self.device)
+        rows, now, slot = self._position(live)
         self.model.eval()
         with torch.no_grad(), autocast(self.precision, self.device):
             # this step's return-to-go and state tokens; its action token (read by no prediction
@@ -164,6 +162,23 @@ class DTAgent:
                 action[torch.as_tensor(order, device=self.device)] = torch.cat(parts)
             self._store(rows, slot, "A", self._embed("A", action[:, None], now))
         return action.float().cpu().numpy() if action.is_floating_point() else action.cpu().numpy()
+
+    def replace_actions(self, actions: np.ndarray, live: np.ndarray) -> None:
+        """The live episodes took ``actions`` at this step instead of the ones ``act`` returned (a
+        guide policy's, say, to test what an episode's start decides): their later windows hold
+        these. Call it after ``act`` and before ``observe``."""
+        rows, now, slot = self._position(np.asarray(live))
+        values = torch.as_tensor(np.asarray(actions), device=self.device)
+        values = values.float() if values.is_floating_point() else values
+        with torch.no_grad(), autocast(self.precision, self.device):
+            self._store(rows, slot, "A", self._embed("A", values[:, None], now))
+
+    def _position(self, live: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The live rows, their timesteps as the timestep table takes them (L, 1) and their slots
+        in the ring of K timesteps."""
+        t = self.t[live]
+        now = torch.as_tensor(np.minimum(t, self.config.timestep_table_size - 1)[:, None], device=self.device)
+        return torch.as_tensor(live, device=self.device), now, torch.as_tensor(t % self.K, device=self.device)
 
     def _predict(self, rows: np.ndarray, t: np.ndarray, length: int) -> torch.Tensor:
         """The actions of ``rows``, whose windows all hold ``length`` timesteps (oldest .. newest)."""

@@ -133,3 +133,43 @@ def test_frame_stacks_are_encoded_once_and_give_the_recomputed_actions():
         rewards = rng.integers(0, 3, len(live)).astype(np.float64)
         agent.observe(rewards, live)
         current[live] -= rewards / SCALE
+
+
+@pytest.mark.parametrize("head", ["deterministic", "categorical"])
+def test_replaced_actions_are_the_ones_later_windows_hold(head):
+    """``replace_actions``: the episodes took other actions than the agent chose (vector actions
+    and discrete ones); each later step acts on the window recomputed with the actions taken."""
+    torch.manual_seed(0)
+    act_dim = ACT if head == "deterministic" else 4
+    model = DecisionTransformer(DTConfig(observation_shape=(OBS,), act_dim=act_dim, embed_dim=16, n_layer=2, n_head=2,
+                                         context_length=K, action_head=head, timestep_table_size=50)).eval()
+    _, head_outputs = record(model)
+    rng = np.random.default_rng(2)
+    agent = DTAgent(model, None, None, SCALE, deterministic=True)
+    targets = np.array([90.0, 60.0, 30.0])
+    agent.reset(targets)
+    states, taken, rtg = [], [], []
+    current = targets / SCALE
+    for t in range(STEPS):
+        live = np.arange(N) if t < 5 else np.array([0, 2])
+        obs = rng.normal(size=(len(live), OBS)).astype(np.float32)
+        states.append(dict(zip(live, obs)))
+        rtg.append({i: current[i] for i in live})
+        chosen = agent.act(obs, live)
+        window = range(max(0, t - K + 1), t + 1)
+        s = torch.tensor(np.stack([[states[u][i] for u in window] for i in live]))
+        r = torch.tensor(np.stack([[rtg[u][i] for u in window] for i in live]), dtype=torch.float32)[..., None]
+        ts = torch.tensor(list(window)).expand(len(live), -1)
+        if head == "deterministic":
+            other = rng.uniform(-1, 1, chosen.shape).astype(np.float32)
+            a = torch.tensor(np.stack([[taken[u][i] if u < t else np.zeros(ACT) for u in window] for i in live]),
+                             dtype=torch.float32)
+        else:
+            other = (chosen + 1) % act_dim
+            a = torch.tensor(np.stack([[taken[u][i] if u < t else 0 for u in window] for i in live]))
+        torch.testing.assert_close(head_outputs[-1], model.predict_last_action(s, a, r, ts), atol=1e-5, rtol=0)
+        agent.replace_actions(other, live)
+        taken.append(dict(zip(live, other)))
+        rewards = rng.uniform(0, 3, len(live))
+        agent.observe(rewards, live)
+        current[live] -= rewards / SCALE

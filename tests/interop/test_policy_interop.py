@@ -92,6 +92,26 @@ def test_policy_needs_the_reward_after_the_first_step(tmp_path):
         policy.act(obs)
 
 
+def test_a_replaced_action_is_the_one_the_next_step_sees(tmp_path):
+    path = native_checkpoint(tmp_path / "m")
+    obs = np.linspace(-1, 1, 11).astype(np.float32)
+
+    def second_action(replace_with=None):
+        policy = load_policy(path)
+        policy.reset(TARGET)
+        with pytest.raises(ValueError, match="call act"):
+            policy.replace_action(np.zeros(3))
+        first = policy.act(obs)
+        if replace_with is not None:
+            policy.replace_action(replace_with)
+        return first, policy.act(obs * 0.5, 1.0)
+
+    first, kept = second_action()
+    _, same = second_action(first)  # replaced by itself: nothing changes
+    _, other = second_action(-np.sign(first))
+    np.testing.assert_allclose(same, kept, atol=1e-6)
+    assert np.abs(other - kept).max() > 1e-4
+
 
 @pytest.mark.parametrize("saved_eval, asked, window", [({"context_length": 2}, None, 2), ({"context_length": 2}, 3, 3),
                                                         ({}, None, 4)])
