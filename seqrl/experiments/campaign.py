@@ -19,6 +19,7 @@ turns those files into the campaign part of ``docs/results.md``.
 
 from __future__ import annotations
 
+import functools
 import glob
 import json
 from collections.abc import Callable
@@ -141,7 +142,7 @@ def _campaign_sweep(path, patterns, root, workers, overrides, make_datasets, log
     sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, skip=committed, make_datasets=make_datasets,
                       runs=patterns, on_finished=_collector(spec, plans, results_dir, log) if collect_finished else None,
                       finish_by=finish_by, finished_elsewhere=lambda plan: _committed(results_dir, spec, plan),
-                      run_deferred=False)
+                      run_deferred=False, other_finished=functools.cache(lambda: committed_elsewhere(path, overrides, results_dir)))
     result.failed += [f"{spec.name}: {o.name}: {o.error}" for o in sweep.failed]
     result.failed += [f"{spec.name}: {e}" for e in sweep.extra_failed]
     return sweep
@@ -158,6 +159,16 @@ def _collector(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path, l
             log(f"collected {outcome.name} into {folder}")
 
     return collect_run
+
+
+def committed_elsewhere(path: Path, overrides: list[str] | None, results_dir: str | Path) -> list[tuple[RunPlan, Path]]:
+    """The committed runs (plan, folder) of the specs beside ``path`` (its campaign's other specs)."""
+    found = []
+    for other in sorted(Path(path).parent.glob("*.yaml")):
+        if other.resolve() != Path(path).resolve():
+            spec = load_spec(other, overrides)
+            found += [(plan, folder) for plan in expand(spec) if (folder := _committed(results_dir, spec, plan))]
+    return found
 
 
 def committed_runs(spec: SweepSpec, plans: list[RunPlan], results_dir: str | Path = RESULTS_DIR) -> list[str]:

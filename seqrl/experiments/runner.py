@@ -147,6 +147,7 @@ def run_sweep(
     finish_by: _dt.datetime | None = None,
     finished_elsewhere: Callable[[RunPlan], Path | None] | None = None,
     run_deferred: bool = True,
+    other_finished: Callable[[], list[tuple[RunPlan, Path]]] = list,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
@@ -164,8 +165,10 @@ def run_sweep(
     ``finish_by`` (local backend): until then, a run expected to end later waits while another
     fits (``seqrl.experiments.timing``; the estimate reads the sweep's finished runs, and the
     folder ``finished_elsewhere`` gives for a run finished elsewhere, the campaign's committed
-    copy); the waiting runs follow once nothing else fits, or with ``run_deferred=False`` are left
-    ``deferred`` for the caller (the campaign fills the time with its later specs' runs first).
+    copy, and where none of the sweep's runs has finished, the runs ``other_finished`` lists: the
+    campaign's other specs'); the waiting runs follow once nothing else fits, or with
+    ``run_deferred=False`` are left ``deferred`` for the caller (the campaign fills the time with
+    its later specs' runs first).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -185,7 +188,8 @@ def run_sweep(
     if len(selected) < len(plans):
         log(f"{spec.name}: {len(selected)} of its {len(plans)} runs match --runs {' '.join(runs)}")
     defer = None if finish_by is None else finish_by_deferral(
-        lambda: finished_runs(plans, sweep_dir, finished_elsewhere), lambda plan: run_folder(sweep_dir, plan), finish_by)
+        lambda: finished_runs(plans, sweep_dir, finished_elsewhere), lambda plan: run_folder(sweep_dir, plan), finish_by,
+        elsewhere=other_finished)
     with sweep_lock(sweep_dir, study_key(plans)):
         prepare_sweep_dir(spec, plans, sweep_dir)
         result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,

@@ -55,24 +55,29 @@ def checkpoint_step(run_dir: Path) -> int:
     return 0 if folder is None else int(folder.name.removeprefix("step_"))
 
 
-def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]]) -> float | None:
+def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
+                     elsewhere: list[tuple[RunPlan, Path]] = ()) -> float | None:
     """How long ``plan`` should take from its start: the median ``run_cost`` of the ``finished``
     runs (plan, folder) of its setting; for a setting none has finished yet, the longest of them
     all (a longer context or a bigger model takes longer: better to wait behind runs known to fit
-    than to be cut off); None where there are none."""
+    than to be cut off); where its sweep has none, the longest of the runs finished ``elsewhere``
+    (a campaign's other specs: a study not begun yet is no shorter than the ones running); None
+    where there are none at all."""
     same_setting = [run_cost(folder) for other, folder in finished if other.setting == plan.setting]
     if same_setting:
         return statistics.median(same_setting)
-    return max((run_cost(folder) for _, folder in finished), default=None)
+    return max((run_cost(folder) for _, folder in finished or elsewhere), default=None)
 
 
 def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_dir_of: Callable[[RunPlan], Path],
-                       finish_by: datetime, now: Callable[[], datetime] = datetime.now) -> Callable[[RunPlan], str | None]:
+                       finish_by: datetime, now: Callable[[], datetime] = datetime.now,
+                       elsewhere: Callable[[], list[tuple[RunPlan, Path]]] = list) -> Callable[[RunPlan], str | None]:
     """A sweep's ``defer``: why ``plan`` should wait (``expected_seconds`` of the runs ``finished()``
-    lists, less its checkpoint's share of its steps, is more than the time left before
-    ``finish_by``), or None to start it now."""
+    and ``elsewhere()`` list, less its checkpoint's share of its steps, is more than the time left
+    before ``finish_by``), or None to start it now."""
     def reason(plan: RunPlan) -> str | None:
-        expected = expected_seconds(plan, finished())
+        done = finished()
+        expected = expected_seconds(plan, done, () if done else elsewhere())
         if expected is None:
             return None
         steps = plan.config.get("train", {}).get("steps")

@@ -717,6 +717,43 @@ def test_finish_by_runs_what_fits_across_the_specs_first_and_the_rest_after(tmp_
     assert "01_main_table: the 1 deferred runs now" in lines
 
 
+def test_a_study_not_begun_waits_behind_the_longest_committed_run_of_the_others(tmp_path, monkeypatch):
+    """Session 21: with no run of a spec finished, its runs started at once, so the architecture
+    study (80 minutes a run) took the cores 40 minutes before --finish-by, where the shorter runs
+    of the study in progress had been deferred. Now a spec none of whose runs has finished expects
+    the longest committed run of the campaign's other specs (here the main table's 2 hours)."""
+    from datetime import datetime, timedelta
+
+    from seqrl.experiments import runner
+
+    specs_dir, results = tiny_specs(tmp_path / "specs"), tmp_path / "results"
+    main_table, tokenization = (load_spec(specs_dir / f"{stem}.yaml") for stem in ("01_main_table", "04_tokenization"))
+    commit_run_that_took(results, main_table, expand(main_table)[0], 7200.0)
+    commit_run_that_took(results, tokenization, expand(tokenization)[0], 60.0)
+    lines, started = [], []
+
+    def fake_run_local(sweep_dir, todo, workers, log, options, on_finished, defer=None):
+        outcomes = []
+        for plan in todo:
+            if defer is not None and (reason := defer(plan)):
+                log(f"defer   {sweep_dir.name}: {plan.name}: {reason}")
+                outcomes.append(runner.RunOutcome(plan.name, "deferred", runner.run_folder(sweep_dir, plan), error=reason))
+            else:
+                started.append(f"{sweep_dir.name}: {plan.name}")
+                outcomes.append(runner.RunOutcome(plan.name, "done", runner.run_folder(sweep_dir, plan)))
+        return outcomes
+
+    monkeypatch.setattr(runner, "run_local", fake_run_local)
+    campaign.run_campaign(specs_dir, tmp_path / "root", only=["main_table_seeds", "tokenization"], log=lines.append,
+                          results_dir=results, finish_by=datetime.now() + timedelta(hours=1))
+    assert started[:3] == ["tokenization: token_order=RSA/seed=1", "tokenization: token_order=SAR/seed=0",
+                           "tokenization: token_order=SAR/seed=1"]  # what fits goes first
+    assert started[3:] == ["main_table_seeds: hopper-medium/seed=1", "main_table_seeds: hopper-medium/seed=2"]
+    assert [x.split(": expected")[0] for x in lines if x.startswith("defer")] == [
+        "defer   main_table_seeds: hopper-medium/seed=1", "defer   main_table_seeds: hopper-medium/seed=2"]
+    assert "expected to take 120 min" in next(x for x in lines if x.startswith("defer"))
+
+
 def test_a_bad_finish_by_is_one_line_and_nothing_runs(tmp_path, capsys):
     assert main(["campaign", "run", "--specs", str(SPECS), "--root", str(tmp_path / "root"), "--finish-by", "25:61"]) == 2
     err = capsys.readouterr().err.strip()

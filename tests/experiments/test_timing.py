@@ -53,6 +53,10 @@ def test_expected_time_is_the_median_of_its_settings_finished_runs_else_the_long
     assert timing.expected_seconds(b1, finished) == 10000.0
     c0 = plans_of(["c"], [0])[0]
     assert timing.expected_seconds(c0, finished) == 10000.0  # no c yet: the longest
+    elsewhere = [(b0, tmp_path / "b0"), (b1, finished_run(tmp_path / "b1", [0.05], [0.0]))]  # 10000 and 20000 s
+    assert timing.expected_seconds(c0, [], elsewhere) == 20000.0  # none of its sweep: the longest elsewhere
+    assert timing.expected_seconds(a2, finished, elsewhere) == 1500.0  # its own sweep's runs first
+    assert timing.expected_seconds(c0, finished, elsewhere) == 10000.0
 
 
 def test_a_run_waits_when_it_would_end_after_finish_by(tmp_path):
