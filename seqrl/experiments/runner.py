@@ -214,11 +214,12 @@ def select_runs(plans: list[RunPlan], patterns: list[str] | None, option: str = 
 def finished_runs(plans: list[RunPlan], sweep_dir: Path,
                   elsewhere: Callable[[RunPlan], Path | None] | None = None) -> list[tuple[RunPlan, Path]]:
     """The plans finished in ``sweep_dir`` (or, where not, in the folder ``elsewhere`` gives), each
-    with the folder that holds it."""
+    with the folder that holds it; a run finished before an execution key changed is one of them
+    (``ran_as_planned``)."""
     found = []
     for plan in plans:
         run_dir = run_folder(sweep_dir, plan)
-        folder = run_dir if _finished(run_dir, plan.config_sha256) else elsewhere and elsewhere(plan)
+        folder = run_dir if run_state(run_dir, plan) == "done" else elsewhere and elsewhere(plan)
         if folder:
             found.append((plan, folder))
     return found

@@ -339,6 +339,17 @@ def test_a_finished_runs_run_json_outlives_a_change_of_an_execution_key(tmp_path
     assert json.loads(before)["config_sha256"] == json.loads((run_dir / "done.json").read_text())["config_sha256"]
 
 
+def test_a_run_finished_before_an_execution_key_changed_counts_as_finished_for_the_time_estimates(tmp_path, hopper_file):
+    """--finish-by's estimates read the sweep's finished runs: one finished before the plan's hash
+    changed (another checkpoint interval, or a setting added since) is still one of them."""
+    from seqrl.experiments.runner import finished_runs
+
+    spec = tiny_spec(hopper_file)
+    run_sweep(spec, tmp_path, log=None)
+    [plan] = expand(load_spec(spec, ["train.checkpoint_every=7"]))
+    assert [folder for _, folder in finished_runs([plan], tmp_path)] == [run_folder(tmp_path, plan)]
+
+
 def test_runs_picks_the_runs_by_pattern_and_the_sweep_shares_its_folder_with_the_whole_specs(tmp_path, hopper_file, capsys):
     """`seqrl sweep --runs GLOB` trains only the matching runs, while a sweep of the whole spec
     holds the folder (the same study: the spec's runs and configs, not the runs picked)."""
