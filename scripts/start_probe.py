@@ -59,14 +59,15 @@ def first_actions(policy, minari_id: str, split: float, every: int = 20) -> list
     own return as the target), beside the action the episode took, grouped by return."""
     import minari
 
-    groups = {f"return ≥ {split:g}": ([], []), f"return < {split:g}": ([], [])}
+    high, low = f"return ≥ {split:g}", f"return < {split:g}"
+    groups = {high: ([], []), low: ([], [])}
     dataset = minari.load_dataset(minari_id)
     for i, episode in enumerate(dataset.iterate_episodes()):
         if i % every:
             continue
         episode_return = float(episode.rewards.sum())
         policy.reset(episode_return)
-        dt, data = groups[f"return ≥ {split:g}" if episode_return >= split else f"return < {split:g}"]
+        dt, data = groups[high if episode_return >= split else low]
         dt.append(policy.act(episode.observations[0]))
         data.append(episode.actions[0])
     return [{"group": name, "episodes": len(dt), "dt": np.mean(dt, 0).tolist(), "data": np.mean(data, 0).tolist()}
@@ -90,10 +91,11 @@ def run(args) -> int:
     folder = Path(args.run_dir).name
     step = int(folder.split("_")[1]) if folder.startswith("step_") else config["train"]["steps"]
     minari_id = json.loads((ROOT / "results/campaign/datasets" / f"{dataset}.json").read_text())["minari_id"]
-    record = {"run": str(args.name), "dataset": dataset, "env_id": env_id, "step": step,
+    name = args.name or dataset
+    record = {"run": name, "dataset": dataset, "env_id": env_id, "step": step,
               "arms": arms, "first_actions": first_actions(policy, minari_id, args.split)}
     RECORDS.mkdir(parents=True, exist_ok=True)
-    (RECORDS / f"{args.name}.json").write_text(json.dumps(record, indent=1) + "\n")
+    (RECORDS / f"{name}.json").write_text(json.dumps(record, indent=1) + "\n")
     print(block([record]))
     return 0
 
@@ -147,10 +149,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "run":
-        if args.name is None:
-            import yaml
-
-            args.name = yaml.safe_load((Path(args.run_dir) / "config.yaml").read_text())["data"]["dataset"]
         return run(args)
     records = [json.loads(p.read_text()) for p in sorted(RECORDS.glob("*.json"))]
     return write_or_check(DOC, block(records), BEGIN, END, args.check, "python scripts/start_probe.py")

@@ -5,7 +5,8 @@ the run in progress then. With ``--finish-by``, ``seqrl sweep`` and ``seqrl camp
 only runs expected to end before it while there are any, and the others after them: a run that
 may resume beats an idle core. A run is expected to take the median wall time of the finished
 runs of its setting (the longest finished run's where its own setting has none), less the steps
-behind its checkpoint; with no finished run yet, nothing says how long it takes and it starts.
+behind its checkpoint; where its sweep has no finished run, a campaign's other specs' longest
+committed run; with none at all, nothing says how long it takes and it starts.
 """
 
 from __future__ import annotations
