@@ -40,7 +40,7 @@ from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
 __all__ = [
     "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
     "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
-    "check_eval_context", "make_sampler", "objective_for", "make_agent", "default_run_dir", "check_run_folder",
+    "check_eval_context", "make_sampler", "objective_for", "measure_train_rate", "make_agent", "default_run_dir", "check_run_folder",
     "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes", "check_batch_memory",
     "load_eval_result",
 ]
@@ -277,6 +277,43 @@ def objective_for(model: DecisionTransformer):
     if model.config.action_head == "tanh_gaussian":
         return ODTObjective(model.config.act_dim)
     return None
+
+
+def measure_train_rate(config: ExperimentConfig, steps: int = 8, warmup: int = 2) -> float | None:
+    """Training steps/s of ``config``'s model, batch size and precision on this machine now, on
+    random windows with Hopper's shapes: a transformer's work per step hardly depends on the state
+    and action sizes. None for a discrete action head (Atari), whose frame encoder this leaves out.
+    ``--finish-by`` scales the committed runs' times by it (``seqrl.experiments.timing``)."""
+    if config.model.action_head == "categorical":
+        return None
+    import time
+
+    import torch
+
+    from seqrl.training.trainer import Trainer, batch_to_tensors
+
+    config = with_train_precision(config)
+    rng = np.random.default_rng(0)
+    n, obs_dim, act_dim = 20 * 100, 11, 3
+    episode_ends = np.arange(n) % 100 == 99
+    dataset = TrajectoryDataset(observations=rng.standard_normal((n, obs_dim), dtype=np.float32),
+                                actions=rng.uniform(-1, 1, (n, act_dim)).astype(np.float32),
+                                rewards=rng.uniform(0, 4, n).astype(np.float32),
+                                terminals=episode_ends, timeouts=np.zeros(n, dtype=bool), name="timing windows")
+    model_config = dataclasses.replace(config.model, observation_shape=(obs_dim,), act_dim=act_dim,
+                                       timestep_table_size=max(config.model.timestep_table_size, config.data.timestep_limit))
+    threads = torch.get_num_threads()
+    try:
+        model = DecisionTransformer(model_config)
+        trainer = Trainer(model, config.train, objective=objective_for(model), progress=False)
+        sampler = make_sampler(config, dataset, model_config, 1000.0, None, None)
+        for step in range(warmup + steps):
+            if step == warmup:
+                start = time.perf_counter()
+            trainer.train_step(batch_to_tensors(sampler.sample(config.train.batch_size), trainer.device))
+        return steps / (time.perf_counter() - start)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = True, precision: str = "fp32",

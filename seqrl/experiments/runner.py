@@ -43,7 +43,7 @@ from seqrl.config import ConfigError
 from seqrl.experiments.spec import (RunPlan, ran_as_planned, SweepSpec, config_from_dict, dotted_overrides, expand, kind,
                                    load_spec)
 from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere, extra_evaluations
-from seqrl.experiments.timing import finish_by_deferral
+from seqrl.experiments import timing
 from seqrl.utils.io import atomic_write_json, atomic_write_text
 from seqrl.utils.runs import RunFolderBusy, probe_lock, run_lock
 from seqrl.utils.versions import library_versions
@@ -166,7 +166,7 @@ def run_sweep(
     fits (``seqrl.experiments.timing``; the estimate reads the sweep's finished runs, and the
     folder ``finished_elsewhere`` gives for a run finished elsewhere, the campaign's committed
     copy, and where none of the sweep's runs has finished, the runs ``other_finished`` lists: the
-    campaign's other specs'); the waiting runs follow once nothing else fits, or with
+    campaign's other specs', each scaled by this machine's training speed); the waiting runs follow once nothing else fits, or with
     ``run_deferred=False`` are left ``deferred`` for the caller (the campaign fills the time with
     its later specs' runs first).
     """
@@ -187,9 +187,10 @@ def run_sweep(
 
     if len(selected) < len(plans):
         log(f"{spec.name}: {len(selected)} of its {len(plans)} runs match --runs {' '.join(runs)}")
-    defer = None if finish_by is None else finish_by_deferral(
+    rates: dict[str, float | None] = {}
+    defer = None if finish_by is None else timing.finish_by_deferral(
         lambda: finished_runs(plans, sweep_dir, finished_elsewhere), lambda plan: run_folder(sweep_dir, plan), finish_by,
-        elsewhere=other_finished)
+        elsewhere=other_finished, rate=lambda plan: timing.rate_here(plan, rates))
     with sweep_lock(sweep_dir, study_key(plans)):
         prepare_sweep_dir(spec, plans, sweep_dir)
         result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,

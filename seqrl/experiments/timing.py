@@ -6,7 +6,10 @@ only runs expected to end before it while there are any, and the others after th
 may resume beats an idle core. A run is expected to take the median wall time of the finished
 runs of its setting (the longest finished run's where its own setting has none), less the steps
 behind its checkpoint; where its sweep has no finished run, a campaign's other specs' longest
-committed run; with none at all, nothing says how long it takes and it starts.
+committed run; with none at all, nothing says how long it takes and it starts. Each finished
+run's time is scaled by how much faster it trained than this machine trains the run's config now
+(``seqrl.setup.measure_train_rate``, a few seconds once per model config): the committed runs
+come from other machines, and one run took 89 minutes on one and 170 on another.
 """
 
 from __future__ import annotations
@@ -44,6 +47,27 @@ def run_cost(run_dir: Path) -> float:
     return cost_seconds([r for r in rows if r.get("kind") == "train"], [r for r in rows if r.get("kind") == "eval"] + elsewhere)
 
 
+def train_rate(run_dir: Path) -> float | None:
+    """The median training steps/s a finished run's metrics logged; None if they logged none."""
+    rates = [r["steps_per_s"] for r in read_jsonl(run_dir / "metrics.jsonl") if r.get("kind") == "train" and r.get("steps_per_s")]
+    return statistics.median(rates) if rates else None
+
+
+def rate_here(plan: RunPlan, cache: dict[str, float | None]) -> float | None:
+    """``measure_train_rate`` of a DT plan's config, measured once per model and training
+    settings (the seed and the number of steps aside) into ``cache``; None for other kinds of run."""
+    if plan.kind != "dt":
+        return None
+    train = {k: v for k, v in plan.config.get("train", {}).items() if k not in ("seed", "steps")}
+    key = json.dumps({"model": plan.config.get("model"), "train": train}, sort_keys=True)
+    if key not in cache:
+        from seqrl.experiments.spec import config_from_dict
+        from seqrl.setup import measure_train_rate  # torch: not at `seqrl --help`
+
+        cache[key] = measure_train_rate(config_from_dict(plan.kind, plan.config))
+    return cache[key]
+
+
 def checkpoint_step(run_dir: Path) -> int:
     """The step of a run folder's latest complete training checkpoint; 0 if it has none (or its
     pointer is corrupt, which the trainer refuses to resume from)."""
@@ -57,28 +81,35 @@ def checkpoint_step(run_dir: Path) -> int:
 
 
 def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
-                     elsewhere: list[tuple[RunPlan, Path]] = ()) -> float | None:
+                     elsewhere: list[tuple[RunPlan, Path]] = (), rate: float | None = None) -> float | None:
     """How long ``plan`` should take from its start: the median ``run_cost`` of the ``finished``
     runs (plan, folder) of its setting; for a setting none has finished yet, the longest of them
     all (a longer context or a bigger model takes longer: better to wait behind runs known to fit
     than to be cut off); where its sweep has none, the longest of the runs finished ``elsewhere``
     (a campaign's other specs: a study not begun yet is no shorter than the ones running); None
-    where there are none at all."""
-    same_setting = [run_cost(folder) for other, folder in finished if other.setting == plan.setting]
+    where there are none at all. ``rate``: the steps/s ``plan`` trains at here; each run's cost is
+    then scaled by its own ``train_rate`` over it (training and evaluation alike)."""
+    def cost(folder: Path) -> float:
+        seconds, rate_then = run_cost(folder), train_rate(folder)
+        return seconds * rate_then / rate if rate and rate_then else seconds
+
+    same_setting = [cost(folder) for other, folder in finished if other.setting == plan.setting]
     if same_setting:
         return statistics.median(same_setting)
-    return max((run_cost(folder) for _, folder in finished or elsewhere), default=None)
+    return max((cost(folder) for _, folder in finished or elsewhere), default=None)
 
 
 def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_dir_of: Callable[[RunPlan], Path],
                        finish_by: datetime, now: Callable[[], datetime] = datetime.now,
-                       elsewhere: Callable[[], list[tuple[RunPlan, Path]]] = list) -> Callable[[RunPlan], str | None]:
+                       elsewhere: Callable[[], list[tuple[RunPlan, Path]]] = list,
+                       rate: Callable[[RunPlan], float | None] = lambda plan: None) -> Callable[[RunPlan], str | None]:
     """A sweep's ``defer``: why ``plan`` should wait (``expected_seconds`` of the runs ``finished()``
-    and ``elsewhere()`` list, less its checkpoint's share of its steps, is more than the time left
-    before ``finish_by``), or None to start it now."""
+    and ``elsewhere()`` list at the steps/s ``rate(plan)`` says this machine trains it at, less its
+    checkpoint's share of its steps, is more than the time left before ``finish_by``), or None to
+    start it now."""
     def reason(plan: RunPlan) -> str | None:
-        done = finished()
-        expected = expected_seconds(plan, done, () if done else elsewhere())
+        done, here = finished(), rate(plan)
+        expected = expected_seconds(plan, done, () if done else elsewhere(), here)
         if expected is None:
             return None
         steps = plan.config.get("train", {}).get("steps")
@@ -87,7 +118,8 @@ def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_d
         left = (finish_by - now()).total_seconds()
         if expected <= left:
             return None
-        return (f"expected to take {expected / 60:.0f} min, {max(left, 0) / 60:.0f} min left before "
+        pace = f" at the {here:.3g} steps/s it trains at here" if here else ""
+        return (f"expected to take {expected / 60:.0f} min{pace}, {max(left, 0) / 60:.0f} min left before "
                 f"--finish-by {finish_by:%Y-%m-%d %H:%M}: runs once nothing else fits")
     return reason
 

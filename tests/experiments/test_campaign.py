@@ -10,7 +10,7 @@ import yaml
 from seqrl.cli import main
 from seqrl.config import ConfigError
 from seqrl.envs.scores import normalized_score
-from seqrl.experiments import campaign, dataset_report
+from seqrl.experiments import campaign, dataset_report, timing
 from seqrl.experiments import campaign_report as report
 from seqrl.experiments.spec import expand, load_spec
 
@@ -707,6 +707,7 @@ def test_finish_by_runs_what_fits_across_the_specs_first_and_the_rest_after(tmp_
         return outcomes
 
     monkeypatch.setattr(runner, "run_local", fake_run_local)
+    monkeypatch.setattr(timing, "rate_here", lambda plan, cache: None)  # this machine trains as the committed runs did
     lines = []
     campaign.run_campaign(specs_dir, tmp_path / "root", only=["main_table", "tokenization"], log=lines.append,
                           results_dir=results, finish_by=datetime.now() + timedelta(hours=1))
@@ -715,6 +716,46 @@ def test_finish_by_runs_what_fits_across_the_specs_first_and_the_rest_after(tmp_
     [deferred] = [x for x in lines if x.startswith("defer")]
     assert deferred.startswith("defer   ant-medium/seed=0: expected to take 120 min, 60 min left before --finish-by ")
     assert "01_main_table: the 1 deferred runs now" in lines
+
+
+def test_on_a_machine_that_trains_at_half_the_committed_pace_a_run_that_fits_waits(tmp_path, monkeypatch):
+    """Session 22: a main-table run committed at 89 minutes took 170 here. Three hours before
+    --finish-by, a 2-hour main-table run starts at the committed pace and waits at half of it."""
+    from datetime import datetime, timedelta
+
+    from seqrl.experiments import runner
+
+    specs_dir, results = tiny_specs(tmp_path / "specs"), tmp_path / "results"
+    main_table, tokenization = (load_spec(specs_dir / f"{stem}.yaml") for stem in ("01_main_table", "04_tokenization"))
+    commit_run_that_took(results, main_table, expand(main_table)[0], 7200.0)  # trained at 20 / 7199 steps/s
+    (campaign.committed_folder(results, "main_table", "hopper-medium", 0) / "eval_envs").mkdir()
+    (campaign.committed_folder(results, "main_table", "hopper-medium", 0) / "eval_envs/Hopper-v4.json").write_text(
+        json.dumps(evaluation("Hopper-v4", {3600: [900.0]}, 20) | {"seconds": 0.0}))
+    commit_run_that_took(results, tokenization, expand(tokenization)[0], 60.0)
+
+    def rate_here(plan, pace):  # the main table's pending run is Ant's; tokenization's are on hopper
+        return pace * (20 / 7199 if plan.config["data"]["dataset"] == "ant-medium-v5" else 20 / 59)
+
+    def started_first(pace):
+        started = []
+
+        def fake_run_local(sweep_dir, todo, workers, log, options, on_finished, defer=None):
+            outcomes = []
+            for plan in todo:
+                status = "deferred" if defer is not None and defer(plan) else "done"
+                if status == "done":
+                    started.append(f"{sweep_dir.name}: {plan.name}")
+                outcomes.append(runner.RunOutcome(plan.name, status, runner.run_folder(sweep_dir, plan), error="later"))
+            return outcomes
+
+        monkeypatch.setattr(runner, "run_local", fake_run_local)
+        monkeypatch.setattr(timing, "rate_here", lambda plan, cache: rate_here(plan, pace))
+        campaign.run_campaign(specs_dir, tmp_path / f"root{pace}", only=["main_table", "tokenization"],
+                              log=lambda line: None, results_dir=results, finish_by=datetime.now() + timedelta(hours=3))
+        return started[0]
+
+    assert started_first(1.0) == "main_table: ant-medium/seed=0"
+    assert started_first(0.5) == "tokenization: token_order=RSA/seed=1"
 
 
 def test_a_study_not_begun_waits_behind_the_longest_committed_run_of_the_others(tmp_path, monkeypatch):
@@ -744,6 +785,7 @@ def test_a_study_not_begun_waits_behind_the_longest_committed_run_of_the_others(
         return outcomes
 
     monkeypatch.setattr(runner, "run_local", fake_run_local)
+    monkeypatch.setattr(timing, "rate_here", lambda plan, cache: None)
     campaign.run_campaign(specs_dir, tmp_path / "root", only=["main_table_seeds", "tokenization"], log=lines.append,
                           results_dir=results, finish_by=datetime.now() + timedelta(hours=1))
     assert started[:3] == ["tokenization: token_order=RSA/seed=1", "tokenization: token_order=SAR/seed=0",

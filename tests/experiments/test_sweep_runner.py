@@ -376,13 +376,18 @@ def test_runs_picks_the_runs_by_pattern_and_the_sweep_shares_its_folder_with_the
     assert not (sweep_dir / "runs/context_length=4/seed=0/done.json").exists()
 
 
-def test_finish_by_starts_the_runs_that_fit_first_and_then_the_others(tmp_path, hopper_file, capsys):
+def test_finish_by_starts_the_runs_that_fit_first_and_then_the_others(tmp_path, hopper_file, capsys, monkeypatch):
     """`seqrl sweep --finish-by`: an hour before it, a run whose setting's finished run took two
     hours waits while one of a setting that took seconds trains; then it trains too (a run that
-    may resume beats an idle core). The estimate reads the finished runs' metrics."""
+    may resume beats an idle core). The estimate reads the finished runs' metrics, at the pace
+    this machine trains each config (here K = 4's as its finished run did, K = 5's unmeasured)."""
     import yaml
 
+    import seqrl.setup
     from seqrl.cli import main
+
+    monkeypatch.setattr(seqrl.setup, "measure_train_rate",
+                        lambda config: 10 / 7200 if config.model.context_length == 4 else None)
 
     spec = tmp_path / "spec.yaml"
     spec.write_text(yaml.safe_dump(tiny_spec(hopper_file, grid={"model.context_length": [4, 5]}, seeds=[0, 1])))
@@ -394,7 +399,8 @@ def test_finish_by_starts_the_runs_that_fit_first_and_then_the_others(tmp_path, 
     finish_by = (datetime.datetime.now() + datetime.timedelta(hours=1)).strftime("%Y-%m-%dT%H:%M")
     assert main(["sweep", str(spec), "--sweep-dir", str(sweep_dir), "--workers", "1", "--finish-by", finish_by]) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith(("start", "defer", "tiny: the"))]
-    assert lines[0].startswith("defer   context_length=4/seed=1: expected to take 120 min, ")
+    assert lines[0].startswith("defer   context_length=4/seed=1: expected to take 120 min at the 0.00139 steps/s it "
+                               "trains at here, ")
     assert lines[1:] == ["start   context_length=5/seed=1", "tiny: the 1 deferred runs now", "start   context_length=4/seed=1"]
     assert (sweep_dir / "runs/context_length=4/seed=1/done.json").exists()
     assert main(["sweep", str(spec), "--backend", "ray", "--finish-by", "12:00", "--sweep-dir", str(sweep_dir)]) == 2

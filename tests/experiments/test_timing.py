@@ -1,5 +1,6 @@
 """How long a run takes, from its files, and which runs fit the time left (--finish-by)."""
 
+import dataclasses
 import json
 from datetime import datetime, timedelta
 
@@ -78,6 +79,50 @@ def test_a_run_waits_when_it_would_end_after_finish_by(tmp_path):
     assert reason(30) is None and reason(29) is not None
 
 
+def test_expected_time_scales_each_run_by_its_rate_over_the_rate_here(tmp_path):
+    """Session 22: the committed main-table runs trained at about 4.6 steps/s and took about 89
+    minutes; this machine trained at 2.5, and --finish-by still expected 89 minutes."""
+    a0, a1, b0 = plans_of(["a", "b"], [0, 1])[:3]
+    finished = [(a0, finished_run(tmp_path / "a0", [1.0], [200.0])),  # 1000 s training at 1 step/s, 200 s evaluation
+                (a1, finished_run(tmp_path / "a1", [2.0, 2.0], [0.0]))]  # 1000 s at 2 steps/s
+    assert timing.train_rate(tmp_path / "a0") == 1.0 and timing.train_rate(tmp_path / "a1") == 2.0
+    # at 0.5 steps/s here: a0 takes (1000 + 200) * 1 / 0.5 = 2400 s, a1 1000 * 2 / 0.5 = 4000 s
+    assert timing.expected_seconds(a1, finished, rate=0.5) == 3200.0
+    assert timing.expected_seconds(b0, finished, rate=4.0) == 500.0  # no b yet: the longer, a1's 1000 s at twice its pace
+    assert timing.expected_seconds(a1, finished, rate=None) == 1100.0  # nothing measured here: as they took
+    (tmp_path / "a1" / "metrics.jsonl").write_text(json.dumps({"kind": "eval", "step": 0, "seconds": 50.0}) + "\n")
+    assert timing.train_rate(tmp_path / "a1") is None
+    assert timing.expected_seconds(a1, [finished[1]], rate=0.5) == 50.0  # no rate logged: nothing to scale by
+
+
+def test_a_run_that_fits_at_the_committed_pace_waits_on_a_slower_machine(tmp_path):
+    a0, a1 = plans_of(["a"], [0, 1])
+    finished = [(a0, finished_run(tmp_path / "a0", [1000 / 3600], [0.0]))]  # an hour at 0.278 steps/s
+    at = datetime(2026, 12, 23, 22, 0)
+
+    def reason(rate_here):
+        return timing.finish_by_deferral(lambda: finished, lambda plan: tmp_path / "runs" / plan.name, at,
+                                         now=lambda: at - timedelta(minutes=90), rate=lambda plan: rate_here)(a1)
+
+    assert reason(None) is None and reason(1000 / 3600) is None
+    assert reason(1000 / 7200) == ("expected to take 120 min at the 0.139 steps/s it trains at here, 90 min left "
+                                   "before --finish-by 2026-12-23 22:00: runs once nothing else fits")
+
+
+def test_the_rate_here_is_measured_once_per_model_and_training_settings(monkeypatch):
+    import seqrl.setup
+
+    measured = []
+    monkeypatch.setattr(seqrl.setup, "measure_train_rate", lambda config: measured.append(config.model.embed_dim) or 3.0)
+    a0, a1 = plans_of(["a"], [0, 1])
+    wide = expand(load_spec({"name": "s", "settings": [{"name": "w", "model.embed_dim": 256}], "seeds": [0]}))[0]
+    cache = {}
+    assert [timing.rate_here(p, cache) for p in (a0, a1, wide, a0)] == [3.0, 3.0, 3.0, 3.0]
+    assert measured == [128, 256]  # the seeds share one measurement
+    odt = dataclasses.replace(a0, kind="odt")
+    assert timing.rate_here(odt, {}) is None and measured == [128, 256]
+
+
 def test_finish_by_takes_a_clock_time_or_a_date_and_names_a_bad_one():
     now = datetime(2026, 12, 22, 11, 0, 30)
     assert timing.parse_finish_by("12:30", now) == datetime(2026, 12, 22, 12, 30)
@@ -86,3 +131,28 @@ def test_finish_by_takes_a_clock_time_or_a_date_and_names_a_bad_one():
     for bad in ("25:61", "noon", "2026-13-01T00:00"):
         with pytest.raises(ConfigError, match=rf"^--finish-by {bad}: not a time \(HH:MM, or YYYY-MM-DDTHH:MM\)$"):
             timing.parse_finish_by(bad, now)
+
+
+def test_the_rate_here_trains_the_configs_model_and_batch_and_keeps_the_thread_count(monkeypatch):
+    import torch
+
+    from seqrl.config import load_config
+    from seqrl.setup import measure_train_rate
+    from seqrl.training.trainer import Trainer
+
+    config = load_config(None, ["model.embed_dim=16", "model.n_layer=1", "model.context_length=5",
+                                "train.batch_size=4", "train.num_threads=1", "train.device=cpu"])
+    shapes = []
+    real_step = Trainer.train_step
+    monkeypatch.setattr(Trainer, "train_step", lambda self, batch: shapes.append(tuple(batch["states"].shape))
+                        or real_step(self, batch))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        rate = measure_train_rate(config, steps=3, warmup=1)
+        assert torch.get_num_threads() == 2  # the run's train.num_threads=1 was for the measurement only
+    finally:
+        torch.set_num_threads(threads)
+    assert rate > 0 and shapes == [(4, 5, 11)] * 4  # 1 warm-up and 3 timed steps of the config's batch and K
+    categorical = load_config(None, ["model.action_head=categorical"])
+    assert measure_train_rate(categorical) is None
