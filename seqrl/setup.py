@@ -279,11 +279,13 @@ def objective_for(model: DecisionTransformer):
     return None
 
 
-def measure_train_rate(config: ExperimentConfig, steps: int = 8, warmup: int = 2) -> float | None:
+def measure_train_rate(config: ExperimentConfig, steps: int = 8, warmup: int = 2, min_seconds: float = 2.0) -> float | None:
     """Training steps/s of ``config``'s model, batch size and precision on this machine now, on
     random windows with Hopper's shapes: a transformer's work per step hardly depends on the state
-    and action sizes. None for a discrete action head (Atari), whose frame encoder this leaves out.
-    ``--finish-by`` scales the committed runs' times by it (``seqrl.experiments.timing``)."""
+    and action sizes. At least ``steps`` timed steps and ``min_seconds`` (a small model's steps
+    take milliseconds, too short to time alone). None for a discrete action head (Atari), whose
+    frame encoder this leaves out. ``--finish-by`` scales the committed runs' times by it
+    (``seqrl.experiments.timing``)."""
     if config.model.action_head == "categorical":
         return None
     import time
@@ -307,11 +309,16 @@ def measure_train_rate(config: ExperimentConfig, steps: int = 8, warmup: int = 2
         model = DecisionTransformer(model_config)
         trainer = Trainer(model, config.train, objective=objective_for(model), progress=False)
         sampler = make_sampler(config, dataset, model_config, 1000.0, None, None)
-        for step in range(warmup + steps):
-            if step == warmup:
-                start = time.perf_counter()
+        def step() -> None:
             trainer.train_step(batch_to_tensors(sampler.sample(config.train.batch_size), trainer.device))
-        return steps / (time.perf_counter() - start)
+
+        for _ in range(warmup):
+            step()
+        start, timed = time.perf_counter(), 0
+        while timed < steps or time.perf_counter() - start < min_seconds:
+            step()
+            timed += 1
+        return timed / (time.perf_counter() - start)
     finally:
         torch.set_num_threads(threads)
 

@@ -149,10 +149,13 @@ def test_the_rate_here_trains_the_configs_model_and_batch_and_keeps_the_thread_c
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        rate = measure_train_rate(config, steps=3, warmup=1)
+        rate = measure_train_rate(config, steps=3, warmup=1, min_seconds=0.0)
         assert torch.get_num_threads() == 2  # the run's train.num_threads=1 was for the measurement only
     finally:
         torch.set_num_threads(threads)
     assert rate > 0 and shapes == [(4, 5, 11)] * 4  # 1 warm-up and 3 timed steps of the config's batch and K
+    shapes.clear()
+    measure_train_rate(config, steps=1, warmup=0, min_seconds=0.5)
+    assert len(shapes) > 1  # steps of milliseconds: timed for half a second
     categorical = load_config(None, ["model.action_head=categorical"])
     assert measure_train_rate(categorical) is None
