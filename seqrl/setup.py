@@ -309,6 +309,7 @@ def measure_train_rate(config: ExperimentConfig, steps: int = 8, warmup: int = 2
         model = DecisionTransformer(model_config)
         trainer = Trainer(model, config.train, objective=objective_for(model), progress=False)
         sampler = make_sampler(config, dataset, model_config, 1000.0, None, None)
+
         def step() -> None:
             trainer.train_step(batch_to_tensors(sampler.sample(config.train.batch_size), trainer.device))
 

@@ -8,7 +8,7 @@ runs of its setting (the longest finished run's where its own setting has none),
 behind its checkpoint; where its sweep has no finished run, a campaign's other specs' longest
 committed run; with none at all, nothing says how long it takes and it starts. Each finished
 run's time is scaled by how much faster it trained than this machine trains the run's config now
-(``seqrl.setup.measure_train_rate``, a few seconds once per model config): the committed runs
+(``seqrl.setup.measure_train_rate``, about two seconds once per model config): the committed runs
 come from other machines, and one run took 89 minutes on one and 170 on another.
 """
 
