@@ -166,9 +166,9 @@ def run_sweep(
     fits (``seqrl.experiments.timing``; the estimate reads the sweep's finished runs, and the
     folder ``finished_elsewhere`` gives for a run finished elsewhere, the campaign's committed
     copy, and where none of the sweep's runs has finished, the runs ``other_finished`` lists: the
-    campaign's other specs', each scaled by this machine's training speed); the waiting runs follow once nothing else fits, or with
-    ``run_deferred=False`` are left ``deferred`` for the caller (the campaign fills the time with
-    its later specs' runs first).
+    campaign's other specs'; each scaled by this machine's training speed); the waiting runs
+    follow once nothing else fits, or with ``run_deferred=False`` are left ``deferred`` for the
+    caller (the campaign fills the time with its later specs' runs first).
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
