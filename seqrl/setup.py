@@ -40,8 +40,8 @@ from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
 __all__ = [
     "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
     "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
-    "check_eval_context", "make_sampler", "objective_for", "measure_train_rate", "make_agent", "default_run_dir", "check_run_folder",
-    "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes", "check_batch_memory",
+    "check_eval_context", "run_model_config", "make_sampler", "objective_for", "measure_train_rate", "make_agent", "default_run_dir",
+    "check_run_folder",    "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes", "check_batch_memory",
     "load_eval_result",
 ]
 
@@ -210,12 +210,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
     act_dim = check_env_matches(env_id, dataset)
     check_action_head(config, dataset)
     scale = return_scale_for(config, env_id)
-    model_config = dataclasses.replace(
-        config.model,
-        observation_shape=dataset.observation_shape,
-        act_dim=act_dim,
-        timestep_table_size=max(config.model.timestep_table_size, config.data.timestep_limit),
-    )
+    model_config = run_model_config(config, dataset.observation_shape, act_dim)
     check_eval_context(config.eval, model_config)
     state_mean = state_std = None
     if observation_source(dataset) is None:
@@ -239,6 +234,13 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
         model_info["env_kwargs"] = dataset_env_kwargs(dataset)
     return RunSetup(config, dataset, env_id, model, model_info, tuple(model_info["target_returns"]), sampler,
                     objective_for(model))
+
+
+def run_model_config(config: ExperimentConfig, observation_shape: tuple[int, ...], act_dim: int) -> DTConfig:
+    """``config.model`` for data of these shapes, its timestep table holding every timestep the
+    sampler gives (``data.timestep_limit``)."""
+    return dataclasses.replace(config.model, observation_shape=observation_shape, act_dim=act_dim,
+                               timestep_table_size=max(config.model.timestep_table_size, config.data.timestep_limit))
 
 
 def assemble(config: ExperimentConfig, dataset: TrajectoryDataset, env_id: str, model: DecisionTransformer,
@@ -302,8 +304,7 @@ def measure_train_rate(config: ExperimentConfig, steps: int = 8, warmup: int = 2
                                 actions=rng.uniform(-1, 1, (n, act_dim)).astype(np.float32),
                                 rewards=rng.uniform(0, 4, n).astype(np.float32),
                                 terminals=episode_ends, timeouts=np.zeros(n, dtype=bool), name="timing windows")
-    model_config = dataclasses.replace(config.model, observation_shape=(obs_dim,), act_dim=act_dim,
-                                       timestep_table_size=max(config.model.timestep_table_size, config.data.timestep_limit))
+    model_config = run_model_config(config, (obs_dim,), act_dim)
     threads = torch.get_num_threads()
     try:
         model = DecisionTransformer(model_config)

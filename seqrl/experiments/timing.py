@@ -42,15 +42,22 @@ def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, A
 def run_cost(run_dir: Path) -> float:
     """``cost_seconds`` of a finished run's folder: its metrics' training and evaluation rows, and
     its evaluations in other environment versions."""
-    rows = read_jsonl(run_dir / "metrics.jsonl")
-    elsewhere = [json.loads(path.read_text()) for path in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))]
-    return cost_seconds([r for r in rows if r.get("kind") == "train"], [r for r in rows if r.get("kind") == "eval"] + elsewhere)
+    return run_cost_and_rate(run_dir)[0]
 
 
 def train_rate(run_dir: Path) -> float | None:
     """The median training steps/s a finished run's metrics logged; None if they logged none."""
-    rates = [r["steps_per_s"] for r in read_jsonl(run_dir / "metrics.jsonl") if r.get("kind") == "train" and r.get("steps_per_s")]
-    return statistics.median(rates) if rates else None
+    return run_cost_and_rate(run_dir)[1]
+
+
+def run_cost_and_rate(run_dir: Path) -> tuple[float, float | None]:
+    """``run_cost`` and ``train_rate`` from one read of the run's metrics."""
+    rows = read_jsonl(run_dir / "metrics.jsonl")
+    train = [r for r in rows if r.get("kind") == "train"]
+    elsewhere = [json.loads(path.read_text()) for path in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))]
+    rates = [r["steps_per_s"] for r in train if r.get("steps_per_s")]
+    return (cost_seconds(train, [r for r in rows if r.get("kind") == "eval"] + elsewhere),
+            statistics.median(rates) if rates else None)
 
 
 def rate_here(plan: RunPlan, cache: dict[str, float | None]) -> float | None:
@@ -90,7 +97,7 @@ def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
     where there are none at all. ``rate``: the steps/s ``plan`` trains at here; each run's cost is
     then scaled by its own ``train_rate`` over it (training and evaluation alike)."""
     def cost(folder: Path) -> float:
-        seconds, rate_then = run_cost(folder), train_rate(folder)
+        seconds, rate_then = run_cost_and_rate(folder)
         return seconds * rate_then / rate if rate and rate_then else seconds
 
     same_setting = [cost(folder) for other, folder in finished if other.setting == plan.setting]
