@@ -40,9 +40,9 @@ from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
 __all__ = [
     "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
     "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
-    "check_eval_context", "run_model_config", "make_sampler", "objective_for", "measure_train_rate", "make_agent", "default_run_dir",
-    "check_run_folder",    "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes", "check_batch_memory",
-    "load_eval_result",
+    "check_eval_context", "run_model_config", "make_sampler", "objective_for", "measure_train_rate", "make_agent",
+    "default_run_dir", "check_run_folder", "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes",
+    "check_batch_memory", "load_eval_result",
 ]
 
 
