@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.collection.sac_config import SACConfig
-from seqrl.utils.io import atomic_path
+from seqrl.utils.io import save_png
 
 
 def plot_training_curve(rows: list[dict[str, Any]], out_path: Path, cfg: SACConfig,
@@ -41,8 +41,7 @@ def plot_training_curve(rows: list[dict[str, Any]], out_path: Path, cfg: SACConf
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    with atomic_path(out_path) as tmp:
-        fig.savefig(tmp, format="png")
+    save_png(fig, out_path)
     plt.close(fig)
     return out_path
 

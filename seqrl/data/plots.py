@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from seqrl.data.dataset import TrajectoryDataset
-from seqrl.utils.io import atomic_path
+from seqrl.utils.io import save_png
 
 
 def plot_episode_distributions(datasets: list[tuple[str, TrajectoryDataset]], path: str | Path) -> Path:
@@ -31,7 +31,6 @@ def plot_episode_distributions(datasets: list[tuple[str, TrajectoryDataset]], pa
         right.set(title=f"{name}: {dataset.num_transitions} steps", xlabel="episode length (steps)", ylabel="episodes")
         right.legend(frameon=False)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+    save_png(fig, path, dpi=110)
     plt.close(fig)
     return path

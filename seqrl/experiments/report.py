@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.config import ConfigError
-from seqrl.utils.io import atomic_path, atomic_write_text, read_json
+from seqrl.utils.io import atomic_write_text, read_json, save_png
 from seqrl.utils.logger import read_jsonl
 
 Panel = tuple[str, float]  # (env_id, target return)
@@ -444,9 +444,7 @@ def _save(fig, path: Path, handles=None, labels=None) -> Path:
     if handles:
         columns = min(len(labels), 4, max(1, int(fig.get_figwidth() // 2.4)))
         fig.legend(handles, labels, loc="outside lower center", ncols=columns, frameon=False)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=150, bbox_inches="tight")
-    return path
+    return save_png(fig, path, dpi=150, bbox_inches="tight")
 
 
 def _panel_title(panel: Panel) -> str:

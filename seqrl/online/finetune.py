@@ -61,7 +61,7 @@ from seqrl.training.odt_objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.trainer import Trainer, batch_to_tensors, check_device
-from seqrl.utils.io import atomic_save, atomic_write_text
+from seqrl.utils.io import atomic_write_text, save_png
 from seqrl.utils.logger import read_jsonl
 from seqrl.utils.runs import run_lock
 
@@ -587,6 +587,4 @@ def _figure(rows: int, cols: int, size: tuple[float, float]):
 
 def _save(fig, out_path: str | Path) -> Path:
     fig.tight_layout()
-    out_path = Path(out_path)
-    atomic_save(out_path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    return out_path
+    return save_png(fig, out_path, dpi=110)

@@ -19,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 
 def read_json(path: str | os.PathLike, error: type[Exception] = ValueError) -> Any:
@@ -141,10 +141,26 @@ def save_safetensors(path: str | os.PathLike, tensors: dict[str, Any], metadata:
     atomic_write_bytes(path, safetensors_bytes(tensors, metadata))
 
 
-def atomic_save(path: str | os.PathLike, save: Callable[[Path], None]) -> None:
-    """Call ``save(tmp_path)`` (e.g. ``safetensors.save_file``) and rename the result into place."""
-    with atomic_path(path) as tmp:
-        save(tmp)
+def save_png(fig, path: str | os.PathLike, **savefig_kwargs: Any) -> Path:
+    """Write the matplotlib figure ``fig`` to ``path`` as a 256-colour palette PNG, atomically.
+
+    A line plot has few colours, so the palette image looks like matplotlib's RGBA one (a mean
+    difference well under one level of 255) at about a third of its size. The docs' plots are
+    drawn again with every committed result and git keeps every version, so this matters.
+    ``savefig_kwargs`` go to ``fig.savefig`` (``dpi``, ``bbox_inches``).
+    """
+    import io
+
+    from PIL import Image
+
+    rendered = io.BytesIO()
+    fig.savefig(rendered, format="png", **savefig_kwargs)
+    rgba = Image.open(rendered).convert("RGBA")
+    opaque = Image.alpha_composite(Image.new("RGBA", rgba.size, "white"), rgba).convert("RGB")
+    palette = io.BytesIO()
+    opaque.quantize(256).save(palette, format="PNG", optimize=True)
+    atomic_write_bytes(path, palette.getvalue())
+    return Path(path)
 
 
 def replace_dir(src: str | os.PathLike, dst: str | os.PathLike) -> None:
