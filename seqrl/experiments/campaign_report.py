@@ -111,7 +111,7 @@ def _run_result(plan: RunPlan, results_dir: str | Path, spec_name: str, progress
         return RunResult(plan, "pending")
     record = _load_run(run_dir, {"name": plan.name, "setting": plan.setting, "seed": plan.seed})
     extra = {p.stem: _read_json(p) for p in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))}
-    if ran_as_planned(run_dir, done, plan):
+    if ran_as_planned(run_dir, done, plan.config):
         return RunResult(plan, "done", record=record, extra=extra)
     # committed with an older config; the step its new run reached, if one is training
     return RunResult(plan, "stale", (progress or {}).get("step"), record=record, extra=extra)

@@ -39,9 +39,9 @@ from collections.abc import Callable
 
 import yaml
 
-from seqrl.config import ConfigError
-from seqrl.experiments.spec import (RunPlan, ran_as_planned, SweepSpec, config_from_dict, dotted_overrides, expand, kind,
-                                   load_spec)
+from seqrl.config import ConfigError, without_execution_keys
+from seqrl.experiments.spec import (RunPlan, ran_as_planned, SweepSpec, config_digest, config_from_dict, dotted_overrides,
+                                   expand, kind, load_spec)
 from seqrl.experiments.other_envs import ExtraEvaluation, evaluate_elsewhere, extra_evaluations
 from seqrl.experiments import timing
 from seqrl.utils.io import atomic_write_json, atomic_write_text
@@ -294,8 +294,9 @@ def sweep_lock(sweep_dir: Path, study: str = ""):
 
 
 def study_key(plans: list[RunPlan]) -> str:
-    """What two sweeps must agree on to share a folder: every run's name and config."""
-    runs = sorted((plan.name, plan.config_sha256) for plan in plans)
+    """What two sweeps must agree on to share a folder: every run's name and config, but for how
+    the runs compute (``EXECUTION_KEYS``: one job may train with two threads beside another with one)."""
+    runs = sorted((plan.name, config_digest(without_execution_keys(plan.config))) for plan in plans)
     return hashlib.sha256(json.dumps(runs).encode()).hexdigest()
 
 
@@ -359,7 +360,7 @@ def run_state(run_dir: Path, plan: RunPlan) -> str:
     """done | changed (finished, but with another config) | failed | started | pending."""
     done = _read_json(run_dir / DONE)
     if done is not None:
-        return "done" if ran_as_planned(run_dir, done, plan) else "changed"
+        return "done" if ran_as_planned(run_dir, done, plan.config) else "changed"
     if (run_dir / FAILED).exists():
         return "failed"
     if (run_dir / "checkpoints").exists():
@@ -498,7 +499,7 @@ def execute_run(payload: dict[str, Any]) -> dict[str, Any]:
     run_dir = Path(payload["run_dir"])
     try:
         with run_lock(run_dir):  # held through done.json; train() takes it again (re-entrant)
-            if _finished(run_dir, payload["config_sha256"]):
+            if _finished(run_dir, payload["config"]):
                 return {"name": payload["name"], "status": "skipped", "seconds": 0.0, "error": ELSEWHERE}
             return _execute_locked(payload, run_dir)
     except RunFolderBusy:
@@ -506,9 +507,11 @@ def execute_run(payload: dict[str, Any]) -> dict[str, Any]:
         return {"name": payload["name"], "status": "busy", "seconds": 0.0, "error": ELSEWHERE}
 
 
-def _finished(run_dir: Path, config_sha256: str) -> bool:
+def _finished(run_dir: Path, config: dict[str, Any]) -> bool:
+    """Whether the run in ``run_dir`` finished ``config`` (another job sharing the folder may have
+    finished it with other execution keys, such as its thread count: ``ran_as_planned``)."""
     done = _read_json(run_dir / DONE)
-    return done is not None and done.get("config_sha256") == config_sha256
+    return done is not None and ran_as_planned(run_dir, done, config)
 
 
 def _run_in_child(payload: dict[str, Any]) -> None:
@@ -639,9 +642,9 @@ def _write_failure(run_dir: Path, name: str, error: str, trace: str = "") -> Non
     atomic_write_json(run_dir / FAILED, {"name": name, "error": error, "traceback": trace, "failed_at": _now()})
 
 
-def outcome_from_markers(run_dir: Path, name: str, config_sha256: str, seconds: float, exit_note: str) -> RunOutcome:
+def outcome_from_markers(run_dir: Path, name: str, config: dict[str, Any], seconds: float, exit_note: str) -> RunOutcome:
     """What a finished worker left behind; a worker that died without a word is recorded as failed."""
-    if _finished(run_dir, config_sha256):
+    if _finished(run_dir, config):
         return RunOutcome(name, "done", run_dir, seconds)
     failed = _read_json(run_dir / FAILED)
     if failed is not None:
@@ -677,7 +680,7 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
 
     def not_ours(plan: RunPlan) -> None:
         run_dir = run_folder(sweep_dir, plan)
-        if _finished(run_dir, plan.config_sha256):
+        if _finished(run_dir, plan.config):
             record(RunOutcome(plan.name, "skipped", run_dir, error=ELSEWHERE))
         elif second_look:
             record(RunOutcome(plan.name, "busy", run_dir, error=ELSEWHERE))
@@ -696,7 +699,7 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
             while queue and len(running) < workers:
                 plan = queue.popleft()
                 run_dir = run_folder(sweep_dir, plan)
-                if _finished(run_dir, plan.config_sha256) or _busy(run_dir):
+                if _finished(run_dir, plan.config) or _busy(run_dir):
                     not_ours(plan)
                     continue
                 if defer is not None and (reason := defer(plan)):
@@ -714,7 +717,7 @@ def run_local(sweep_dir: Path, plans: list[RunPlan], workers: int, log: Callable
                 if process.exitcode == EXIT_NOT_OURS:
                     not_ours(plan)
                     continue
-                record(outcome_from_markers(run_folder(sweep_dir, plan), plan.name, plan.config_sha256,
+                record(outcome_from_markers(run_folder(sweep_dir, plan), plan.name, plan.config,
                                             time.perf_counter() - started, _exit_note(process.exitcode)))
     except BaseException:
         for process, _, _ in running.values():
@@ -789,7 +792,7 @@ def run_ray(
             if status in ("busy", "skipped"):
                 outcome = RunOutcome(plan.name, status, run_dir, error=ELSEWHERE)
             else:
-                outcome = outcome_from_markers(run_dir, plan.name, plan.config_sha256, time.perf_counter() - started, note)
+                outcome = outcome_from_markers(run_dir, plan.name, plan.config, time.perf_counter() - started, note)
             outcomes.append(outcome)
             _log_outcome(log, outcome, len(outcomes), len(plans))
             if on_finished:

@@ -90,7 +90,12 @@ class RunPlan:
 
     @property
     def config_sha256(self) -> str:
-        return hashlib.sha256(json.dumps(self.config, sort_keys=True).encode()).hexdigest()
+        return config_digest(self.config)
+
+
+def config_digest(config: dict[str, Any]) -> str:
+    """The sha256 of a run's full config (plain data), as its ``run.json`` and ``done.json`` record it."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -366,22 +371,22 @@ def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]
     return config.to_dict() if hasattr(config, "to_dict") else json.loads(json.dumps(dataclasses.asdict(config)))
 
 
-def ran_as_planned(run_dir: str | Path, done: dict[str, Any], plan: RunPlan) -> bool:
-    """Whether a finished run (its ``done.json`` is ``done``) ran ``plan``'s config: the hash it
-    recorded is the plan's, or the ``config.yaml`` it wrote is the plan's config, but for how it
+def ran_as_planned(run_dir: str | Path, done: dict[str, Any], config: dict[str, Any]) -> bool:
+    """Whether a finished run (its ``done.json`` is ``done``) ran ``config``, a plan's: the hash it
+    recorded is the config's, or the ``config.yaml`` it wrote is that config, but for how it
     computed (``seqrl.config.EXECUTION_KEYS``: the precision, threads, device, checkpoint interval), once renamed
     settings take their new names and settings added since take the value the run had before
     they existed (``seqrl.config.ADDED_KEYS``: a run made before a rename or such an addition is
     not a different run; any other setting it does not name makes it one, as a new setting may
     change what runs)."""
-    if done.get("config_sha256") == plan.config_sha256:
+    if done.get("config_sha256") == config_digest(config):
         return True
     path = Path(run_dir) / "config.yaml"
     try:
         written = fill_added_keys(upgrade_keys(read_yaml_mapping(path), str(path), warn=False))
     except (OSError, ConfigError):
         return False
-    return without_execution_keys(json_ready(written)) == without_execution_keys(plan.config)
+    return without_execution_keys(json_ready(written)) == without_execution_keys(config)
 
 
 def config_from_dict(kind_name: str, data: dict[str, Any]):

@@ -114,7 +114,7 @@ def test_a_failing_run_is_recorded_and_the_others_complete(tmp_path, hopper_file
 
 
 def test_a_worker_that_dies_without_a_word_is_recorded_as_failed(tmp_path):
-    outcome = outcome_from_markers(tmp_path, "x/seed=0", "abc", 1.0, "was killed by SIGKILL")
+    outcome = outcome_from_markers(tmp_path, "x/seed=0", {"train": {"steps": 1}}, 1.0, "was killed by SIGKILL")
     assert outcome.status == "failed" and outcome.error == "the worker was killed by SIGKILL before recording a result"
     assert json.loads((tmp_path / "failed.json").read_text())["error"] == outcome.error
 
@@ -416,3 +416,34 @@ def test_a_deferred_run_is_not_started(tmp_path):
     assert [(o.name, o.status, o.error) for o in outcomes] == [(p.name, "deferred", "not now") for p in plans]
     assert lines == [f"defer   {p.name}: not now" for p in plans]
     assert not (tmp_path / "sweep").exists()
+
+
+def test_a_run_another_job_finished_with_other_execution_keys_is_not_trained_again(tmp_path, hopper_file):
+    """Two campaign jobs share a sweep folder, one with another thread count (an execution key):
+    a run the other job finished meanwhile is skipped by this one's worker, not trained again or
+    marked failed."""
+    from seqrl.experiments.runner import execute_run, payload_for
+
+    spec = tiny_spec(hopper_file)
+    assert [o.status for o in run_sweep(spec, tmp_path, log=None).outcomes] == ["done"]
+    [plan] = expand(load_spec(spec, ["train.num_threads=2"]))
+    run_dir = run_folder(tmp_path, plan)
+    done_before = (run_dir / "done.json").read_text()
+    outcome = execute_run(payload_for(tmp_path, plan, threads=2))
+    assert outcome["status"] == "skipped"
+    assert (run_dir / "done.json").read_text() == done_before and not (run_dir / "failed.json").exists()
+
+
+def test_a_job_with_another_thread_count_shares_the_folder_of_the_same_study(tmp_path, hopper_file):
+    """One campaign job may train with two threads while another trains the same specs with one:
+    the thread count is how a run computes, not what it is, so both sweeps are one study; another
+    setting still makes another study."""
+    from seqrl.experiments.runner import study_key
+
+    spec = tiny_spec(hopper_file)
+    one, two, other = (study_key(expand(load_spec(spec, overrides)))
+                       for overrides in ([], ["train.num_threads=2"], ["train.steps=11"]))
+    assert one == two != other
+    with sweep_lock(tmp_path, one):
+        with sweep_lock(tmp_path, two):
+            pass
