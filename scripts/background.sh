@@ -18,7 +18,13 @@ bg_start() {  # LOG COMMAND...: run COMMAND in the background, appending its out
 }
 
 bg_stop() {  # NAME: stop the job's whole process group (its runs resume from their checkpoints on the next start)
-  if bg_running; then kill -TERM -- "-$(cat "$PIDFILE")"; echo "stopped $1 (pid $(cat "$PIDFILE"))"; else echo "$1 is not running"; fi
+  if ! bg_running; then echo "$1 is not running"; return 0; fi
+  local pid; pid=$(cat "$PIDFILE")
+  kill -TERM -- "-$pid"
+  # wait for it to end, so that a `start` right after does not find it still running
+  for _ in $(seq 300); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  if kill -0 "$pid" 2>/dev/null; then echo "$1 (pid $pid) is still running 30 s after SIGTERM" >&2; return 1; fi
+  echo "stopped $1 (pid $pid)"
 }
 
 bg_status() {  # LOG

@@ -25,3 +25,26 @@ def test_campaign_start_writes_the_named_jobs_pid_file_and_log(tmp_path, job):
         if subprocess.run(["kill", "-0", str(pid)], capture_output=True).returncode != 0:
             break
         time.sleep(0.05)
+
+
+def test_stop_waits_for_the_job_to_end_so_that_start_right_after_starts_a_new_one(tmp_path):
+    """A job takes a moment to end after SIGTERM (a campaign's run workers): `stop; start` in a
+    script used to find it still running and start nothing."""
+    slow = tmp_path / "slow-job"
+    slow.write_text("#!/bin/bash\ntrap 'sleep 1; exit 0' TERM\nsleep 30 &\nwait\n")
+    slow.chmod(0o755)
+    env = dict(os.environ, CAMPAIGN_ROOT=str(tmp_path), PYTHON=str(slow))
+
+    def campaign(command):
+        return subprocess.run(["bash", str(REPO / "scripts/campaign.sh"), command], env=env,
+                              capture_output=True, text=True, timeout=60)
+
+    assert "started the campaign" in campaign("start").stdout
+    first = int((tmp_path / "campaign.pid").read_text())
+    time.sleep(0.5)  # the job has set its trap
+    stopped = campaign("stop")
+    assert stopped.returncode == 0 and f"stopped the campaign (pid {first})" in stopped.stdout
+    assert subprocess.run(["kill", "-0", str(first)], capture_output=True).returncode != 0  # gone already
+    again = campaign("start")
+    assert "started the campaign" in again.stdout, again.stdout
+    campaign("stop")
