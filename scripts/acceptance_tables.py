@@ -57,16 +57,20 @@ def online_steps(steps: int) -> str:
     return "0" if steps == 0 else f"{steps / 1000:.1f}k"
 
 
+def round_label(n: int, first: bool, last: bool) -> str:
+    if first:
+        return f"ODT after pretraining (round {n})"
+    return f"ODT after finetuning (round {n})" if last else f"round {n}"
+
+
 def odt_block(results: Path) -> str:
     """The offline DT at its first target, then the ODT run's evaluation after every round file."""
     offline = load_eval_result(results / DT_HOPPER).summaries[0]
     rows = [("offline DT, for comparison (section above, 10k steps)", "0", offline)]
     rounds = [load_eval_result(p) for p in sorted((results / ODT_RUN).glob("round_*.json"))]
     for i, result in enumerate(rounds):
-        n = result.extra["round"]
-        label = ("ODT after pretraining" if i == 0 else "ODT after finetuning" if i == len(rounds) - 1 else "")
-        label = f"{label} (round {n})" if label else f"round {n}"
-        rows.append((label, online_steps(result.extra["online_env_steps"]), result.summaries[0]))
+        rows.append((round_label(result.extra["round"], first=i == 0, last=i == len(rounds) - 1),
+                     online_steps(result.extra["online_env_steps"]), result.summaries[0]))
     lines = ["| phase | online env steps | return mean ± std (100 episodes) | length mean ± std | normalized score |",
              "| --- | ---: | ---: | ---: | ---: |"]
     lines += [f"| {label} | {steps} | {mean_std(s, 'return')} | {mean_std(s, 'length')} | {mean_std(s, 'normalized')} |"
