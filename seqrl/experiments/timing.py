@@ -4,9 +4,10 @@ A machine whose run folders may not outlive a time (a session's end, a batch all
 the run in progress then. With ``--finish-by``, ``seqrl sweep`` and ``seqrl campaign run`` start
 only runs expected to end before it while there are any, and the others after them: a run that
 may resume beats an idle core. A run is expected to take the median wall time of the finished
-runs of its setting (the longest finished run's where its own setting has none), less the steps
-behind its checkpoint; where its sweep has no finished run, a campaign's other specs' longest
-committed run; with none at all, nothing says how long it takes and it starts. Each finished
+runs of its setting (the longest finished run's where its own setting has none, of those of
+its number of steps where there are any, else scaled to it), less the steps behind its
+checkpoint; where its sweep has no finished run, a campaign's other specs' longest committed
+run, chosen the same way; with none at all, nothing says how long it takes and it starts. Each finished
 run's time is scaled by how much faster it trained than this machine trains the run's config now
 (``seqrl.setup.measure_train_rate``, about two seconds once per model config): the committed runs
 come from other machines, and one run took 89 minutes on one and 170 on another.
@@ -95,15 +96,27 @@ def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
     than to be cut off); where its sweep has none, the longest of the runs finished ``elsewhere``
     (a campaign's other specs: a study not begun yet is no shorter than the ones running); None
     where there are none at all. ``rate``: the steps/s ``plan`` trains at here; each run's cost is
-    then scaled by its own ``train_rate`` over it (training and evaluation alike)."""
-    def cost(folder: Path) -> float:
+    then scaled by its own ``train_rate`` over it (training and evaluation alike). The longest is
+    taken over the runs of the same training steps where there are any, else over all of them,
+    each scaled by its steps over ``plan``'s."""
+    def cost(other: RunPlan, folder: Path) -> float:
         seconds, rate_then = run_cost_and_rate(folder)
-        return seconds * rate_then / rate if rate and rate_then else seconds
+        seconds = seconds * rate_then / rate if rate and rate_then else seconds
+        return seconds * _steps(plan) / _steps(other) if _steps(plan) and _steps(other) else seconds
 
-    same_setting = [cost(folder) for other, folder in finished if other.setting == plan.setting]
+    same_setting = [cost(other, folder) for other, folder in finished if other.setting == plan.setting]
     if same_setting:
         return statistics.median(same_setting)
-    return max((cost(folder) for _, folder in finished or elsewhere), default=None)
+    others = list(finished or elsewhere)
+    # like for like where there are any: a run of the same steps also evaluates about as often
+    # (the calibration's 50k-step runs evaluated ten times, and said 273 minutes for a 20k-step
+    # run where the 20k-step runs beside it took 140)
+    alike = [(other, folder) for other, folder in others if _steps(other) == _steps(plan)]
+    return max((cost(other, folder) for other, folder in alike or others), default=None)
+
+
+def _steps(plan: RunPlan) -> int | None:
+    return plan.config.get("train", {}).get("steps")
 
 
 def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_dir_of: Callable[[RunPlan], Path],
@@ -119,7 +132,7 @@ def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_d
         expected = expected_seconds(plan, done, () if done else elsewhere(), here)
         if expected is None:
             return None
-        steps = plan.config.get("train", {}).get("steps")
+        steps = _steps(plan)
         if steps:
             expected *= 1 - min(checkpoint_step(run_dir_of(plan)), steps) / steps
         left = (finish_by - now()).total_seconds()

@@ -159,3 +159,19 @@ def test_the_rate_here_trains_the_configs_model_and_batch_and_keeps_the_thread_c
     assert len(shapes) > 1  # steps of milliseconds: timed for half a second
     categorical = load_config(None, ["model.action_head=categorical"])
     assert measure_train_rate(categorical) is None
+
+
+def test_the_longest_run_is_taken_among_runs_of_the_same_steps_else_scaled_by_steps(tmp_path):
+    """Session 24: the architecture study had no finished run, and the longest committed run
+    elsewhere was a 50k-step calibration run that evaluated ten times: it said 683 minutes for a
+    20k-step run that the 20k-step runs beside it put at about 140."""
+    c0 = plans_of(["c"], [0], steps=20)[0]
+    short = plans_of(["s"], [0], steps=20)[0]
+    long = plans_of(["l"], [0], steps=50)[0]
+    elsewhere = [(short, finished_run(tmp_path / "s", [1.0], [0.0])),  # 1000 s for its 20 steps
+                 (long, finished_run(tmp_path / "l", [0.2], [4000.0]))]  # 5000 + 4000 s for its 50 steps
+    assert timing.expected_seconds(c0, [], elsewhere) == 1000.0  # the run of its 20 steps, not the 50-step one
+    # none of its steps: the longest of them scaled to its steps, 9000 s * 20 / 50
+    assert timing.expected_seconds(c0, [], elsewhere[1:]) == 3600.0
+    a0, a1 = plans_of(["a"], [0, 1], steps=40)
+    assert timing.expected_seconds(a1, [(a0, finished_run(tmp_path / "a0", [1.0], [0.0]))]) == 1000.0  # its own setting
