@@ -28,16 +28,23 @@ from seqrl.experiments.spec import RunPlan
 from seqrl.utils.logger import read_jsonl
 
 
-def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, Any]]) -> float:
-    """The wall time a run's training and evaluations took: each training row's steps at the rate
-    it logged, plus each evaluation's seconds. Over every session a resumed run ran in, where
-    done.json's seconds are the last one's."""
-    seconds, step = 0.0, 0
+def training_time(train_rows: list[dict[str, Any]]) -> tuple[float, int]:
+    """The seconds a run's training took and the steps they trained: each training row's steps at
+    the rate it logged, over every session a resumed run ran in (done.json's seconds are the
+    last one's)."""
+    seconds, step, trained = 0.0, 0, 0
     for row in train_rows:
         if row.get("steps_per_s"):
             seconds += (row["step"] - step) / row["steps_per_s"]
+            trained += row["step"] - step
             step = row["step"]
-    return seconds + sum(e.get("seconds") or 0.0 for e in evaluations)
+    return seconds, trained
+
+
+def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, Any]]) -> float:
+    """The wall time a run's training and evaluations took: ``training_time`` plus each
+    evaluation's seconds."""
+    return training_time(train_rows)[0] + sum(e.get("seconds") or 0.0 for e in evaluations)
 
 
 def run_cost(run_dir: Path) -> float:
@@ -47,7 +54,9 @@ def run_cost(run_dir: Path) -> float:
 
 
 def train_rate(run_dir: Path) -> float | None:
-    """The median training steps/s a finished run's metrics logged; None if they logged none."""
+    """The steps/s a finished run trained at over all its training rows: its steps over their
+    seconds (a run resumed with two threads after one logs two rates, and their median would
+    weigh the short part as much as the long); None if they logged none."""
     return run_cost_and_rate(run_dir)[1]
 
 
@@ -56,9 +65,9 @@ def run_cost_and_rate(run_dir: Path) -> tuple[float, float | None]:
     rows = read_jsonl(run_dir / "metrics.jsonl")
     train = [r for r in rows if r.get("kind") == "train"]
     elsewhere = [json.loads(path.read_text()) for path in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))]
-    rates = [r["steps_per_s"] for r in train if r.get("steps_per_s")]
+    seconds, trained = training_time(train)
     return (cost_seconds(train, [r for r in rows if r.get("kind") == "eval"] + elsewhere),
-            statistics.median(rates) if rates else None)
+            trained / seconds if seconds else None)
 
 
 def rate_here(plan: RunPlan, cache: dict[str, float | None]) -> float | None:

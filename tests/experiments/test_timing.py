@@ -175,3 +175,12 @@ def test_the_longest_run_is_taken_among_runs_of_the_same_steps_else_scaled_by_st
     assert timing.expected_seconds(c0, [], elsewhere[1:]) == 3600.0
     a0, a1 = plans_of(["a"], [0, 1], steps=40)
     assert timing.expected_seconds(a1, [(a0, finished_run(tmp_path / "a0", [1.0], [0.0]))]) == 1000.0  # its own setting
+
+
+def test_a_resumed_runs_rate_weighs_each_part_by_its_time(tmp_path):
+    """ant-random trained 12000 steps on one thread, then 8000 on two: the median of its rows'
+    rates said two threads' pace, and scaling its time by it overstated the next Ant run."""
+    folder = finished_run(tmp_path / "run", [1.0, 4.0, 4.0], [0.0])  # 1000 s, then 250 + 250 s
+    assert timing.train_rate(folder) == 3000 / 1500
+    a0, a1 = plans_of(["a"], [0, 1])
+    assert timing.expected_seconds(a1, [(a0, folder)], rate=1.0) == 3000.0  # its 3000 steps at 1 step/s
