@@ -1,5 +1,5 @@
 # Results campaign, step 0: budget calibration. The DT paper's gym config
-# (configs/dt/base.yaml) on hopper-medium-v5 and halfcheetah-medium-v5 to 50k steps, evaluated
+# (seqrl/configs/dt/base.yaml) on hopper-medium-v5 and halfcheetah-medium-v5 to 50k steps, evaluated
 # every 5k steps with 20 episodes per target return, with the fastest validated settings (bf16
 # autocast, one torch thread per run). The campaign's step budget (train.steps of
 # 01_main_table.yaml, 04_tokenization.yaml, 05_architecture.yaml, 06_main_table_seeds.yaml)
@@ -8,7 +8,7 @@
 # hopper-medium's at 10k and halfcheetah-medium's at 5k, so 20k, twice over, since the other
 # datasets were not calibrated.
 #
-#   seqrl campaign run --only 00_calibration        (or: seqrl sweep configs/campaign/00_calibration.yaml)
+#   seqrl campaign run --only 00_calibration        (or: seqrl sweep campaign/00_calibration)
 name: calibration
 description: >-
   Budget calibration: the DT paper's config on hopper-medium-v5 and halfcheetah-medium-v5 to 50k

@@ -1,5 +1,5 @@
 # Results campaign, step 1: the main table. The DT paper's gym config
-# (configs/dt/base.yaml) on all 20 v5 datasets seqrl makes (hopper, halfcheetah, walker2d, ant x
+# (seqrl/configs/dt/base.yaml) on all 20 v5 datasets seqrl makes (hopper, halfcheetah, walker2d, ant x
 # random, medium, medium-replay, medium-expert, expert), seed 0, bf16 autocast where the CPU computes it natively (else fp32: train.precision=auto), one torch thread
 # per run; evaluated every 5000 steps (20 episodes per target return, each environment's DT-paper
 # pair; 100 at the end) in the v5 environment the data comes from: the learning curves of the

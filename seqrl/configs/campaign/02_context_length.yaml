@@ -1,7 +1,7 @@
 # Results campaign, step 2: context length (docs/experiments.md lists the study it repeats). Offline DT with K = 10, 20, 30 on hopper, halfcheetah and walker2d medium (v5), three
 # seeds, with the report's training settings (its Table 2: 3 layers, 1 head, embedding 128, ReLU,
 # lr 1e-4, batch 8, "5 epochs" read as the DT code's 5 x 10k updates; the rest is the DT gym
-# code's, configs/dt/base.yaml), bf16 autocast where native (train.precision=auto) and one torch thread per run; evaluated after each
+# code's, seqrl/configs/dt/base.yaml), bf16 autocast where native (train.precision=auto) and one torch thread per run; evaluated after each
 # 10k updates as the DT code does (the report's Figures 7-9 show return mean and std along them):
 # 20 episodes per target return before the last, 100 at the end (each environment's DT-paper pair).
 #
@@ -12,8 +12,8 @@ description: >-
   the seed-002 report's batch 8 and 50k updates; evaluated every 10k updates (20 episodes per
   target return, 100 at the end).
 budget: >-
-  27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8 and 2 x 100 evaluation
-  episodes. Measured: hopper K = 10 took 51 minutes in all (about 24 updates/s on one core, another
+  27 runs (3 environments x 3 K x 3 seeds); each 50k updates at batch 8, 4 evaluations of 2 x 20
+  episodes and the final 2 x 100. Measured: hopper K = 10 took 51 minutes in all (about 24 updates/s on one core, another
   job on the other); longer contexts take longer. About 25 hours of one core, or 13 with two runs
   at once.
 base: ../dt/base.yaml

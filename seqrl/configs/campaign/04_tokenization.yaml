@@ -1,5 +1,5 @@
 # Results campaign, step 4a: tokenization (docs/experiments.md lists the study it repeats).
-# The DT paper's gym config (configs/dt/base.yaml) on halfcheetah-medium-v5 with the six stacking
+# The DT paper's gym config (seqrl/configs/dt/base.yaml) on halfcheetah-medium-v5 with the six stacking
 # orders of return-to-go (R), state (S) and action (A) tokens (RSA is the original; orders starting
 # with A get a learned begin token), and information integration off/on (both arms train the state
 # and return heads with loss weight 1, without which the variant changes nothing). Two seeds, bf16

@@ -1,5 +1,5 @@
 # Results campaign, step 4b: architecture (docs/experiments.md lists the study it repeats).
-# The DT paper's gym config (configs/dt/base.yaml: embedding 128, 3 layers, 1 head, batch 64) on
+# The DT paper's gym config (seqrl/configs/dt/base.yaml: embedding 128, 3 layers, 1 head, batch 64) on
 # halfcheetah-medium-v5, one value changed at a time: hidden size 32-512, layers 1-6, heads 1-8,
 # batch size 16-256. One seed, bf16 autocast where native (train.precision=auto), one torch thread per run, 100 episodes per target
 # return at the end, 20 every 5000 steps before it (the report's Figures 6-9 are learning curves).
