@@ -28,6 +28,7 @@ import multiprocessing.connection
 import os
 import signal
 import socket
+import statistics
 import sys
 import time
 import traceback
@@ -386,10 +387,11 @@ def _dry_run_outcome(sweep_dir: Path, plan: RunPlan, missing_dataset: str | None
     state = run_state(run_dir, plan)
     note = ", ".join(f"{k}={v}" for k, v in plan.overrides.items())
     if state in ("pending", "started") and _busy(run_dir):  # a sweep's worker holds it
-        step = last_train_step(run_dir)
+        rows = last_train_rows(run_dir)
+        if not rows:
+            return RunOutcome(plan.name, "running", run_dir, error="making its dataset or starting")
         steps = (plan.config.get("train") or {}).get("steps") if plan.kind == "dt" else None
-        progress = f"at step {step}" + (f" of {steps}" if steps else "")
-        return RunOutcome(plan.name, "running", run_dir, error=progress if step is not None else "making its dataset or starting")
+        return RunOutcome(plan.name, "running", run_dir, error=_progress(rows, steps))
     if missing_dataset and made_first and state in ("pending", "started", "failed"):
         return RunOutcome(plan.name, state, run_dir, error=f"makes {missing_dataset} first")
     if missing_dataset and state in ("pending", "started", "failed"):
@@ -407,19 +409,36 @@ def _busy(run_dir: Path) -> bool:
     return False
 
 
-def last_train_step(run_dir: Path) -> int | None:
-    """The step of a run's last training row in ``metrics.jsonl`` (None before the first)."""
+def last_train_rows(run_dir: Path, count: int = 10) -> list[dict[str, Any]]:
+    """A run's last ``count`` training rows in ``metrics.jsonl``, oldest first (none before the first)."""
     path = run_dir / "metrics.jsonl"
     if not path.is_file():
-        return None
+        return []
+    rows = []
     for line in reversed(path.read_text().splitlines()):
         try:
             row = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line being written
         if row.get("kind") == "train" and "step" in row:
-            return int(row["step"])
-    return None
+            rows.append(row)
+            if len(rows) == count:
+                break
+    return rows[::-1]
+
+
+def _progress(rows: list[dict[str, Any]], steps: int | None) -> str:
+    """"at step N of M, about X min of training left at R steps/s": R is the median pace of its
+    last training rows (one row's pace follows whatever else the machine ran then); its
+    evaluations come on top."""
+    step = int(rows[-1]["step"])
+    rates = [row["steps_per_s"] for row in rows if row.get("steps_per_s")]
+    if not steps:
+        return f"at step {step}"
+    if not rates or step >= steps:
+        return f"at step {step} of {steps}"
+    rate = statistics.median(rates)
+    return f"at step {step} of {steps}, about {(steps - step) / rate / 60:.0f} min of training left at {rate:.3g} steps/s"
 
 
 def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> None:

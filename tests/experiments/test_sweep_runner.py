@@ -10,7 +10,7 @@ import pytest
 
 from seqrl.config import ConfigError
 from seqrl.experiments import make_report, run_sweep
-from seqrl.experiments.runner import outcome_from_markers, run_folder, sweep_lock
+from seqrl.experiments.runner import _dry_run_outcome, outcome_from_markers, run_folder, sweep_lock
 from seqrl.experiments.spec import expand, load_spec
 from tests.conftest import TINY_MODEL, write_d4rl_file
 
@@ -258,7 +258,9 @@ def test_dry_run_shows_a_running_runs_step_and_which_runs_make_their_dataset_fir
     busy = run_folder(tmp_path / "sweep", plans[0])
     busy.mkdir(parents=True)
     (busy / "metrics.jsonl").write_text("\n".join(json.dumps(row) for row in [
-        {"step": 100, "kind": "train", "loss": 1.0}, {"step": 200, "kind": "train", "loss": 0.5}, {"step": 200, "kind": "eval"}]) + "\n")
+        {"step": 100, "kind": "train", "loss": 1.0, "steps_per_s": 0.05}, {"step": 150, "kind": "train", "loss": 0.7, "steps_per_s": 0.03},
+        {"step": 200, "kind": "train", "loss": 0.5, "steps_per_s": 0.1},
+        {"step": 200, "kind": "eval"}]) + "\n")
     outcomes = lambda **kw: {o.name: (o.status, o.error) for o in run_sweep(spec, tmp_path / "sweep", dry_run=True, log=None, **kw).outcomes}  # noqa: E731
     assert outcomes(make_datasets=True) == {"made/seed=0": ("pending", "makes hopper-medium-v5 first"),
                                             "file/seed=0": ("no dataset", f"{tmp_path / 'none.hdf5'} is missing")}
@@ -267,7 +269,10 @@ def test_dry_run_shows_a_running_runs_step_and_which_runs_make_their_dataset_fir
         str(tmp_path / "none.hdf5")]  # the one no run makes
     with open(busy / LOCK_NAME, "w") as lock:  # a worker training it
         fcntl.flock(lock, fcntl.LOCK_EX)
-        assert outcomes(make_datasets=True)["made/seed=0"] == ("running", "at step 200 of 10")
+        assert outcomes(make_datasets=True)["made/seed=0"] == ("running", "at step 200 of 10")  # past its steps: no time left
+        plans[0].config["train"]["steps"] = 500  # 300 steps to go at 0.05 steps/s, the median of its rows' paces
+        assert _dry_run_outcome(tmp_path / "sweep", plans[0]).error == (
+            "at step 200 of 500, about 100 min of training left at 0.05 steps/s")
     assert outcomes(make_datasets=True)["made/seed=0"][0] == "pending"  # it stopped
 
 
