@@ -107,7 +107,7 @@ def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
     where there are none at all. ``rate``: the steps/s ``plan`` trains at here; each run's cost is
     then scaled by its own ``train_rate`` over it (training and evaluation alike). The longest is
     taken over the runs of the same training steps where there are any, else over all of them,
-    each scaled by its steps over ``plan``'s."""
+    each scaled to ``plan``'s steps (its time times ``plan``'s steps over its own)."""
     def cost(other: RunPlan, folder: Path) -> float:
         seconds, rate_then = run_cost_and_rate(folder)
         seconds = seconds * rate_then / rate if rate and rate_then else seconds
