@@ -9,8 +9,12 @@ import pytest
 
 
 def pytest_configure(config):
-    """One JAX compilation cache for the whole run, shared with the subprocesses tests start: the
-    SAC tests start a dozen processes that each compiled the same steps (3 of their 8 seconds)."""
+    """One torch thread per test process unless OMP_NUM_THREADS says otherwise (as CI runs them:
+    the test workers, -n auto, already fill the cores, and a test that needs more threads asks for
+    them with train.num_threads), and one JAX compilation cache for the whole run, shared with the
+    subprocesses tests start: the SAC tests start a dozen processes that each compiled the same
+    steps (3 of their 8 seconds)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     config._jax_cache = tempfile.mkdtemp(prefix="seqrl-tests-jax-")
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", config._jax_cache)
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
