@@ -44,7 +44,11 @@ def training_time(train_rows: list[dict[str, Any]]) -> tuple[float, int]:
 def cost_seconds(train_rows: list[dict[str, Any]], evaluations: list[dict[str, Any]]) -> float:
     """The wall time a run's training and evaluations took: ``training_time`` plus each
     evaluation's seconds."""
-    return training_time(train_rows)[0] + sum(e.get("seconds") or 0.0 for e in evaluations)
+    return training_time(train_rows)[0] + _evaluation_seconds(evaluations)
+
+
+def _evaluation_seconds(evaluations: list[dict[str, Any]]) -> float:
+    return sum(e.get("seconds") or 0.0 for e in evaluations)
 
 
 def run_cost(run_dir: Path) -> float:
@@ -66,8 +70,8 @@ def run_cost_and_rate(run_dir: Path) -> tuple[float, float | None]:
     train = [r for r in rows if r.get("kind") == "train"]
     elsewhere = [json.loads(path.read_text()) for path in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))]
     seconds, trained = training_time(train)
-    return (cost_seconds(train, [r for r in rows if r.get("kind") == "eval"] + elsewhere),
-            trained / seconds if seconds else None)
+    evaluated = _evaluation_seconds([r for r in rows if r.get("kind") == "eval"] + elsewhere)
+    return seconds + evaluated, trained / seconds if seconds else None
 
 
 def rate_here(plan: RunPlan, cache: dict[str, float | None]) -> float | None:
