@@ -28,7 +28,6 @@ import multiprocessing.connection
 import os
 import signal
 import socket
-import statistics
 import sys
 import time
 import traceback
@@ -391,7 +390,7 @@ def _dry_run_outcome(sweep_dir: Path, plan: RunPlan, missing_dataset: str | None
         if not rows:
             return RunOutcome(plan.name, "running", run_dir, error="making its dataset or starting")
         steps = (plan.config.get("train") or {}).get("steps") if plan.kind == "dt" else None
-        return RunOutcome(plan.name, "running", run_dir, error=_progress(rows, steps))
+        return RunOutcome(plan.name, "running", run_dir, error=timing.progress(rows, steps))
     if missing_dataset and made_first and state in ("pending", "started", "failed"):
         return RunOutcome(plan.name, state, run_dir, error=f"makes {missing_dataset} first")
     if missing_dataset and state in ("pending", "started", "failed"):
@@ -425,20 +424,6 @@ def last_train_rows(run_dir: Path, count: int = 10) -> list[dict[str, Any]]:
             if len(rows) == count:
                 break
     return rows[::-1]
-
-
-def _progress(rows: list[dict[str, Any]], steps: int | None) -> str:
-    """"at step N of M, about X min of training left at R steps/s": R is the median pace of its
-    last training rows (one row's pace follows whatever else the machine ran then); its
-    evaluations come on top."""
-    step = int(rows[-1]["step"])
-    rates = [row["steps_per_s"] for row in rows if row.get("steps_per_s")]
-    if not steps:
-        return f"at step {step}"
-    if not rates or step >= steps:
-        return f"at step {step} of {steps}"
-    rate = statistics.median(rates)
-    return f"at step {step} of {steps}, about {(steps - step) / rate / 60:.0f} min of training left at {rate:.3g} steps/s"
 
 
 def prepare_sweep_dir(spec: SweepSpec, plans: list[RunPlan], sweep_dir: Path) -> None:

@@ -74,6 +74,20 @@ def run_cost_and_rate(run_dir: Path) -> tuple[float, float | None]:
     return seconds + evaluated, trained / seconds if seconds else None
 
 
+def progress(rows: list[dict[str, Any]], steps: int | None) -> str:
+    """A running run's progress from its last training ``rows``: "at step N of M, about X min of
+    training left at R steps/s". R is the median pace of those rows (one row's pace follows
+    whatever else the machine ran then); its evaluations come on top."""
+    step = int(rows[-1]["step"])
+    rates = [row["steps_per_s"] for row in rows if row.get("steps_per_s")]
+    if not steps:
+        return f"at step {step}"
+    if not rates or step >= steps:
+        return f"at step {step} of {steps}"
+    rate = statistics.median(rates)
+    return f"at step {step} of {steps}, about {(steps - step) / rate / 60:.0f} min of training left at {rate:.3g} steps/s"
+
+
 def rate_here(plan: RunPlan, cache: dict[str, float | None]) -> float | None:
     """``measure_train_rate`` of a DT plan's config, measured once per model and training
     settings (the seed and the number of steps aside) into ``cache``; None for other kinds of run."""
