@@ -224,7 +224,7 @@ def status_section(specs: list[SpecResults]) -> list[str]:
         parts.append(f"{len(counts['pending'])} pending")
         out.append(f"- `{s.path.name}` ({s.spec.name}, {len(s.runs)} runs): {', '.join(parts)}{_time_left(s)}"
                    f"{_precisions(s)}")
-        out += [f"  - {r.plan.name}: at step {r.step} of {r.plan.config['train']['steps']}{_resumes(r)}{_so_far(r)}"
+        out += [f"  - {r.plan.name}: at step {r.step} of {r.plan.train_steps}{_resumes(r)}{_so_far(r)}"
                 for r in counts["started"]]
     return out + [""]
 
@@ -265,7 +265,7 @@ def _precisions(s: SpecResults) -> str:
 
 def _again(run: RunResult) -> str:
     """A stale run's new run, where one is training: ': trained again, at step 2500 of 20000'."""
-    return "" if run.step is None else f": trained again, at step {run.step} of {run.plan.config['train']['steps']}"
+    return "" if run.step is None else f": trained again, at step {run.step} of {run.plan.train_steps}"
 
 
 def _resumes(run: RunResult) -> str:
@@ -323,7 +323,7 @@ def budget_lines(calibration: SpecResults, found: list[tuple[int, float, float] 
     for s in specs:
         if s is calibration:
             continue
-        steps = sorted({int(r.plan.config["train"]["steps"]) for r in s.runs})
+        steps = sorted({r.plan.train_steps for r in s.runs})
         flag = " (below the latest plateau)" if steps[0] < latest else ""
         budgets.append(f"`{s.path.name}` {' / '.join(str(n) for n in steps)}{flag}")
     return [f"Latest plateau: step {latest}. The calibration covers two of the twenty datasets, and others "

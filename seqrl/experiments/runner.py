@@ -389,8 +389,7 @@ def _dry_run_outcome(sweep_dir: Path, plan: RunPlan, missing_dataset: str | None
         rows = last_train_rows(run_dir)
         if not rows:
             return RunOutcome(plan.name, "running", run_dir, error="making its dataset or starting")
-        steps = (plan.config.get("train") or {}).get("steps") if plan.kind == "dt" else None
-        return RunOutcome(plan.name, "running", run_dir, error=timing.progress(rows, steps))
+        return RunOutcome(plan.name, "running", run_dir, error=timing.progress(rows, plan.train_steps))
     if missing_dataset and made_first and state in ("pending", "started", "failed"):
         return RunOutcome(plan.name, state, run_dir, error=f"makes {missing_dataset} first")
     if missing_dataset and state in ("pending", "started", "failed"):

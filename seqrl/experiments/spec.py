@@ -92,6 +92,11 @@ class RunPlan:
     def config_sha256(self) -> str:
         return config_digest(self.config)
 
+    @property
+    def train_steps(self) -> int | None:
+        """The run's training steps; None for an ODT run, whose online rounds come after them."""
+        return (self.config.get("train") or {}).get("steps") if self.kind == "dt" else None
+
 
 def config_digest(config: dict[str, Any]) -> str:
     """The sha256 of a run's full config (plain data), as its ``run.json`` and ``done.json`` record it."""

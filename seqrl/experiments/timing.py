@@ -129,7 +129,7 @@ def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
     def cost(other: RunPlan, folder: Path) -> float:
         seconds, rate_then = run_cost_and_rate(folder)
         seconds = seconds * rate_then / rate if rate and rate_then else seconds
-        return seconds * _steps(plan) / _steps(other) if _steps(plan) and _steps(other) else seconds
+        return seconds * plan.train_steps / other.train_steps if plan.train_steps and other.train_steps else seconds
 
     same_setting = [cost(other, folder) for other, folder in finished if other.setting == plan.setting]
     if same_setting:
@@ -138,12 +138,8 @@ def expected_seconds(plan: RunPlan, finished: list[tuple[RunPlan, Path]],
     # like for like where there are any: a run of the same steps also evaluates about as often
     # (the calibration's 50k-step runs evaluated ten times, and said 273 minutes for a 20k-step
     # run where the 20k-step runs beside it took 140)
-    alike = [(other, folder) for other, folder in others if _steps(other) == _steps(plan)]
+    alike = [(other, folder) for other, folder in others if other.train_steps == plan.train_steps]
     return max((cost(other, folder) for other, folder in alike or others), default=None)
-
-
-def _steps(plan: RunPlan) -> int | None:
-    return plan.config.get("train", {}).get("steps")
 
 
 def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_dir_of: Callable[[RunPlan], Path],
@@ -159,7 +155,7 @@ def finish_by_deferral(finished: Callable[[], list[tuple[RunPlan, Path]]], run_d
         expected = expected_seconds(plan, done, () if done else elsewhere(), here)
         if expected is None:
             return None
-        steps = _steps(plan)
+        steps = plan.train_steps
         if steps:
             expected *= 1 - min(checkpoint_step(run_dir_of(plan)), steps) / steps
         left = (finish_by - now()).total_seconds()

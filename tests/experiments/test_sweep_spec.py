@@ -126,6 +126,13 @@ def test_odt_settings_validate_with_the_online_config(tmp_path):
         expand(load_spec({**spec, "settings": [{"name": "odt", "kind": "odt", "online.roundz": 2}]}))
 
 
+def test_train_steps_are_a_dt_runs_steps_and_none_for_odt_whose_online_rounds_follow():
+    pytest.importorskip("seqrl.online")
+    spec = {"base": BASE, "settings": [{"name": "dt"}, {"name": "odt", "kind": "odt"}]}
+    dt, odt = expand(load_spec(spec))
+    assert (dt.train_steps, odt.train_steps) == (10, None)
+
+
 def test_cli_dry_run_lists_runs_and_writes_nothing(tmp_path):
     path = write_spec(tmp_path, {"base": BASE, "grid": {"model.n_layer": [1, 2]}, "seeds": 2})
     proc = subprocess.run([sys.executable, "-m", "seqrl.cli", "sweep", path, "--dry-run", "--sweep-dir", tmp_path / "out"],
