@@ -323,7 +323,9 @@ def budget_lines(calibration: SpecResults, found: list[tuple[int, float, float] 
     for s in specs:
         if s is calibration:
             continue
-        steps = sorted({r.plan.train_steps for r in s.runs})
+        steps = sorted({r.plan.train_steps for r in s.runs} - {None})  # an ODT spec's runs go on online
+        if not steps:
+            continue
         flag = " (below the latest plateau)" if steps[0] < latest else ""
         budgets.append(f"`{s.path.name}` {' / '.join(str(n) for n in steps)}{flag}")
     return [f"Latest plateau: step {latest}. The calibration covers two of the twenty datasets, and others "
