@@ -313,15 +313,6 @@ def cmd_sac_train(args) -> int:
         config = SACConfig.from_dict(overrides)
     except (ValueError, TypeError) as exc:
         raise ConfigError(str(exc)) from None
-    saved_path = Path(args.run_dir) / "config.json"
-    if saved_path.exists():  # resuming: SACRun refuses another config too, but with a traceback
-        try:
-            saved = SACConfig.from_dict(json.loads(saved_path.read_text()))
-        except (ValueError, TypeError) as exc:
-            raise ConfigError(f"{saved_path}: not a SAC config ({exc})") from None
-        if saved != config:
-            raise ConfigError(f"{saved_path}: the run was started with a different config "
-                              f"(resume with the same env, --seed and --steps, or choose another --run-dir)")
     SACRun(config, args.run_dir).train(progress=not args.no_progress)
     return 0
 

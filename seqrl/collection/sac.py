@@ -152,6 +152,48 @@ class SACRun:
     def _plot(self) -> None:
         plot_training_curve(read_metrics(self.run_dir), self.run_dir / "eval_return.png", self.cfg)
 
+    def _check_run_config(self) -> None:
+        """Refuse a pack or a run folder started with another config; a new run folder gets ours."""
+        from seqrl.config import ConfigError
+
+        if (self.run_dir / PACK_MARKER).exists() and self._load_checkpoint() is None:
+            raise ConfigError(f"{self.run_dir}: a pack (seqrl sac pack) holds no learner checkpoint: ship it with "
+                              f"seqrl sac ship, or continue the run in its own folder")
+        path = self.run_dir / "config.json"
+        if not path.exists():
+            atomic_write_json(path, self.cfg.to_dict())
+            return
+        try:
+            saved = SACConfig.from_dict(json.loads(path.read_text()))
+        except (ValueError, TypeError) as exc:  # a JSONDecodeError is a ValueError
+            raise ConfigError(f"{path}: not a SAC config ({exc})") from None
+        if saved != self.cfg:
+            raise ConfigError(f"{path}: the run was started with a different config (resume with the same "
+                              f"settings, for seqrl sac train the env, --seed and --steps, or use another run folder)")
+
+    def _resume(self, ckpt: Path, state, buffer, rng, env, time_limit):
+        """Load ``ckpt`` into the learner, buffer, RNG and environment; the loop's position at it."""
+        from safetensors.numpy import load_file
+
+        saved = json.loads((ckpt / "state.json").read_text())
+        verify_checkpoint_files(ckpt, saved.get("sha256", {}))
+        state = unflatten_params(state, load_file(str(ckpt / "learner.safetensors")))
+        refill_until = 0
+        if (ckpt / "replay.npz").exists():
+            buffer.load(ckpt / "replay.npz")
+        else:
+            # a checkpoint copied without its replay buffer (too big to move): refill the buffer
+            # with the current policy before updating again; not bitwise-exact
+            refill_until = saved["step"] + min(self.cfg.learning_starts, self.cfg.buffer_size)
+            print(f"{ckpt}: no replay buffer; refilling {refill_until - saved['step']} steps before updates resume")
+        rng.bit_generator.state = saved["numpy_rng"]
+        env.reset(seed=self.cfg.seed)
+        restore_env(time_limit, saved["env"])
+        next_action = None if saved["next_action"] is None else np.asarray(saved["next_action"], dtype=np.float32)
+        self._truncate_log(saved["step"])
+        return (state, saved["step"], np.asarray(saved["obs"], dtype=np.float64), saved["episode"], next_action,
+                refill_until)
+
     # -- main loop ----------------------------------------------------------------------------
     def train(self, progress: bool = True, stop_after: int | None = None) -> None:
         """Train until ``cfg.total_steps`` (or ``stop_after`` more steps), resuming if possible."""
@@ -171,19 +213,7 @@ class SACRun:
         import jax.numpy as jnp
 
         cfg = self.cfg
-        if (self.run_dir / PACK_MARKER).exists() and self._load_checkpoint() is None:
-            from seqrl.config import ConfigError
-
-            raise ConfigError(f"{self.run_dir}: a pack (seqrl sac pack) holds no learner checkpoint: ship it with "
-                              f"seqrl sac ship, or continue the run in its own folder")
-        cfg_path = self.run_dir / "config.json"
-        if cfg_path.exists():
-            saved = SACConfig.from_dict(json.loads(cfg_path.read_text()))
-            if saved != cfg:
-                raise ValueError(f"{cfg_path}: run directory holds a different SAC config; use a new run directory")
-        else:
-            atomic_write_json(cfg_path, cfg.to_dict())
-
+        self._check_run_config()
         env = gym.make(cfg.env_id, max_episode_steps=cfg.max_episode_steps)
         time_limit = find_time_limit(env)
         obs_dim = env.observation_space.shape[0]
@@ -195,35 +225,12 @@ class SACRun:
         state = init(jax.random.PRNGKey(cfg.seed))
         buffer = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), obs_dim, act_dim)
         rng = np.random.default_rng(cfg.seed)
-
-        next_action = None
         ckpt = self._load_checkpoint()
         if ckpt is not None:
-            from safetensors.numpy import load_file
-
-            saved = json.loads((ckpt / "state.json").read_text())
-            verify_checkpoint_files(ckpt, saved.get("sha256", {}))
-            state = unflatten_params(state, load_file(str(ckpt / "learner.safetensors")))
-            refill_until = 0
-            if (ckpt / "replay.npz").exists():
-                buffer.load(ckpt / "replay.npz")
-            else:
-                # a checkpoint copied without its replay buffer (too big to move): refill the buffer
-                # with the current policy before updating again; not bitwise-exact
-                refill_until = saved_step(ckpt) + min(cfg.learning_starts, cfg.buffer_size)
-                print(f"{ckpt}: no replay buffer; refilling {refill_until - saved_step(ckpt)} steps before updates resume")
-            step = saved["step"]
-            rng.bit_generator.state = saved["numpy_rng"]
-            env.reset(seed=cfg.seed)
-            restore_env(time_limit, saved["env"])
-            obs = np.asarray(saved["obs"], dtype=np.float64)
-            episode = saved["episode"]
-            if saved["next_action"] is not None:
-                next_action = np.asarray(saved["next_action"], dtype=np.float32)
-            self._truncate_log(step)
+            state, step, obs, episode, next_action, refill_until = self._resume(ckpt, state, buffer, rng, env,
+                                                                                time_limit)
         else:
-            step = 0
-            refill_until = 0
+            step, refill_until, next_action = 0, 0, None
             obs, _ = env.reset(seed=cfg.seed)
             episode = {"return": 0.0, "length": 0, "count": 0}
             self._truncate_log(-1)

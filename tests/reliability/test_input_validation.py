@@ -326,6 +326,21 @@ def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch
     assert digest(run_dir) == before
 
 
+def test_sac_run_with_another_config_is_refused_through_the_api_too(tmp_path, monkeypatch):
+    """Before: a ValueError traceback from SACRun (only the CLI checked first)."""
+    from seqrl.collection.sac import SACConfig, SACRun
+    from seqrl.config import ConfigError
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    run_dir = tmp_path / "sac"
+    run_dir.mkdir()
+    (run_dir / "config.json").write_text(json.dumps(SACConfig(total_steps=15_000).to_dict()))
+    before = digest(run_dir)
+    with pytest.raises(ConfigError, match="config.json: the run was started with a different config"):
+        SACRun(SACConfig(total_steps=20_000), run_dir).train(progress=False)
+    assert digest(run_dir) == before
+
+
 @pytest.mark.parametrize("env_id, message", [
     ("Nope-v5", "unknown environment id 'Nope-v5'"),
     ("CartPole-v1", "CartPole-v1: SAC needs continuous actions (a 1-d Box), CartPole-v1 has Discrete(2)"),
