@@ -7,6 +7,7 @@ checks; an unknown key or a wrong type is a ``ConfigError`` naming the file and 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import sys
 import types
@@ -26,6 +27,17 @@ from seqrl.utils.io import json_ready
 
 class ConfigError(ValueError):
     pass
+
+
+def unknown_key_error(where: str, key: str, known: typing.Iterable[str], prefix: str = "") -> ConfigError:
+    """``prefix + key`` is not a key here: the error lists the ``known`` ones and, when one is
+    close enough to be what was meant (a typo), names it."""
+    known = list(known)
+    message = f"{where}: unknown key '{prefix}{key}' (known: {', '.join(known)})"
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.75)
+    if close:
+        message += f"; did you mean '{prefix}{close[0]}'?"
+    return ConfigError(message)
 
 
 def check_finite_fields(section: Any, name: str) -> None:
@@ -281,8 +293,7 @@ def from_dict(cls, data: dict[str, Any], where: str = "config", prefix: str = ""
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in data if k not in fields]
     if unknown:
-        key = f"{prefix}{unknown[0]}"
-        raise ConfigError(f"{where}: unknown key '{key}' (known: {', '.join(sorted(fields))})")
+        raise unknown_key_error(where, unknown[0], sorted(fields), prefix)
     kwargs = {}
     for name, value in data.items():
         key = f"{prefix}{name}"

@@ -70,6 +70,8 @@ def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5
         (["train", "model.n_head=3", "model.embed_dim=16"], "n_head (3) must divide the embedding size (16)"),
         (["train", "model.context_length=0"], "context_length must be >= 1"),
         (["train", "train.stepz=3"], "unknown key 'train.stepz'"),
+        (["train", "model.n_layr=4"], "(known: act_dim, action_head, "),
+        (["train", "model.n_layr=4"], "weight_init); did you mean 'model.n_layer'?"),  # a typo's likely key
         (["train", "train.steps=many"], "'train.steps' must be an integer"),
         (["train", "eval.env_id=Hopper-v99"], "unknown environment id 'Hopper-v99'"),
         (["eval", "no/such/run"], "no/such/run: no such checkpoint folder"),

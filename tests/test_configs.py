@@ -48,3 +48,13 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["--version"])
     assert exit_info.value.code == 0 and capsys.readouterr().out == f"seqrl {__version__}\n"
+
+
+@pytest.mark.parametrize("key, expected", [
+    ("n_layr", "f.yaml: unknown key 'model.n_layr' (known: n_head, n_layer, embed_dim); did you mean 'model.n_layer'?"),
+    ("lr", "f.yaml: unknown key 'model.lr' (known: n_head, n_layer, embed_dim)"),  # nothing close: no guess
+])
+def test_an_unknown_key_names_the_known_ones_and_a_close_one(key, expected):
+    from seqrl.config import unknown_key_error
+
+    assert str(unknown_key_error("f.yaml", key, ["n_head", "n_layer", "embed_dim"], "model.")) == expected

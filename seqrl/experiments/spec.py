@@ -34,7 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from seqrl.config import (CONFIGS_DIR, ConfigError, ExperimentConfig, deep_merge, fill_added_keys, from_dict, load_yaml,
-                          parse_overrides, read_yaml_mapping, resolve_config, upgrade_keys, without_execution_keys)
+                          parse_overrides, read_yaml_mapping, resolve_config, unknown_key_error, upgrade_keys,
+                          without_execution_keys)
 from seqrl.utils.io import json_ready
 
 KINDS = ("dt", "odt")  # the run kinds; ``kind(name)`` gives each one's config class and training function
@@ -143,7 +144,7 @@ def load_spec(source: str | Path | dict[str, Any], cli_overrides: list[str] | No
         root, where = path.parent, str(path)
     unknown = [k for k in raw if k not in SPEC_KEYS]
     if unknown:
-        raise ConfigError(f"{where}: unknown key '{unknown[0]}' (known: {', '.join(SPEC_KEYS)})")
+        raise unknown_key_error(where, unknown[0], SPEC_KEYS)
     name = raw.get("name") or (path.stem if path else "sweep")
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.=,+-]+", name):
         raise ConfigError(f"{where}: 'name' must be a plain word (letters, digits, _ . - =), got {name!r}")
@@ -312,7 +313,7 @@ def _evaluation(value: Any, where: str) -> dict[str, Any]:
         raise ConfigError(f"{where}: 'evaluation' must be a mapping ({', '.join(EVALUATION_KEYS)})")
     unknown = [k for k in value if k not in EVALUATION_KEYS]
     if unknown:
-        raise ConfigError(f"{where}: unknown key 'evaluation.{unknown[0]}' (known: {', '.join(EVALUATION_KEYS)})")
+        raise unknown_key_error(where, unknown[0], EVALUATION_KEYS, "evaluation.")
     return nest({EVALUATION_KEYS[k]: v for k, v in value.items()})
 
 
@@ -326,7 +327,7 @@ def _also_evaluate(value: Any, where: str) -> tuple[dict[str, int], ...]:
     for entry in value:
         unknown = [k for k in entry if k not in ALSO_EVALUATE_KEYS]
         if unknown:
-            raise ConfigError(f"{where}: unknown key 'also_evaluate.{unknown[0]}' (known: {', '.join(ALSO_EVALUATE_KEYS)})")
+            raise unknown_key_error(where, unknown[0], ALSO_EVALUATE_KEYS, "also_evaluate.")
         if "env_version" not in entry:
             raise ConfigError(f"{where}: every 'also_evaluate' entry needs 'env_version' (e.g. 4 for Hopper-v4)")
         for key, amount in entry.items():
