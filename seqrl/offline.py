@@ -50,7 +50,7 @@ def train(
     ``log`` (``seqrl train``: print) hears the run folder first (once the dataset and model are
     ready), and the step a resume starts at.
     """
-    run_dir = Path(run_dir) if run_dir is not None else run_setup.default_run_dir(config)
+    run_dir = run_setup.chosen_run_dir(config, run_dir, resume)
     run_setup.check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} "
                                                              f"--resume reads this file)")
     check_device(config.train.device)

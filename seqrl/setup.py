@@ -41,7 +41,7 @@ __all__ = [
     "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
     "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
     "check_eval_context", "run_model_config", "make_sampler", "objective_for", "measure_train_rate", "make_agent",
-    "default_run_dir", "check_run_folder", "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes",
+    "default_run_dir", "chosen_run_dir", "check_run_folder", "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes",
     "check_batch_memory", "load_eval_result",
 ]
 
@@ -341,6 +341,16 @@ def default_run_dir(config: ExperimentConfig) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     dataset = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(config.data.dataset).stem)
     return Path(config.output_dir) / f"{config.name}_{dataset}_seed{config.train.seed}_{stamp}"
+
+
+def chosen_run_dir(config: ExperimentConfig, run_dir: str | Path | None, resume: bool) -> Path:
+    """``run_dir``, or without one a new timestamped folder under ``config.output_dir`` (a resume
+    needs the folder it continues)."""
+    if run_dir is not None:
+        return Path(run_dir)
+    if resume:
+        raise ConfigError("--resume needs the run folder to continue: pass --run-dir DIR (run_dir= in the API)")
+    return default_run_dir(config)
 
 
 def with_train_precision(config):

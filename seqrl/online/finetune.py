@@ -293,7 +293,7 @@ def finetune(
     temperature's learning rate is this config's; the optimiser must be the same kind. Round 0
     is evaluated again, with this config's evaluation settings.
     """
-    run_dir = Path(run_dir) if run_dir is not None else run_setup.default_run_dir(config)
+    run_dir = run_setup.chosen_run_dir(config, run_dir, resume)
     run_setup.check_run_folder(config, run_dir, resume)
     check_device(config.train.device)
     config = run_setup.with_train_precision(config)

@@ -326,6 +326,14 @@ def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch
     assert digest(run_dir) == before
 
 
+@pytest.mark.parametrize("command", ["train", "finetune"])
+def test_resume_without_a_run_folder_is_refused(capsys, tmp_path, monkeypatch, command):
+    """Before: `seqrl train --resume` started a new 100k-step run in a new timestamped folder."""
+    monkeypatch.chdir(tmp_path)
+    assert_user_error(capsys, [command, "--resume"], "--resume needs the run folder to continue: pass --run-dir")
+    assert not (tmp_path / "runs").exists()  # the default output_dir
+
+
 def test_sac_run_with_another_config_is_refused_through_the_api_too(tmp_path, monkeypatch):
     """Before: a ValueError traceback from SACRun (only the CLI checked first)."""
     from seqrl.collection.sac import SACConfig, SACRun
