@@ -48,3 +48,17 @@ def test_stop_waits_for_the_job_to_end_so_that_start_right_after_starts_a_new_on
     again = campaign("start")
     assert "started the campaign" in again.stdout, again.stdout
     campaign("stop")
+
+
+def test_share_runs_the_command_in_its_own_autogroup_at_niceness_19_and_passes_its_status():
+    share = [str(REPO / "scripts/share.sh")]
+    assert subprocess.run([*share, "bash", "-c", "exit 3"], timeout=60).returncode == 3
+    done = subprocess.run([*share, "python", "-c", "import os; print(os.nice(0))"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.stdout.strip() == "19"
+    if not Path("/proc/self/autogroup").exists():
+        pytest.skip("this kernel has no scheduler autogroups")
+    ours = Path("/proc/self/autogroup").read_text().split()[0]
+    theirs = subprocess.run([*share, "cat", "/proc/self/autogroup"], capture_output=True, text=True,
+                            timeout=60).stdout.split()
+    assert theirs[0] != ours and theirs[-1] == "19"  # a group of its own, weighted as niceness 19
