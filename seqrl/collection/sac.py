@@ -38,7 +38,7 @@ from seqrl.collection.sac_replay import ReplayBuffer
 from seqrl.utils.io import atomic_write_json, atomic_write_text, file_sha256, save_safetensors
 from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_lock
 
-__all__ = ["SACConfig", "SACRun", "CHECKPOINT_FILES", "verify_checkpoint_files", "saved_step"]
+__all__ = ["SACConfig", "SACRun", "CHECKPOINT_FILES", "verify_checkpoint_files"]
 
 
 def check_sac_env(env_id: str) -> None:
@@ -314,7 +314,3 @@ def verify_checkpoint_files(folder: Path, digests: dict[str, str]) -> None:
     for name, expected in digests.items():
         if (folder / name).exists() and file_sha256(folder / name) != expected:
             raise RunFolderError(f"{folder / name}: checksum mismatch with state.json (the file is corrupt)")
-
-
-def saved_step(checkpoint_dir: Path) -> int:
-    return int(json.loads((checkpoint_dir / "state.json").read_text())["step"])
