@@ -56,9 +56,19 @@ def test_share_runs_the_command_in_its_own_autogroup_at_niceness_19_and_passes_i
     done = subprocess.run([*share, "python", "-c", "import os; print(os.nice(0))"], capture_output=True,
                           text=True, timeout=60)
     assert done.stdout.strip() == "19"
-    if not Path("/proc/self/autogroup").exists():
-        pytest.skip("this kernel has no scheduler autogroups")
-    ours = Path("/proc/self/autogroup").read_text().split()[0]
+    ours = _autogroup_of_this_process()
+    if ours is None:
+        pytest.skip("this kernel (or sandbox) shows no scheduler autogroup in /proc/self/autogroup")
     theirs = subprocess.run([*share, "cat", "/proc/self/autogroup"], capture_output=True, text=True,
                             timeout=60).stdout.split()
     assert theirs[0] != ours and theirs[-1] == "19"  # a group of its own, weighted as niceness 19
+
+
+def _autogroup_of_this_process():
+    """The '/autogroup-N' name of this process's group, or None where the kernel shows none: some
+    sandboxes have the file but leave it empty."""
+    try:
+        fields = Path("/proc/self/autogroup").read_text().split()
+    except OSError:
+        return None
+    return fields[0] if fields and fields[0].startswith("/autogroup-") else None
