@@ -7,7 +7,6 @@ checks; an unknown key or a wrong type is a ``ConfigError`` naming the file and 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import sys
 import types
@@ -23,6 +22,7 @@ from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
 from seqrl.evaluation import EVAL_PRECISIONS
 from seqrl.models.config import DTConfig
 from seqrl.utils.io import json_ready
+from seqrl.utils.names import did_you_mean
 
 
 class ConfigError(ValueError):
@@ -31,13 +31,10 @@ class ConfigError(ValueError):
 
 def unknown_key_error(where: str, key: str, known: typing.Iterable[str], prefix: str = "") -> ConfigError:
     """``prefix + key`` is not a key here: the error lists the ``known`` ones and, when one is
-    close enough to be what was meant (a typo), names it."""
+    close enough to be what was meant (a typo, or a short name such as ``lr``), names it."""
     known = list(known)
-    message = f"{where}: unknown key '{prefix}{key}' (known: {', '.join(known)})"
-    close = difflib.get_close_matches(key, known, n=1, cutoff=0.75)
-    if close:
-        message += f"; did you mean '{prefix}{close[0]}'?"
-    return ConfigError(message)
+    guess = did_you_mean(key, known, prefix)
+    return ConfigError(f"{where}: unknown key '{prefix}{key}' (known: {', '.join(known)}){guess}")
 
 
 def check_finite_fields(section: Any, name: str) -> None:
@@ -414,7 +411,11 @@ def read_yaml_mapping(path: str | Path, kind: str = "config file") -> dict[str, 
     """A YAML file whose top level is a mapping; every problem is a ConfigError naming the file."""
     path = Path(path)
     if not path.exists():
-        shipped = "" if path.is_absolute() or path.suffix else ", nor a shipped config's name (seqrl configs lists them)"
+        shipped = ""
+        if not (path.is_absolute() or path.suffix):
+            names = [name for name, _ in shipped_configs()]
+            guess = did_you_mean(path.as_posix().removeprefix("configs/"), names)
+            shipped = f", nor a shipped config's name (seqrl configs lists them){guess}"
         raise ConfigError(f"{path}: no such {kind}{shipped}")
     if not path.is_file():
         raise ConfigError(f"{path}: is a folder, not a {kind}")

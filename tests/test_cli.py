@@ -72,6 +72,7 @@ def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5
         (["train", "train.stepz=3"], "unknown key 'train.stepz'"),
         (["train", "model.n_layr=4"], "(known: act_dim, action_head, "),
         (["train", "model.n_layr=4"], "weight_init); did you mean 'model.n_layer'?"),  # a typo's likely key
+        (["train", "train.lr=1e-3"], "; did you mean 'train.learning_rate'?"),  # a common short name
         (["train", "train.steps=many"], "'train.steps' must be an integer"),
         (["train", "eval.env_id=Hopper-v99"], "unknown environment id 'Hopper-v99'"),
         (["eval", "no/such/run"], "no/such/run: no such checkpoint folder"),

@@ -29,7 +29,8 @@ def test_a_file_in_the_folder_wins_over_a_shipped_name(tmp_path, monkeypatch):
 
 def test_unknown_name_is_a_one_line_error(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ConfigError, match=r"^dt/hoper-medium: no such config file, nor a shipped config's name"):
+    with pytest.raises(ConfigError, match=r"^dt/hoper-medium: no such config file, nor a shipped config's name "
+                                          r"\(seqrl configs lists them\); did you mean 'dt/hopper-medium'\?$"):
         load_config("dt/hoper-medium")
     assert main(["train", "dt/hoper-medium"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
@@ -53,8 +54,22 @@ def test_version(capsys):
 @pytest.mark.parametrize("key, expected", [
     ("n_layr", "f.yaml: unknown key 'model.n_layr' (known: n_head, n_layer, embed_dim); did you mean 'model.n_layer'?"),
     ("lr", "f.yaml: unknown key 'model.lr' (known: n_head, n_layer, embed_dim)"),  # nothing close: no guess
+    ("n_embd", "f.yaml: unknown key 'model.n_embd' (known: n_head, n_layer, embed_dim); did you mean 'model.embed_dim'?"),
 ])
 def test_an_unknown_key_names_the_known_ones_and_a_close_one(key, expected):
     from seqrl.config import unknown_key_error
 
     assert str(unknown_key_error("f.yaml", key, ["n_head", "n_layer", "embed_dim"], "model.")) == expected
+
+
+@pytest.mark.parametrize("name, known, guess", [
+    ("n_layr", ["n_head", "n_layer"], "; did you mean 'n_layer'?"),  # a typo
+    ("lr", ["batch_size", "learning_rate"], "; did you mean 'learning_rate'?"),  # a common short name
+    ("lr", ["batch_size"], ""),  # a short name of a key that is not here
+    ("xyz", ["n_head", "n_layer"], ""),  # nothing close
+    ("K", ["context_length", "embed_dim"], "; did you mean 'context_length'?"),
+])
+def test_did_you_mean_guesses_typos_and_common_short_names(name, known, guess):
+    from seqrl.utils.names import did_you_mean
+
+    assert did_you_mean(name, known) == guess

@@ -38,6 +38,7 @@ from seqrl.data.minari_store import SHORT_NAME, making_lock, minari_store_root, 
 from seqrl.envs import scores
 from seqrl.envs.mujoco_warnings import drop_harmless_warnings
 from seqrl.utils.io import atomic_write_json, read_json
+from seqrl.utils.names import did_you_mean
 from seqrl.utils.versions import library_versions
 
 LEVELS = ("random", "medium", "expert", "medium-replay", "medium-expert")
@@ -58,7 +59,7 @@ def parse_name(name: str) -> tuple[str, str, str]:
     if not match or match["level"] not in LEVELS or match["env"] not in scores.SUPPORTED_MUJOCO:
         raise DatasetError(
             f"{name}: not a dataset seqrl can make (expected <env>-<level>-v<4|5>, env in "
-            f"{', '.join(scores.SUPPORTED_MUJOCO)}, level in {', '.join(LEVELS)})"
+            f"{', '.join(scores.SUPPORTED_MUJOCO)}, level in {', '.join(LEVELS)}){did_you_mean(name, makeable())}"
         )
     return match["env"], match["level"], scores.gym_env_id(match["env"], int(match["version"]))
 

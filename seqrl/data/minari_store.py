@@ -21,6 +21,7 @@ import numpy as np
 
 from seqrl.data.dataset import DatasetError
 from seqrl.utils.io import replace_dir
+from seqrl.utils.names import did_you_mean
 
 SEQRL_NAMESPACE = "seqrl"
 SHORT_NAME = re.compile(r"^(?P<env>[a-z0-9]+)-(?P<level>[a-z-]+?)-v(?P<version>\d+)$")
@@ -72,12 +73,28 @@ def open_minari(id_or_path: str | os.PathLike):
             return minari.MinariDataset(str(data_dir))
         return minari.load_dataset(resolve_minari_id(source))
     except FileNotFoundError:
-        hint = f" (make it with: seqrl data make {source})" if SHORT_NAME.match(source) and "/" not in source else ""
-        raise DatasetError(f"{source}: no such dataset file, folder or Minari id in {minari_store_root()}{hint}") from None
+        raise missing_dataset(source) from None
     except ValueError as exc:
         raise DatasetError(f"{source}: {exc}") from None
     except (OSError, KeyError) as exc:
         raise unreadable_minari(source, exc) from None
+
+
+def missing_dataset(source: str) -> DatasetError:
+    """Not in the local store: the error names a stored dataset the name may be a typo of and,
+    for a short name, the command that makes it (which says whether seqrl can)."""
+    hint = did_you_mean(source, stored_names())
+    if SHORT_NAME.match(source) and "/" not in source:
+        hint += f" ({'or ' if hint else ''}make it with: seqrl data make {source})"
+    return DatasetError(f"{source}: no such dataset file, folder or Minari id in {minari_store_root()}{hint}")
+
+
+def stored_names() -> list[str]:
+    """Every name a dataset in the local store goes by: its Minari id and, for seqrl's, its short name."""
+    root = minari_store_root()
+    ids = [data.parent.relative_to(root).as_posix() for pattern in ("*/data", "*/*/data", "*/*/*/data")
+           for data in root.glob(pattern) if data.is_dir()]
+    return sorted(set(ids) | {short_name(dataset_id) for dataset_id in ids} - {None})
 
 
 def unreadable_minari(source: str, exc: Exception) -> DatasetError:

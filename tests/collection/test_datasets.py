@@ -128,6 +128,8 @@ def test_made_dataset_records_its_seed_policies_and_library_versions(policy_dir)
 def test_bad_names_and_missing_policies_are_reported(tmp_path):
     with pytest.raises(DatasetError, match="not a dataset seqrl can make"):
         parse_name("hopper-superb-v5")
+    with pytest.raises(DatasetError, match=r"medium-expert\); did you mean 'hopper-medium-v5'\?$"):
+        parse_name("hoper-medium-v5")
     with pytest.raises(DatasetError, match="no behaviour policy for Walker2d-v5"):
         make_dataset("walker2d-medium-v5", policy_dir=tmp_path / "none", progress=False)
 

@@ -73,6 +73,21 @@ def test_unknown_dataset_id_is_reported():
         load_dataset("no-such-dataset-v0")
 
 
+def test_a_missing_dataset_names_a_stored_one_it_looks_like_and_the_command_that_makes_it(minari_store):
+    def message(name):
+        with pytest.raises(DatasetError) as error:
+            load_dataset(name)
+        return str(error.value)
+
+    store = f"no such dataset file, folder or Minari id in {minari_store}"
+    assert message("hopper-mediun-v5") == f"hopper-mediun-v5: {store} (make it with: seqrl data make hopper-mediun-v5)"
+    (minari_store / "seqrl" / "hopper-v5" / "medium-v0" / "data").mkdir(parents=True)  # a stored dataset's layout
+    assert message("hopper-mediun-v5") == (f"hopper-mediun-v5: {store}; did you mean 'hopper-medium-v5'? "
+                                           "(or make it with: seqrl data make hopper-mediun-v5)")
+    assert message("seqrl/hopper-v5/medum-v0") == f"seqrl/hopper-v5/medum-v0: {store}; did you mean 'seqrl/hopper-v5/medium-v0'?"
+    assert message("walker2d-expert-v5").endswith(f"{store} (make it with: seqrl data make walker2d-expert-v5)")
+
+
 def test_minari_round_trip_identical_arrays(hopper_hdf5):
     import minari
 
