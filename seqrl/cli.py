@@ -232,11 +232,17 @@ def cmd_data_make(args) -> int:
 
 
 def cmd_data_export(args) -> int:
+    from seqrl.data.dataset import DatasetError
     from seqrl.data.formats import unterminated_tail, write_d4rl_hdf5
     from seqrl.setup import load_dataset
 
+    output = Path(args.output)
+    if output.is_dir():
+        raise DatasetError(f"{output}: is a folder (name the HDF5 file to write)")
+    if output.exists() and not args.overwrite:
+        raise DatasetError(f"{output}: exists already (pass --overwrite to replace it)")
     dataset = load_dataset(args.dataset)
-    out = write_d4rl_hdf5(dataset, args.output, tail_timeout=args.tail_timeout)
+    out = write_d4rl_hdf5(dataset, output, tail_timeout=args.tail_timeout)
     n, episodes, tail = dataset.num_transitions, dataset.num_episodes, unterminated_tail(dataset)
     print(f"wrote {out} ({n} transitions, {episodes} episodes)")
     if tail and args.tail_timeout:
@@ -613,6 +619,7 @@ def add_data_parser(sub) -> None:
     p.add_argument("--tail-timeout", action="store_true",
                    help="mark the last step of an unterminated final episode (the cut at the dataset's size) as a "
                    "timeout, so that D4RL-style readers keep it as an episode")
+    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists")
     p.set_defaults(func=cmd_data_export)
 
 
