@@ -74,6 +74,21 @@ def say(line: str) -> None:
     sys.stdout.flush()
 
 
+def output_file(path: str | None, suffixes: tuple[str, ...], option: str) -> Path | None:
+    """A file a command will write, checked before its work: not a folder, and with the suffix of
+    what it will hold, so that a slip such as ``--plot notes.md`` does not replace another file."""
+    from seqrl.config import ConfigError
+
+    if path is None:
+        return None
+    out = Path(path)
+    if out.is_dir():
+        raise ConfigError(f"{option} {out}: is a folder (name the {suffixes[0]} file to write)")
+    if out.suffix.lower() not in suffixes:
+        raise ConfigError(f"{option} {out}: expected a {' or '.join(suffixes)} file name")
+    return out
+
+
 def _print_train_result(result) -> int:
     print(f"\nrun folder: {result.run_dir}")
     if result.final is not None:
@@ -100,6 +115,7 @@ def cmd_quickstart(args) -> int:
 def cmd_eval(args) -> int:
     from seqrl import api
 
+    output = output_file(args.output, (".json",), "--output")
     state_mean = state_std = None
     if args.state_stats:
         from seqrl.interop.huggingface import load_state_stats
@@ -125,8 +141,8 @@ def cmd_eval(args) -> int:
         video_dir=args.video,
         video_episodes=args.video_episodes,
     )
-    if args.output:
-        result.save(args.output)
+    if output:
+        result.save(output)
     scored = {(e["target_return"], e["seed"]): e["return"] for e in result.episodes}
     for video in result.extra.get("videos", []):
         same = scored.get((video["target_return"], video["seed"])) == video["return"]
@@ -180,6 +196,7 @@ def format_stats_table(rows: list[tuple[str, dict]]) -> str:
 def cmd_data_stats(args) -> int:
     from seqrl.setup import load_dataset
 
+    plot = output_file(args.plot, (".png",), "--plot")
     datasets = [(spec, load_dataset(spec)) for spec in args.datasets]
     rows = [(spec, dataset.statistics()) for spec, dataset in datasets]
     if args.json:
@@ -189,7 +206,7 @@ def cmd_data_stats(args) -> int:
     if args.plot:
         from seqrl.data.plots import plot_episode_distributions
 
-        print(f"episode returns and lengths: {plot_episode_distributions(datasets, args.plot)}", file=sys.stderr)
+        print(f"episode returns and lengths: {plot_episode_distributions(datasets, plot)}", file=sys.stderr)
     return 0
 
 
@@ -236,9 +253,7 @@ def cmd_data_export(args) -> int:
     from seqrl.data.formats import unterminated_tail, write_d4rl_hdf5
     from seqrl.setup import load_dataset
 
-    output = Path(args.output)
-    if output.is_dir():
-        raise DatasetError(f"{output}: is a folder (name the HDF5 file to write)")
+    output = output_file(args.output, (".hdf5", ".h5", ".hdf"), "OUTPUT")
     if output.exists() and not args.overwrite:
         raise DatasetError(f"{output}: exists already (pass --overwrite to replace it)")
     dataset = load_dataset(args.dataset)

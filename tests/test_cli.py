@@ -77,10 +77,17 @@ def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5
         (["train", "eval.env_id=Hopper-v99"], "unknown environment id 'Hopper-v99'"),
         (["eval", "no/such/run"], "no/such/run: no such checkpoint folder"),
         (["data", "stats", "missing-dataset-v0"], "missing-dataset-v0: no such dataset"),
+        # an output named unlike what is written to it is refused before the work (it replaced notes.md with a PNG)
+        (["data", "stats", "DATA", "--plot", "TMP/notes.md"], "--plot TMP/notes.md: expected a .png file name"),
+        (["data", "stats", "DATA", "--plot", "TMP"], "--plot TMP: is a folder (name the .png file to write)"),
+        (["eval", "no/such/run", "--output", "TMP/notes.md"], "--output TMP/notes.md: expected a .json file name"),
+        (["data", "export", "DATA", "TMP/notes.md"], "OUTPUT TMP/notes.md: expected a .hdf5 or .h5 or .hdf file name"),
     ],
 )
 def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, args, message):
-    args = [a.replace("DATA", str(hopper_hdf5)) for a in args]
+    (tmp_path / "notes.md").write_text("mine\n")
+    args = [a.replace("DATA", str(hopper_hdf5)).replace("TMP", str(tmp_path)) for a in args]
+    message = message.replace("TMP", str(tmp_path))
     if args[0] == "train" and not any(a.startswith("data.dataset") for a in args):
         args.append(f"data.dataset={hopper_hdf5}")
     if args[0] == "train":
@@ -89,6 +96,7 @@ def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, args, 
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("seqrl: error:") and message in lines[0], proc.stderr
+    assert (tmp_path / "notes.md").read_text() == "mine\n"
 
 
 def test_env_dataset_mismatch(tmp_path, hopper_hdf5):

@@ -48,7 +48,7 @@ def test_export_leaves_an_existing_file_alone_unless_told_to_overwrite(tmp_path,
     assert proc.returncode == 2 and notes.read_text() == "mine\n"
     assert proc.stderr == f"seqrl: error: {notes}: exists already (pass --overwrite to replace it)\n"
     proc = seqrl("data", "export", hopper_hdf5, tmp_path, check=False)
-    assert proc.returncode == 2 and proc.stderr == f"seqrl: error: {tmp_path}: is a folder (name the HDF5 file to write)\n"
+    assert proc.returncode == 2 and proc.stderr == f"seqrl: error: OUTPUT {tmp_path}: is a folder (name the .hdf5 file to write)\n"
     seqrl("data", "export", hopper_hdf5, notes, "--overwrite")
     assert load_dataset(notes).num_transitions == load_dataset(hopper_hdf5).num_transitions
 
