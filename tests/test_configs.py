@@ -68,6 +68,7 @@ def test_an_unknown_key_names_the_known_ones_and_a_close_one(key, expected):
     ("lr", ["batch_size"], ""),  # a short name of a key that is not here
     ("xyz", ["n_head", "n_layer"], ""),  # nothing close
     ("K", ["context_length", "embed_dim"], "; did you mean 'context_length'?"),
+    ("hopper-medium-v5", ["hopper-medium-v5", "hopper-medium-v4"], "; did you mean 'hopper-medium-v4'?"),  # not itself
 ])
 def test_did_you_mean_guesses_typos_and_common_short_names(name, known, guess):
     from seqrl.utils.names import did_you_mean

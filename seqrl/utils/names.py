@@ -13,7 +13,7 @@ COMMON_SHORT_NAMES = {"lr": "learning_rate", "bs": "batch_size", "wd": "weight_d
 def did_you_mean(name: str, known: Iterable[str], prefix: str = "") -> str:
     """"; did you mean 'PREFIX+x'?" when a ``known`` name x is close enough to ``name`` to be what
     was meant (difflib's ratio at least 0.75, or ``name`` a common short name of x), else ''."""
-    known = list(known)
+    known = [other for other in known if other != name]  # never "did you mean" the name itself
     alias = COMMON_SHORT_NAMES.get(name)
     close = [alias] if alias in known else difflib.get_close_matches(name, known, n=1, cutoff=0.75)
     return f"; did you mean '{prefix}{close[0]}'?" if close else ""
