@@ -133,7 +133,7 @@ def test_export_of_a_bad_dataset_leaves_the_existing_output(capsys, tmp_path, ho
     write_d4rl_file(bad, with_change(small_arrays(hopper_arrays), "rewards", nan_at(3)))
     assert seqrl(capsys, "data", "export", good, out)[0] == 0
     before = out.read_bytes()
-    assert_user_error(capsys, ["data", "export", bad, out], "bad.hdf5: 'rewards' holds NaN")
+    assert_user_error(capsys, ["data", "export", bad, out, "--overwrite"], "bad.hdf5: 'rewards' holds NaN")
     assert out.read_bytes() == before
 
 
