@@ -89,6 +89,15 @@ def output_file(path: str | None, suffixes: tuple[str, ...], option: str) -> Pat
     return out
 
 
+def output_folder(path: str | None, option: str) -> str | None:
+    """A folder a command will write into, checked before its work: not an existing file."""
+    from seqrl.config import ConfigError
+
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise ConfigError(f"{option} {path}: is a file, not a folder")
+    return path
+
+
 def _print_train_result(result) -> int:
     print(f"\nrun folder: {result.run_dir}")
     if result.final is not None:
@@ -377,7 +386,7 @@ def cmd_sweep(args) -> int:
     from seqrl.experiments import run_sweep
     from seqrl.experiments.timing import parse_finish_by
 
-    result = run_sweep(args.spec, sweep_dir=args.sweep_dir, workers=args.workers, backend=args.backend,
+    result = run_sweep(args.spec, sweep_dir=output_folder(args.sweep_dir, "--sweep-dir"), workers=args.workers, backend=args.backend,
                        dry_run=args.dry_run, overrides=list(args.overrides), ray_address=args.ray_address, runs=args.runs,
                        finish_by=parse_finish_by(args.finish_by) if args.finish_by else None)
     if args.dry_run:
@@ -397,7 +406,7 @@ def cmd_sweep(args) -> int:
 def cmd_report(args) -> int:
     from seqrl.experiments import make_report
 
-    report = make_report(args.folders, output_dir=args.output_dir)
+    report = make_report(args.folders, output_dir=output_folder(args.output_dir, "--output-dir"))
     print(report.markdown)
     print(f"wrote {report.path} and {len(report.plots)} plots")
     return 0

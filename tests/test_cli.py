@@ -82,6 +82,8 @@ def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5
         (["data", "stats", "DATA", "--plot", "TMP"], "--plot TMP: is a folder (name the .png file to write)"),
         (["eval", "no/such/run", "--output", "TMP/notes.md"], "--output TMP/notes.md: expected a .json file name"),
         (["data", "export", "DATA", "TMP/notes.md"], "OUTPUT TMP/notes.md: expected a .hdf5 or .h5 or .hdf file name"),
+        (["sweep", "studies/layers", "--sweep-dir", "TMP/notes.md"], "--sweep-dir TMP/notes.md: is a file, not a folder"),
+        (["report", "TMP", "--output-dir", "TMP/notes.md"], "--output-dir TMP/notes.md: is a file, not a folder"),
     ],
 )
 def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, args, message):
