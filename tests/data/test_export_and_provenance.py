@@ -42,15 +42,15 @@ def test_export_says_what_a_reader_sees_and_can_mark_the_tail(tmp_path, hopper_a
 
 def test_export_leaves_an_existing_file_alone_unless_told_to_overwrite(tmp_path, hopper_hdf5):
     """Before: `seqrl data export hopper-medium-v5 README.md` replaced README.md with the HDF5 file."""
-    notes = tmp_path / "old.hdf5"  # any existing file, whatever it holds
-    notes.write_text("mine\n")
-    proc = seqrl("data", "export", hopper_hdf5, notes, check=False)
-    assert proc.returncode == 2 and notes.read_text() == "mine\n"
-    assert proc.stderr == f"seqrl: error: {notes}: exists already (pass --overwrite to replace it)\n"
+    existing = tmp_path / "old.hdf5"  # any file, whatever it holds
+    existing.write_text("mine\n")
+    proc = seqrl("data", "export", hopper_hdf5, existing, check=False)
+    assert proc.returncode == 2 and existing.read_text() == "mine\n"
+    assert proc.stderr == f"seqrl: error: {existing}: exists already (pass --overwrite to replace it)\n"
     proc = seqrl("data", "export", hopper_hdf5, tmp_path, check=False)
     assert proc.returncode == 2 and proc.stderr == f"seqrl: error: OUTPUT {tmp_path}: is a folder (name the .hdf5 file to write)\n"
-    seqrl("data", "export", hopper_hdf5, notes, "--overwrite")
-    assert load_dataset(notes).num_transitions == load_dataset(hopper_hdf5).num_transitions
+    seqrl("data", "export", hopper_hdf5, existing, "--overwrite")
+    assert load_dataset(existing).num_transitions == load_dataset(hopper_hdf5).num_transitions
 
 
 def test_minari_code_permalink_names_the_package(hopper_arrays, tmp_path, monkeypatch):
