@@ -212,7 +212,7 @@ def cmd_data_stats(args) -> int:
         print(json.dumps({name: s for name, s in rows}, indent=2))
     else:
         print(format_stats_table(rows))
-    if args.plot:
+    if plot:
         from seqrl.data.plots import plot_episode_distributions
 
         print(f"episode returns and lengths: {plot_episode_distributions(datasets, plot)}", file=sys.stderr)
