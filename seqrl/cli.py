@@ -715,7 +715,8 @@ def add_sweep_parsers(sub) -> None:
     p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("report", help="tables and plots of a sweep (aggregated over seeds) or of run folders")
     p.add_argument("folders", nargs="+", metavar="FOLDER",
-                   help="a sweep folder, or one or more run folders of seqrl train / finetune (each its own setting)")
+                   help="a sweep folder; one or more run folders of seqrl train / finetune (each its own setting, "
+                        "a sweep's runs grouped by setting); or a folder of run folders, e.g. results/campaign/tokenization")
     p.add_argument("--output-dir", help="where report.md and the plots go (default: FOLDER/report; "
                                         "required for several run folders)")
     p.set_defaults(func=cmd_report)

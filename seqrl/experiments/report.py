@@ -2,6 +2,8 @@
 
 Run folders of ``seqrl train`` or ``seqrl finetune`` are reported the same way, each its own
 setting (``seqrl report runs/a runs/b``: two runs' curves on one plot), finished or still training.
+A sweep's run folders outside their sweep (``results/campaign/tokenization/*/seed=*``, or that
+folder itself) are grouped by setting again, from their ``run.json``.
 
 It reads what every run writes: its evaluations, ``eval/step_XXXXXXXX.json`` (ODT runs:
 ``eval/round_XXXXX.json``), each an ``EvalResult`` with per-episode returns and lengths for every
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,19 +114,57 @@ def load_study(sweep_dir: str | Path) -> Study:
 def load_runs(run_dirs: list[str | Path]) -> Study:
     """Run folders of ``seqrl train`` or ``seqrl finetune``, each a setting named by the end of its
     path (as much of it as tells them apart), its seed ``train.seed``; a run without its final
-    model (still training, or stopped) is "incomplete" and shows the evaluations it has."""
+    model (still training, or stopped) is "incomplete" and shows the evaluations it has. A sweep's
+    run folder (``SETTING/seed=N`` with its ``run.json``, as ``results/campaign/`` keeps them) is a
+    seed of its setting instead: the seeds of one setting folder are aggregated."""
     run_dirs = [Path(d) for d in run_dirs]
     for run_dir in run_dirs:
         if not (run_dir / "config.yaml").is_file():
-            raise ConfigError(f"{run_dir}: neither a sweep folder (sweep.json) nor a run folder (config.yaml); "
-                              f"`seqrl train` and `seqrl finetune` make run folders")
-    names = distinct_names(run_dirs)
-    runs = [_load_run(run_dir, {"name": name, "setting": name, "seed": 0}, finished=("done.json", "model/model.json"))
-            for run_dir, name in zip(run_dirs, names)]
-    for run in runs:
-        seed = _lookup(run.config or {}, "train.seed")
-        run.seed = seed if isinstance(seed, int) else 0
+            raise ConfigError(f"{run_dir}: neither a sweep folder (sweep.json) nor a run folder (config.yaml) "
+                              f"nor a folder of run folders; `seqrl train` and `seqrl finetune` make run folders")
+    seen = set()
+    for run_dir in run_dirs:
+        if run_dir.resolve() in seen:
+            raise ConfigError(f"{run_dir}: the same run folder is given twice")
+        seen.add(run_dir.resolve())
+    seeds = [sweep_seed(run_dir) for run_dir in run_dirs]
+    setting_dirs = [(run_dir.parent if seed is not None else run_dir).resolve() for run_dir, seed in zip(run_dirs, seeds)]
+    unique = list(dict.fromkeys(setting_dirs))
+    setting_names = dict(zip(unique, distinct_names(unique)))
+    runs = []
+    for run_dir, seed, setting_dir in zip(run_dirs, seeds, setting_dirs):
+        setting = setting_names[setting_dir]
+        name = setting if seed is None else f"{setting}/seed={seed}"
+        run = _load_run(run_dir, {"name": name, "setting": setting, "seed": seed or 0},
+                        finished=("done.json", "model/model.json"))
+        if seed is None:
+            config_seed = _lookup(run.config or {}, "train.seed")
+            run.seed = config_seed if isinstance(config_seed, int) else 0
+        runs.append(run)
+    names = list(setting_names.values())
     return Study(" vs ".join(names), "", "", names, runs)
+
+
+def sweep_seed(run_dir: Path) -> int | None:
+    """The seed of a sweep's run folder, ``SETTING/seed=N`` whose ``run.json`` says so; None for
+    any other run folder."""
+    entry = _read_json(run_dir / "run.json") or {}
+    seed, setting = entry.get("seed"), entry.get("setting")
+    if not isinstance(seed, int) or run_dir.name != f"seed={seed}" or entry.get("name") != f"{setting}/seed={seed}":
+        return None
+    return seed
+
+
+def find_run_folders(folder: Path) -> list[Path]:
+    """The run folders (those holding a ``config.yaml``) below ``folder``, in path order; a run
+    folder's own subfolders are not searched."""
+    found = []
+    for path, subfolders, files in os.walk(folder):
+        if "config.yaml" in files and Path(path) != folder:
+            found.append(Path(path))
+            subfolders.clear()
+        subfolders.sort()
+    return sorted(found)
 
 
 def distinct_names(paths: list[Path]) -> list[str]:
@@ -335,9 +376,16 @@ def settings_used(study: Study) -> list[tuple[str, str]]:
     for key in BUDGET_KEYS:
         values = [_lookup(r.config, key) for r in study.runs if r.config is not None]
         values = list(dict.fromkeys(json.dumps(v) for v in values if v is not _MISSING))
+        if values == ["null"] and key == "eval.target_returns":
+            values = [f"null (the environment's defaults: {_targets_evaluated(study)})"]
         if values:
             out.append((key, values[0] if len(values) == 1 else f"{', '.join(values)} (differs between runs)"))
     return out
+
+
+def _targets_evaluated(study: Study) -> str:
+    targets = {target for run in study.runs for evaluation in run.evaluations for _, target in episodes_by_target(evaluation)}
+    return ", ".join(f"{t:g}" for t in sorted(targets, reverse=True)) or "none evaluated yet"
 
 
 _MISSING = object()
@@ -567,15 +615,22 @@ def _targets_per_env(curves: dict[Panel, Any]) -> int:
 
 def make_report(folders: str | Path | list[str | Path], output_dir: str | Path | None = None) -> Report:
     """Write ``report.md`` and the plots (PNG) into ``output_dir``. ``folders``: a sweep folder
-    (default output ``SWEEP_DIR/report``), or one or more run folders (one: ``RUN_DIR/report``;
-    several need ``output_dir``)."""
+    (default output ``SWEEP_DIR/report``), one or more run folders (one: ``RUN_DIR/report``;
+    several need ``output_dir``), or a folder of run folders, such as ``results/campaign/tokenization``
+    (``FOLDER/report``)."""
     folders = [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
     sweeps = [f for f in folders if (f / "sweep.json").exists()]
     if sweeps and len(folders) > 1:
         raise ConfigError(f"{sweeps[0]}: a sweep folder is reported on its own (its runs are its settings)")
     if len(folders) > 1 and output_dir is None:
         raise ConfigError("several run folders: name the report's folder with --output-dir")
-    study = load_study(folders[0]) if sweeps else load_runs(folders)
+    if sweeps:
+        study = load_study(folders[0])
+    elif len(folders) == 1 and folders[0].is_dir() and not (folders[0] / "config.yaml").exists():
+        study = load_runs(find_run_folders(folders[0]) or folders)  # none found: load_runs names the folder
+        study.name = folders[0].resolve().name
+    else:
+        study = load_runs(folders)
     output_dir = Path(output_dir) if output_dir is not None else folders[0] / "report"
     rows = aggregate(study)
     plots = [

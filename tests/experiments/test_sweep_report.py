@@ -181,3 +181,35 @@ def test_distinct_names_are_the_shortest_tails_that_differ(tmp_path):
     assert distinct_names([tmp_path / "a" / "seed=0", tmp_path / "b" / "seed=0"]) == ["a/seed=0", "b/seed=0"]
     with pytest.raises(ConfigError, match="the same run folder is given twice"):
         distinct_names([tmp_path / "a", tmp_path / "a"])
+
+
+def test_a_sweeps_run_folders_away_from_it_are_grouped_by_setting_again(tmp_path, synthetic_sweep):
+    # results/campaign/ keeps a sweep's runs as SETTING/seed=N with their run.json, without sweep.json
+    import shutil
+
+    kept = tmp_path / "kept"
+    for run in ("A/seed=0", "A/seed=1", "A/seed=2", "B/seed=0", "B/seed=1"):
+        shutil.copytree(synthetic_sweep / "runs" / run, kept / run)
+        (kept / run / "config.yaml").write_text("data:\n  dataset: x.hdf5\ntrain:\n  seed: 7\neval:\n  target_returns: null\n")
+    from_sweep = {(r.setting, r.seeds, r.return_mean) for r in aggregate(load_study(synthetic_sweep))}
+    report = make_report(kept, tmp_path / "report")
+    study = report.study
+    assert study.name == "kept" and study.settings == ["A", "B"]
+    assert [(r.name, r.seed) for r in study.runs] == [("A/seed=0", 0), ("A/seed=1", 1), ("A/seed=2", 2),
+                                                      ("B/seed=0", 0), ("B/seed=1", 1)]
+    assert {(r.setting, r.seeds, r.return_mean) for r in report.rows} == from_sweep  # as the sweep's own report
+    # no targets in the config: the environment's defaults, as the evaluations show them
+    assert "| `eval.target_returns` | null (the environment's defaults: 3600, 1800) |" in report.markdown
+    # given one by one, the same; a run folder without run.json is still its own setting
+    other = write_run(tmp_path / "other", 3, [1.0, 2.0], finished=True)
+    study = load_runs([kept / "B/seed=1", kept / "A/seed=0", kept / "B/seed=0", other])
+    assert study.settings == ["B", "A", "other"] and [r.seed for r in study.runs] == [1, 0, 0, 3]
+    with pytest.raises(ConfigError, match="the same run folder is given twice"):
+        load_runs([kept / "A/seed=0", kept / "A" / ".." / "A" / "seed=0"])
+
+
+def test_a_folder_with_no_run_folders_below_it_is_refused(tmp_path):
+    (tmp_path / "empty" / "sub").mkdir(parents=True)
+    with pytest.raises(ConfigError, match="nor a folder of run folders"):
+        make_report(tmp_path / "empty", tmp_path / "report")
+    assert not (tmp_path / "report").exists()
