@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.config import ConfigError
+from seqrl.experiments.other_envs import EXTRA_EVAL_DIR
 from seqrl.utils.io import atomic_write_text, read_json, save_png
 from seqrl.utils.logger import read_jsonl
 
@@ -44,6 +45,7 @@ class RunRecord:
     evaluations: list[dict[str, Any]]  # EvalResult dicts, by step
     train_rows: list[dict[str, Any]]
     config: dict[str, Any] | None = None  # the run's config.yaml: the settings it used
+    other_envs: list[dict[str, Any]] = field(default_factory=list)  # the final model in other env versions (eval_envs/)
 
 
 @dataclass
@@ -194,8 +196,10 @@ def _load_run(run_dir: Path, entry: dict[str, Any], finished: tuple[str, ...] = 
     done = any((run_dir / name).exists() for name in finished)
     status = "done" if done else "failed" if failed else "incomplete"
     train_rows = [row for row in read_jsonl(run_dir / "metrics.jsonl") if row.get("kind") == "train"]
+    other_envs = [data for path in sorted((run_dir / EXTRA_EVAL_DIR).glob("*.json"))
+                  if (data := _read_json(path)) is not None and "episodes" in data and "step" in data]
     return RunRecord(entry["name"], entry["setting"], entry["seed"], status, failed and failed.get("error"),
-                     evaluations, train_rows, _read_config(run_dir / "config.yaml"))
+                     evaluations, train_rows, _read_config(run_dir / "config.yaml"), other_envs)
 
 
 def _read_config(path: Path) -> dict[str, Any] | None:
@@ -235,16 +239,22 @@ def episodes_by_target(evaluation: dict[str, Any]) -> dict[Panel, dict[str, np.n
 
 
 def aggregate(study: Study) -> list[Row]:
-    """One row per (setting, env, target), from each seed's final evaluation."""
+    """One row per (setting, env, target), from each seed's final evaluation and its final model's
+    evaluations in other environment versions (a sweep's ``also_evaluate``)."""
     rows = []
     for setting in study.settings:
-        finals = [(run.evaluations[-1]["step"], episodes_by_target(run.evaluations[-1]))
-                  for run in study.runs_of(setting) if run.evaluations]
-        panels = list(dict.fromkeys(panel for _, groups in finals for panel in groups))
+        finals = [final_groups(run) for run in study.runs_of(setting)]
+        panels = list(dict.fromkeys(panel for groups in finals for panel in groups))
         for panel in panels:
-            per_seed = [(step, groups[panel]) for step, groups in finals if panel in groups]
-            rows.append(_row(setting, panel, per_seed))
+            rows.append(_row(setting, panel, [groups[panel] for groups in finals if panel in groups]))
     return rows
+
+
+def final_groups(run: RunRecord) -> dict[Panel, tuple[int, dict[str, np.ndarray]]]:
+    """Each (env, target) of the run's final evaluation and of its ``eval_envs/`` files, with its step."""
+    finals = ([run.evaluations[-1]] if run.evaluations else []) + run.other_envs
+    return {panel: (int(evaluation["step"]), group)
+            for evaluation in finals for panel, group in episodes_by_target(evaluation).items()}
 
 
 def _row(setting: str, panel: Panel, per_seed: list[tuple[int, dict[str, np.ndarray]]]) -> Row:

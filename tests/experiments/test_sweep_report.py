@@ -17,16 +17,17 @@ from seqrl.utils.runs import RunFolderError
 HOPPER_RANGE = 3234.3 + 20.272305  # D4RL reference max - min
 
 
-def write_eval(run_dir, step, by_target):
-    """``by_target``: {target: (returns, lengths)} -> run_dir/eval/step_XXXXXXXX.json as seqrl.api.train writes it."""
+def write_eval(run_dir, step, by_target, env_id="Hopper-v5", path=None):
+    """``by_target``: {target: (returns, lengths)} -> run_dir/eval/step_XXXXXXXX.json as seqrl.api.train writes it
+    (or ``path``)."""
     targets = [t for t, (r, _) in by_target.items() for _ in r]
     returns = np.concatenate([np.asarray(r, float) for r, _ in by_target.values()])
     lengths = np.concatenate([np.asarray(n) for _, n in by_target.values()])
     rollouts = Rollouts(returns, lengths, np.zeros(len(returns), bool), np.asarray(targets, float),
                         list(range(len(returns))), int(lengths.sum()), 1.0)
-    result = summarize("Hopper-v5", rollouts)
+    result = summarize(env_id, rollouts)
     result.extra["step"] = step
-    result.save(run_dir / "eval" / f"step_{step:08d}.json")
+    result.save(path or run_dir / "eval" / f"step_{step:08d}.json")
 
 
 def write_losses(run_dir, losses):
@@ -213,3 +214,14 @@ def test_a_folder_with_no_run_folders_below_it_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="nor a folder of run folders"):
         make_report(tmp_path / "empty", tmp_path / "report")
     assert not (tmp_path / "report").exists()
+
+
+def test_evaluations_in_other_env_versions_are_rows_of_their_own(tmp_path):
+    # a sweep's also_evaluate writes the final model's evaluation in Hopper-v4 to eval_envs/
+    run = write_run(tmp_path / "run", 0, [100.0, 300.0], finished=True)
+    write_eval(run, 10, {3600: ([80.0, 120.0], [30, 50])}, "Hopper-v4", run / "eval_envs" / "Hopper-v4.json")
+    (run / "eval_envs" / "Walker2d-v4.json").write_text(json.dumps({"env_id": "Walker2d-v4", "skipped": "no such env"}))
+    md = make_report(run).markdown
+    assert "| run | Hopper-v5 | 3600 | 10 | 1 | 2 | 200.0 | 30.0 |" in md
+    assert "| run | Hopper-v4 | 3600 | 10 | 1 | 2 | 100.0 | 40.0 |" in md
+    assert "Walker2d-v4" not in md  # a skipped evaluation has no episodes to report
