@@ -662,7 +662,9 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
     out = ["## Results campaign (issue 20)", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `seqrl campaign run` "
            "(specs: `seqrl/configs/campaign/`); every number below is computed by `seqrl campaign report` from "
-           "the files in `results/campaign/` (each run's config, metrics and every evaluation episode).", ""]
+           "the files in `results/campaign/` (each run's config, metrics and every evaluation episode). "
+           "`seqrl report results/campaign/<study> --output-dir DIR` aggregates the same files into the "
+           "generic report of a sweep (docs/experiments.md, \"Reports\"): every setting, seed and episode.", ""]
     out += status_section(specs)
     for s in specs:
         if s.spec.name == CALIBRATION:
