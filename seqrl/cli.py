@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -532,10 +533,83 @@ VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is sync (measured
                    "spare core (on one core it is slower than sync); async: a process per copy")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose error for a mistyped subcommand ends with a guess."""
+
+    def error(self, message: str):
+        from seqrl.utils.names import did_you_mean
+
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)$", message)
+        if choice:
+            message += did_you_mean(choice.group(1), re.findall(r"'([^']*)'", choice.group(2)))
+        super().error(message)
+
+
+def option_guess(typed: str, known: list[str]) -> str:
+    """"; did you mean '--x'?" for a mistyped long option: ``_`` for ``-``, a near spelling, or the
+    one option that starts with its first word (``--target-return``: ``--targets``)."""
+    from seqrl.utils.names import did_you_mean
+
+    typed = typed.split("=")[0]
+    hyphens = typed.replace("_", "-")
+    if hyphens != typed and hyphens in known:
+        return f"; did you mean '{hyphens}'?"
+    first_word = hyphens.lstrip("-").split("-")[0]
+    starting = [k for k in known if first_word and k.lstrip("-").startswith(first_word)]
+    return did_you_mean(typed, known) or (f"; did you mean '{starting[0]}'?" if len(starting) == 1 else "")
+
+
+def _chosen_parser(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.ArgumentParser:
+    """The (sub)parser of the command ``argv`` names: ``seqrl data make ...`` -> data make's."""
+    for token in argv:
+        subparsers = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subparsers:
+            break
+        parser = subparsers[0].choices.get(token, parser)
+    return parser
+
+
+def override_guess(typed: str, value: str, keys: list[str]) -> str:
+    """"; did you mean 'train.steps=1000'?" for ``--steps 1000``: an option named as a config key
+    (or a common short name of one, ``--lr``), which these commands take as ``section.key=value``."""
+    from seqrl.utils.names import COMMON_SHORT_NAMES
+
+    name = typed.split("=")[0].lstrip("-").replace("-", "_")
+    name = COMMON_SHORT_NAMES.get(name, name)
+    matches = [k for k in keys if k.rsplit(".", 1)[-1] == name]
+    return "; did you mean " + " or ".join(f"'{k}={value}'" for k in matches) + "?" if matches else ""
+
+
+def _command_keys(command: argparse.ArgumentParser) -> list[str]:
+    """The ``section.key`` overrides ``command`` takes (none where it takes no overrides)."""
+    from seqrl.config import ExperimentConfig, config_keys
+
+    if not any(action.dest == "overrides" for action in command._actions):
+        return []
+    if command.prog.endswith(("finetune", "sweep", "campaign run")):  # ODT keys too
+        from seqrl.online.finetune import FinetuneConfig
+
+        return config_keys(FinetuneConfig())
+    keys = config_keys(ExperimentConfig())
+    return [k for k in keys if k.startswith("eval.")] if command.prog.endswith("eval") else keys
+
+
+def _unrecognized(parser: argparse.ArgumentParser, argv: list[str], extra: list[str]) -> None:
+    command = _chosen_parser(parser, argv)
+    known = [o for action in command._actions for o in action.option_strings if o.startswith("--")]
+    at = next((i for i, a in enumerate(extra) if a.startswith("--")), None)
+    guess = ""
+    if at is not None:
+        typed = extra[at]
+        value = typed.split("=", 1)[1] if "=" in typed else next(iter(extra[at + 1:at + 2]), "...")
+        guess = option_guess(typed, known) or override_guess(typed, value, _command_keys(command))
+    command.error(f"unrecognized arguments: {' '.join(extra)}{guess}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from seqrl._version import __version__
 
-    parser = argparse.ArgumentParser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
+    parser = _Parser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
     parser.add_argument("--version", action="version", version=f"seqrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (add_train_parsers, add_finetune_parser, add_data_parser, add_sac_parser, add_interop_parsers,
@@ -732,7 +806,7 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(args, "overrides") and all("=" in a and not a.startswith("-") for a in extra):
             args.overrides = list(args.overrides) + extra
         else:
-            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+            _unrecognized(parser, sys.argv[1:] if argv is None else argv, extra)
     try:
         return args.func(args)
     except BrokenPipeError:

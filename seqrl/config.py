@@ -37,6 +37,13 @@ def unknown_key_error(where: str, key: str, known: typing.Iterable[str], prefix:
     return ConfigError(f"{where}: unknown key '{prefix}{key}' (known: {', '.join(known)}){guess}")
 
 
+def config_keys(config: Any) -> list[str]:
+    """Every ``section.key`` of a config (``ExperimentConfig()`` or a subclass's instance)."""
+    sections = [(f.name, getattr(config, f.name)) for f in dataclasses.fields(config)]
+    return [f"{name}.{f.name}" for name, section in sections if dataclasses.is_dataclass(section)
+            for f in dataclasses.fields(section)]
+
+
 def check_finite_fields(section: Any, name: str) -> None:
     """NaN and inf pass checks such as ``x <= 0``: refuse them in every float field first."""
     for f in dataclasses.fields(section):

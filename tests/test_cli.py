@@ -101,6 +101,44 @@ def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, args, 
     assert (tmp_path / "notes.md").read_text() == "mine\n"
 
 
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["evl", "run"], "invalid choice: 'evl' (choose from 'train', "),
+        (["evl", "run"], "'campaign'); did you mean 'eval'?"),
+        (["data", "mak", "hopper-medium-v5"], "seqrl data: error: argument data_command: invalid choice: 'mak'"),
+        (["data", "mak", "hopper-medium-v5"], "; did you mean 'make'?"),
+        (["eval", "run", "--max_episode_steps", "5"], "seqrl eval: error: unrecognized arguments: --max_episode_steps 5; "
+                                                      "did you mean '--max-episode-steps'?"),
+        (["eval", "run", "--target-return", "3600"], "did you mean '--targets'?"),  # the one option of its first word
+        (["data", "make", "hopper-medium-v5", "--transitons", "5"], "did you mean '--transitions'?"),
+        # an option named as a config key: these commands take it as section.key=value
+        (["train", "dt/hopper-medium", "--steps", "1000"], "seqrl train: error: unrecognized arguments: --steps 1000; "
+                                                           "did you mean 'train.steps=1000'?"),
+        (["train", "--lr=1e-3"], "did you mean 'train.learning_rate=1e-3'?"),
+        (["train", "dt/hopper-medium", "--seed", "3"], "did you mean 'train.seed=3' or 'eval.seed=3'?"),
+        (["finetune", "odt/hopper-medium", "--rounds", "3"], "did you mean 'online.rounds=3'?"),
+        (["eval", "run", "--deterministic"], "did you mean 'eval.deterministic=...'?"),
+    ],
+)
+def test_a_mistyped_command_or_option_ends_with_a_guess(capsys, args, message):
+    from seqrl.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(args)
+    assert exit_.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert message in last, last
+
+
+def test_an_option_nothing_resembles_gets_no_guess(capsys):
+    from seqrl.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train", "dt/hopper-medium", "--stepz", "5"])
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "seqrl train: error: unrecognized arguments: --stepz 5"
+
+
 def test_env_dataset_mismatch(tmp_path, hopper_hdf5):
     proc = seqrl("train", f"data.dataset={hopper_hdf5}", "eval.env_id=HalfCheetah-v5", "--run-dir", tmp_path / "r",
                  check=False)
