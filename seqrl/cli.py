@@ -460,7 +460,7 @@ def cmd_campaign_report(args) -> int:
     # a mistyped folder would give a page of pending runs, written over the real one
     for option, path, folder in (("--specs", args.specs, True), ("--results", args.results, True),
                                  ("--odt-results", args.odt_results, True), ("--doc", args.doc, False),
-                                 ("--datasets-doc", args.datasets_doc, False)):
+                                 ("--datasets-doc", args.datasets_doc, False), ("--readme", args.readme, False)):
         if not (Path(path).is_dir() if folder else Path(path).is_file()):
             raise ConfigError(f"{option} {path}: no such {'folder' if folder else 'page'} (the defaults are the "
                               "seqrl checkout's: run `seqrl campaign report` at its root)")
@@ -472,14 +472,17 @@ def cmd_campaign_report(args) -> int:
             stale.append(f"{args.doc}: the campaign block differs from what {args.results} gives")
         if not dataset_report.check_report(records, args.datasets_doc):
             stale.append(f"{args.datasets_doc}: the statistics block differs from what {records} gives")
+        if not report.check_glance(args.specs, args.results, args.readme):
+            stale.append(f"{args.readme}: the results at a glance differ from what {args.results} gives")
         for line in stale:
             print(f"seqrl: {line} (run seqrl campaign report)", file=sys.stderr)
         if not stale:
-            print(f"{args.doc} and {args.datasets_doc}: the generated blocks match {args.results}")
+            print(f"{args.doc}, {args.datasets_doc} and {args.readme}: the generated blocks match {args.results}")
         return 1 if stale else 0
-    plots = report.write_report(*paths)
+    plots = report.write_report(*paths, readme=args.readme)
     dataset_report.write_report(records, args.datasets_doc)
-    print(f"wrote the campaign block of {args.doc}, {len(plots)} plots in {args.images} and the statistics of {args.datasets_doc}")
+    print(f"wrote the campaign block of {args.doc}, {len(plots)} plots in {args.images}, the statistics of "
+          f"{args.datasets_doc} and the results at a glance of {args.readme}")
     return 0
 
 
@@ -520,7 +523,8 @@ def add_campaign_parser(sub) -> None:
     p.add_argument("--odt-results", default=str(report.ODT_RESULTS),
                    help="the collected ODT runs of the offline-vs-online table (default: %(default)s)")
     p.add_argument("--datasets-doc", default="docs/datasets.md", help="the page with the dataset statistics (default: %(default)s)")
-    p.add_argument("--check", action="store_true", help="only say whether the page matches the files (exit 1 if not)")
+    p.add_argument("--readme", default=str(report.README), help="the page with the results at a glance (default: %(default)s)")
+    p.add_argument("--check", action="store_true", help="only say whether the pages match the files (exit 1 if not)")
     p.set_defaults(func=cmd_campaign_report)
 
 

@@ -678,6 +678,48 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
     return "\n".join(out).rstrip() + "\n"
 
 
+README = Path("README.md")
+GLANCE_BEGIN = "<!-- results-glance:begin (made by `seqrl campaign report` from results/campaign/: do not edit by hand) -->"
+GLANCE_END = "<!-- results-glance:end -->"
+LEVELS = ("random", "medium", "medium-replay", "medium-expert", "expert")
+_STATES = {"started": "running", "failed": "failed", "pending": "pending", "stale": "other config"}
+
+
+def glance_block(specs: list[SpecResults]) -> str:
+    """The README's results at a glance: the main table's seed-0 score at each environment's higher
+    target, a row per environment and a column per dataset level, the DT paper's beside it."""
+    main = next((s for s in specs if s.spec.name == MAIN), None)
+    if main is None or not main.runs:
+        return "No campaign results committed yet.\n"
+    runs = {r.plan.setting: r for r in main.runs if r.plan.seed == 0}
+    envs = list(dict.fromkeys(setting.split("-", 1)[0] for setting in runs))
+    out = ["| DT, normalized score | " + " | ".join(LEVELS) + " |", "| --- |" + " ---: |" * len(LEVELS)]
+    for env in envs:
+        cells = [_glance_cell(runs.get(f"{env}-{level}")) for level in LEVELS]
+        out.append(f"| {env} | " + " | ".join(cells) + " |")
+    config = main.runs[0].plan.config
+    steps = config["train"]["steps"]
+    steps = f"{steps // 1000}k" if steps % 1000 == 0 else str(steps)
+    out += ["", f"seqrl's DT (the DT paper's gym settings, {steps} updates, seed 0) on "
+            "the datasets seqrl makes (Gymnasium MuJoCo v5): the D4RL-normalized score of the final model, "
+            f"mean over {config['eval']['episodes']} episodes at the environment's higher target return. In "
+            "parentheses, the DT paper's score on D4RL's v2 datasets (Chen et al. 2021, Table 2; other data, "
+            "100k updates), for orientation only. [docs/results.md](docs/results.md) has every target, v4, "
+            "the learning curves, the studies and what differs from the published numbers; "
+            "`seqrl campaign report` writes this table from `results/campaign/`."]
+    return "\n".join(out) + "\n"
+
+
+def _glance_cell(run: RunResult | None) -> str:
+    if run is None:
+        return "–"
+    if run.state != "done":
+        return _STATES.get(run.state, run.state)
+    groups = next(iter(by_target(final(run)).values()))  # the higher target's
+    published = PUBLISHED.get(run.plan.setting, ("",))[0].split(" ")[0]
+    return f"{groups['normalized'].mean():.1f}" + (f" ({published})" if published else "")
+
+
 def plot_calibration(s: SpecResults, path: Path) -> Path | None:
     """Normalized score vs. step, a panel per dataset, a line per target (± standard error over episodes)."""
     runs = s.finished()
@@ -700,11 +742,17 @@ def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMA
     return render(specs, image_link(Path(doc), Path(images)), odt_dir, records), specs
 
 
-def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> list[Path]:
-    """Rewrite the campaign block of ``doc`` and draw the plots into ``images``; returns the plots."""
+def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS,
+                 readme: str | Path | None = None) -> list[Path]:
+    """Rewrite the campaign block of ``doc`` (and the results at a glance of ``readme``, if given)
+    and draw the plots into ``images``; returns the plots."""
     block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
     doc = Path(doc)
     atomic_write_text(doc, replace_block(doc.read_text(), block, BEGIN, END, str(doc)))
+    if readme is not None:
+        readme = Path(readme)
+        atomic_write_text(readme, replace_block(readme.read_text(), glance_block(specs), GLANCE_BEGIN, GLANCE_END,
+                                                str(readme)))
     plots = []
     for s in specs:
         if s.spec.name == CALIBRATION:
@@ -721,4 +769,10 @@ def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     """Whether ``doc``'s campaign block is what the committed files give."""
     block, _ = make_block(specs_dir, results_dir, doc, images, odt_dir)
     return current_block(Path(doc).read_text(), BEGIN, END, str(doc)) == block
+
+
+def check_glance(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, readme=README) -> bool:
+    """Whether ``readme``'s results at a glance are what the committed files give."""
+    block = glance_block(load_campaign(specs_dir, results_dir))
+    return current_block(Path(readme).read_text(), GLANCE_BEGIN, GLANCE_END, str(readme)) == block
 

@@ -353,6 +353,11 @@ def doc_with_block(path):
     return path
 
 
+def readme_with_block(path):
+    path.write_text(f"# seqrl\n\n## Results at a glance\n\n{report.GLANCE_BEGIN}\n{report.GLANCE_END}\n\n## More\n")
+    return path
+
+
 def test_report_of_collected_results(collected, tmp_path):
     specs_dir, _, dest, _ = collected
     (dest / "datasets").mkdir()
@@ -414,6 +419,11 @@ def test_report_of_collected_results(collected, tmp_path):
     assert "### Tokenization (`04_tokenization.yaml`)\n\nToken orders.\n\nNo finished runs committed yet." in text
     assert "### Main table seeds" not in text
     assert report.check_report(specs_dir, dest, doc, images)
+    # the README's results at a glance: seed 0 at the higher target, a row per environment
+    glance = report.glance_block(report.load_campaign(specs_dir, dest))
+    assert "| DT, normalized score | random | medium | medium-replay | medium-expert | expert |" in glance
+    assert f"| hopper | – | {v5.mean():.1f} (67.6) | – | – | – |" in glance
+    assert "20 updates, seed 0" in glance and "mean over 3 episodes" in glance
 
 
 def test_check_fails_on_a_hand_edit_and_on_new_results(collected, tmp_path):
@@ -422,15 +432,17 @@ def test_check_fails_on_a_hand_edit_and_on_new_results(collected, tmp_path):
     report.write_report(specs_dir, dest, doc, images)
     datasets_doc = tmp_path / "datasets.md"  # no dataset records in dest: an empty statistics table
     datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.render({})}{dataset_report.END}\n")
-    assert main(["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
-                 "--images", str(images), "--datasets-doc", str(datasets_doc)]) == 0
+    readme = readme_with_block(tmp_path / "README.md")
+    report.write_report(specs_dir, dest, doc, images, readme=readme)
+    check = ["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
+             "--images", str(images), "--datasets-doc", str(datasets_doc), "--readme", str(readme)]
+    assert main(check) == 0
     doc.write_text(doc.read_text().replace("2 done", "3 done", 1))
     assert not report.check_report(specs_dir, dest, doc, images)
     report.write_report(specs_dir, dest, doc, images)
     assert report.check_report(specs_dir, dest, doc, images)
     (dest / "tokenization" / campaign.PROGRESS).unlink()  # e.g. the run finished and was collected
-    assert main(["campaign", "report", "--check", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
-                 "--images", str(images), "--datasets-doc", str(datasets_doc)]) == 1
+    assert main(check) == 1
 
 
 def test_a_result_of_another_config_is_flagged(collected, tmp_path):
@@ -457,6 +469,8 @@ def test_committed_results_page_matches_the_committed_results():
     assert report.check_report(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
                                REPO / "docs" / "images" / "campaign", REPO / report.ODT_RESULTS), \
         "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
+    assert report.check_glance(SPECS, REPO / "results" / "campaign", REPO / "README.md"), \
+        "README.md's results at a glance are out of date with results/campaign/: run `seqrl campaign report` and commit"
 
 
 def test_each_committed_runs_run_json_names_the_config_it_finished_with():
@@ -505,14 +519,16 @@ def test_campaign_run_collect_report_end_to_end(tmp_path, monkeypatch):
     doc, images = doc_with_block(tmp_path / "docs/results.md"), tmp_path / "docs/images/campaign"
     datasets_doc = tmp_path / "docs/datasets.md"  # never the repository's (this test once rewrote it from its tiny store)
     datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.END}\n")
+    readme = readme_with_block(tmp_path / "README.md")  # nor the repository's README
     paths = ["--specs", str(specs), "--results", str(dest), "--doc", str(doc), "--images", str(images),
-             "--datasets-doc", str(datasets_doc)]
+             "--datasets-doc", str(datasets_doc), "--readme", str(readme)]
     assert main(["campaign", "report", *paths]) == 0
     text = doc.read_text()
     assert "(main_table, 1 runs): 0 done, 1 finished with another config" in text  # the smoke's overrides
     assert "| hopper-medium | 3600 |" in text and "| 10 |" in text and (images / "calibration.png").exists()
     assert main(["campaign", "report", "--check", *paths]) == 0
     assert "| seqrl hopper-medium-v5 | 6 | 2000 |" in datasets_doc.read_text()  # the 2000 steps made above
+    assert "| hopper | – | other config | – | – | – |" in readme.read_text()  # the smoke's overrides
 
 
 def test_an_unfinished_runs_curve_so_far_is_kept_and_reported(tmp_path):
@@ -829,7 +845,7 @@ def test_falls_along_the_curves_show_a_dip_where_every_episode_falls_early():
     assert report.falls_lines([cheetah_run], [10]) == []
 
 
-@pytest.mark.parametrize("option", ["--results", "--specs", "--odt-results", "--doc", "--datasets-doc"])
+@pytest.mark.parametrize("option", ["--results", "--specs", "--odt-results", "--doc", "--datasets-doc", "--readme"])
 def test_report_with_a_mistyped_path_names_it_and_leaves_the_page(tmp_path, capsys, option):
     """A mistyped --results once gave a page of pending runs, written over the real one."""
     results, doc = tmp_path / "results", doc_with_block(tmp_path / "results.md")
@@ -837,7 +853,8 @@ def test_report_with_a_mistyped_path_names_it_and_leaves_the_page(tmp_path, caps
     datasets_doc = tmp_path / "datasets.md"
     datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.END}\n")
     paths = {"--specs": str(SPECS), "--results": str(results), "--odt-results": str(tmp_path),
-             "--doc": str(doc), "--datasets-doc": str(datasets_doc), "--images": str(tmp_path / "images")}
+             "--doc": str(doc), "--datasets-doc": str(datasets_doc), "--images": str(tmp_path / "images"),
+             "--readme": str(readme_with_block(tmp_path / "README.md"))}
     before = doc.read_text(), datasets_doc.read_text()
     paths[option] = str(tmp_path / "typo")
     assert main(["campaign", "report", *(x for pair in paths.items() for x in pair)]) == 2

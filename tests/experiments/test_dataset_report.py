@@ -88,12 +88,14 @@ def test_report_check_names_the_stale_page(tmp_path, capsys):
     (results / "datasets").mkdir(parents=True)
     (results / "datasets" / "hopper-random-v5.json").write_text(json.dumps(_record("hopper-random-v5", 10, 18.0)))
     results_doc, datasets_doc = tmp_path / "results.md", tmp_path / "datasets.md"
-    from seqrl.experiments.campaign_report import BEGIN, END
+    from seqrl.experiments.campaign_report import BEGIN, END, GLANCE_BEGIN, GLANCE_END
 
     results_doc.write_text(f"{BEGIN}\n{END}\n")
     datasets_doc.write_text(PAGE)
+    readme = tmp_path / "README.md"  # never the repository's
+    readme.write_text(f"{GLANCE_BEGIN}\n{GLANCE_END}\n")
     args = ["campaign", "report", "--specs", str(specs), "--results", str(results), "--doc", str(results_doc),
-            "--images", str(tmp_path / "images"), "--datasets-doc", str(datasets_doc)]
+            "--images", str(tmp_path / "images"), "--datasets-doc", str(datasets_doc), "--readme", str(readme)]
     assert main(args) == 0
     assert main([*args, "--check"]) == 0
     datasets_doc.write_text(PAGE)
