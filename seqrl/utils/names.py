@@ -10,10 +10,16 @@ COMMON_SHORT_NAMES = {"lr": "learning_rate", "bs": "batch_size", "wd": "weight_d
                       "seq_len": "context_length", "n_embd": "embed_dim", "n_heads": "n_head", "n_layers": "n_layer"}
 
 
-def did_you_mean(name: str, known: Iterable[str], prefix: str = "") -> str:
-    """"; did you mean 'PREFIX+x'?" when a ``known`` name x is close enough to ``name`` to be what
-    was meant (difflib's ratio at least 0.75, or ``name`` a common short name of x), else ''."""
-    known = [other for other in known if other != name]  # never "did you mean" the name itself
+def closest(name: str, known: Iterable[str]) -> str | None:
+    """The ``known`` name close enough to ``name`` to be what was meant (difflib's ratio at least
+    0.75, or ``name`` a common short name of it), never ``name`` itself; None if there is none."""
+    known = [other for other in known if other != name]
     alias = COMMON_SHORT_NAMES.get(name)
     close = [alias] if alias in known else difflib.get_close_matches(name, known, n=1, cutoff=0.75)
-    return f"; did you mean '{prefix}{close[0]}'?" if close else ""
+    return close[0] if close else None
+
+
+def did_you_mean(name: str, known: Iterable[str], prefix: str = "") -> str:
+    """"; did you mean 'PREFIX+x'?" for the ``closest`` known name x, else ''."""
+    close = closest(name, known)
+    return f"; did you mean '{prefix}{close}'?" if close else ""
