@@ -605,7 +605,8 @@ def _unrecognized(parser: argparse.ArgumentParser, argv: list[str], extra: list[
     guess = ""
     if at is not None:
         typed = extra[at]
-        value = typed.split("=", 1)[1] if "=" in typed else next(iter(extra[at + 1:at + 2]), "...")
+        following = extra[at + 1] if at + 1 < len(extra) and not extra[at + 1].startswith("-") else "..."
+        value = typed.split("=", 1)[1] if "=" in typed else following
         guess = option_guess(typed, known) or override_guess(typed, value, _command_keys(command))
     command.error(f"unrecognized arguments: {' '.join(extra)}{guess}")
 
