@@ -747,12 +747,12 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     """Rewrite the campaign block of ``doc`` (and the results at a glance of ``readme``, if given)
     and draw the plots into ``images``; returns the plots."""
     block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
-    doc = Path(doc)
-    atomic_write_text(doc, replace_block(doc.read_text(), block, BEGIN, END, str(doc)))
-    if readme is not None:
-        readme = Path(readme)
-        atomic_write_text(readme, replace_block(readme.read_text(), glance_block(specs), GLANCE_BEGIN, GLANCE_END,
-                                                str(readme)))
+    pages = {Path(doc): replace_block(Path(doc).read_text(), block, BEGIN, END, str(doc))}
+    if readme is not None:  # both pages are made before either is written: a page without its markers stops both
+        pages[Path(readme)] = replace_block(Path(readme).read_text(), glance_block(specs), GLANCE_BEGIN, GLANCE_END,
+                                            str(readme))
+    for page, text in pages.items():
+        atomic_write_text(page, text)
     plots = []
     for s in specs:
         if s.spec.name == CALIBRATION:

@@ -464,6 +464,19 @@ def test_a_page_without_the_markers_is_a_clear_error(tmp_path, capsys):
     assert "no generated block" in capsys.readouterr().err
 
 
+def test_a_readme_without_its_markers_leaves_both_pages(collected, tmp_path, capsys):
+    specs_dir, _, dest, _ = collected
+    doc, readme = doc_with_block(tmp_path / "results.md"), tmp_path / "README.md"
+    readme.write_text("# seqrl\n")
+    datasets_doc = tmp_path / "datasets.md"
+    datasets_doc.write_text(f"{dataset_report.BEGIN}\n{dataset_report.END}\n")
+    before = doc.read_text()
+    assert main(["campaign", "report", "--specs", str(specs_dir), "--results", str(dest), "--doc", str(doc),
+                 "--images", str(tmp_path / "images"), "--datasets-doc", str(datasets_doc), "--readme", str(readme)]) == 2
+    assert f"{readme}: no generated block" in capsys.readouterr().err
+    assert doc.read_text() == before and readme.read_text() == "# seqrl\n"
+
+
 def test_committed_results_page_matches_the_committed_results():
     """docs/results.md's campaign block is what `seqrl campaign report` makes of results/campaign/."""
     assert report.check_report(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
