@@ -467,12 +467,13 @@ def cmd_campaign_report(args) -> int:
     paths = (args.specs, args.results, args.doc, args.images, args.odt_results)
     records = Path(args.results) / DATASETS_DIR
     if args.check:
+        stale_pages = report.stale_pages(*paths, readme=args.readme)
         stale = []
-        if not report.check_report(*paths):
+        if Path(args.doc) in stale_pages:
             stale.append(f"{args.doc}: the campaign block differs from what {args.results} gives")
         if not dataset_report.check_report(records, args.datasets_doc):
             stale.append(f"{args.datasets_doc}: the statistics block differs from what {records} gives")
-        if not report.check_glance(args.specs, args.results, args.readme):
+        if Path(args.readme) in stale_pages:
             stale.append(f"{args.readme}: the results at a glance differ from what {args.results} gives")
         for line in stale:
             print(f"seqrl: {line} (run seqrl campaign report)", file=sys.stderr)

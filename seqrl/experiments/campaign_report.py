@@ -742,16 +742,24 @@ def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMA
     return render(specs, image_link(Path(doc), Path(images)), odt_dir, records), specs
 
 
+def _pages(specs_dir, results_dir, doc, images, odt_dir, readme) -> tuple[dict[Path, tuple[str, str, str]], list[SpecResults]]:
+    """Each page's generated block and its markers, from one read of the committed files."""
+    block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
+    pages = {Path(doc): (block, BEGIN, END)}
+    if readme is not None:
+        pages[Path(readme)] = (glance_block(specs), GLANCE_BEGIN, GLANCE_END)
+    return pages, specs
+
+
 def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS,
                  readme: str | Path | None = None) -> list[Path]:
     """Rewrite the campaign block of ``doc`` (and the results at a glance of ``readme``, if given)
     and draw the plots into ``images``; returns the plots."""
-    block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
-    pages = {Path(doc): replace_block(Path(doc).read_text(), block, BEGIN, END, str(doc))}
-    if readme is not None:  # both pages are made before either is written: a page without its markers stops both
-        pages[Path(readme)] = replace_block(Path(readme).read_text(), glance_block(specs), GLANCE_BEGIN, GLANCE_END,
-                                            str(readme))
-    for page, text in pages.items():
+    pages, specs = _pages(specs_dir, results_dir, doc, images, odt_dir, readme)
+    # both pages are made before either is written: a page without its markers stops both
+    texts = {page: replace_block(page.read_text(), block, begin, end, str(page))
+             for page, (block, begin, end) in pages.items()}
+    for page, text in texts.items():
         atomic_write_text(page, text)
     plots = []
     for s in specs:
@@ -765,14 +773,16 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
     return [p for p in plots if p]
 
 
+def stale_pages(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS,
+                readme: str | Path | None = None) -> list[Path]:
+    """The pages (``doc``, and ``readme`` if given) whose generated block is not what the committed files give."""
+    pages, _ = _pages(specs_dir, results_dir, doc, images, odt_dir, readme)
+    return [page for page, (block, begin, end) in pages.items()
+            if current_block(page.read_text(), begin, end, str(page)) != block]
+
+
 def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> bool:
     """Whether ``doc``'s campaign block is what the committed files give."""
-    block, _ = make_block(specs_dir, results_dir, doc, images, odt_dir)
-    return current_block(Path(doc).read_text(), BEGIN, END, str(doc)) == block
+    return not stale_pages(specs_dir, results_dir, doc, images, odt_dir)
 
-
-def check_glance(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, readme=README) -> bool:
-    """Whether ``readme``'s results at a glance are what the committed files give."""
-    block = glance_block(load_campaign(specs_dir, results_dir))
-    return current_block(Path(readme).read_text(), GLANCE_BEGIN, GLANCE_END, str(readme)) == block
 

@@ -482,7 +482,8 @@ def test_committed_results_page_matches_the_committed_results():
     assert report.check_report(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
                                REPO / "docs" / "images" / "campaign", REPO / report.ODT_RESULTS), \
         "docs/results.md is out of date with results/campaign/: run `seqrl campaign report` and commit"
-    assert report.check_glance(SPECS, REPO / "results" / "campaign", REPO / "README.md"), \
+    assert report.stale_pages(SPECS, REPO / "results" / "campaign", REPO / "docs" / "results.md",
+                              REPO / "docs" / "images" / "campaign", REPO / report.ODT_RESULTS, REPO / "README.md") == [], \
         "README.md's results at a glance are out of date with results/campaign/: run `seqrl campaign report` and commit"
 
 
