@@ -515,6 +515,63 @@ def plot_study_curves(s: SpecResults, path: Path, band: str = "se") -> Path | No
     return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of seeds {seeds}", band)
 
 
+CONTEXT_BY_K_PLOT = "context_length_by_k.png"
+
+
+def by_context_length(runs: list[RunResult]) -> dict[str, dict[float, dict[int, tuple[np.ndarray, np.ndarray]]]]:
+    """{dataset: {target: {K: (the seeds' return means, their episodes' return standard deviations)}}}
+    from the runs' final evaluations, K in increasing order: what the seed-002 report's Figures 7-9
+    plot against the context length."""
+    pooled: dict[str, dict[float, dict[int, tuple[list[float], list[float]]]]] = {}
+    for run in runs:
+        k = int(run.plan.config["model"]["context_length"])
+        for target, group in by_target(final(run)).items():
+            means, stds = pooled.setdefault(run.plan.config["data"]["dataset"], {}).setdefault(target, {}).setdefault(k, ([], []))
+            means.append(float(group["returns"].mean()))
+            stds.append(float(group["returns"].std()))
+    return {dataset: {target: {k: (np.array(m), np.array(sd)) for k, (m, sd) in sorted(by_k.items())}
+                      for target, by_k in targets.items()}
+            for dataset, targets in pooled.items()}
+
+
+def plot_context_by_k(s: SpecResults, path: Path) -> Path | None:
+    """The context-length study against K: a column per dataset, the return's mean over the final
+    evaluation's episodes (top) and their standard deviation (bottom), a line per target return;
+    each point the mean over seeds, its bar the standard deviation across seeds."""
+    points = by_context_length(s.finished())
+    if not points:
+        return None
+    import matplotlib
+
+    from seqrl.experiments.report import _STYLE, _figure, _save
+
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _figure(2 * len(points), ncols=len(points))
+        for column, (dataset, targets) in enumerate(points.items()):
+            for row, (what, index) in enumerate((("return mean", 0), ("return std over episodes", 1))):
+                ax = axes[row * len(points) + column]
+                for i, (target, by_k) in enumerate(targets.items()):
+                    ks = list(by_k)
+                    values = [by_k[k][index] for k in ks]
+                    dodge = 0.3 * (i - (len(targets) - 1) / 2)  # the targets' bars side by side, not on top of each other
+                    ax.errorbar([k + dodge for k in ks], [v.mean() for v in values], yerr=[v.std() for v in values],
+                                marker="o", markersize=4, capsize=3, label=f"target {target:g}")
+                ax.set(title=dataset, xlabel="context length K", ylabel=what, xticks=sorted({k for t in targets.values() for k in t}))
+                ax.legend(frameon=False)
+        seeds = ", ".join(map(str, sorted({r.plan.seed for r in s.finished()})))
+        fig.suptitle(f"{s.path.name}: final evaluation against K, mean over seeds {seeds} ± their standard deviation")
+        return _save(fig, path)
+
+
+def context_by_k_lines(s: SpecResults, image: str | None) -> list[str]:
+    if image is None or not s.finished():
+        return []
+    return ["The same final evaluations against K, as the seed-002 report's Figures 7-9 draw them: the mean "
+            "return over each seed's episodes (top) and the standard deviation of the return over them (bottom), "
+            "each point the mean over the seeds finished so far, its bar their standard deviation.", "",
+            f"![{s.path.name}: return mean and standard deviation vs. context length]({image})", ""]
+
+
 def versions_compared(run: RunResult) -> str | None:
     """How a run's v4 episodes differ from its v5 ones, matched by episode seed and target."""
     other = v4_evaluation(run)
@@ -674,6 +731,7 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
             out += settings_section(s, link(curves_plot(s.spec.name)))
         if s.spec.name == CONTEXT:
+            out += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
             out += offline_online_section(s, Path(odt_dir))
     return "\n".join(out).rstrip() + "\n"
 
@@ -770,6 +828,8 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
         elif s.spec.name != MAIN_SEEDS:  # the context-length figures show the episodes' spread
             band = "std" if s.spec.name == CONTEXT else "se"
             plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name), band))
+            if s.spec.name == CONTEXT:
+                plots.append(plot_context_by_k(s, Path(images) / CONTEXT_BY_K_PLOT))
     return [p for p in plots if p]
 
 

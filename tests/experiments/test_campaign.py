@@ -625,6 +625,44 @@ def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_run
     assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in block
 
 
+def test_the_context_length_study_is_drawn_against_k_as_the_reports_figures_7_to_9(tmp_path):
+    from seqrl.experiments.report import RunRecord
+
+    path = tmp_path / "02_context_length.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": "context_length", "base": {"train": {"steps": 20}}, "evaluation": {"episodes": 2},
+        "settings": [{"name": "hopper", "data.dataset": "hopper-medium-v5"}],
+        "grid": {"model.context_length": [20, 10]}, "seeds": 2}))
+    spec = load_spec(path)
+    returns = {(10, 0): [100.0, 300.0], (10, 1): [500.0, 500.0], (20, 0): [1000.0, 1000.0]}  # K = 20 seed 1 not done
+
+    def result(plan):
+        done = returns.get((plan.config["model"]["context_length"], plan.seed))
+        if done is None:
+            return report.RunResult(plan, "pending")
+        evaluations = [evaluation("Hopper-v5", {3600: done, 1800: [7.0]}, 20)]
+        return report.RunResult(plan, "done", record=RunRecord(plan.name, plan.setting, plan.seed, "done", None,
+                                                                evaluations, [], plan.config))
+
+    study = report.SpecResults(path, spec, [result(p) for p in expand(spec)])
+    points = report.by_context_length(study.finished())
+    assert list(points) == ["hopper-medium-v5"] and list(points["hopper-medium-v5"]) == [3600.0, 1800.0]
+    by_k = points["hopper-medium-v5"][3600.0]
+    assert list(by_k) == [10, 20]  # in K order, whatever the spec's
+    means, stds = by_k[10]  # seed 0: 100, 300 (mean 200, std 100); seed 1: 500, 500
+    np.testing.assert_allclose(means, [200.0, 500.0])
+    np.testing.assert_allclose(stds, [100.0, 0.0])
+    np.testing.assert_allclose(by_k[20][0], [1000.0])
+    np.testing.assert_allclose(by_k[20][1], [0.0])
+    np.testing.assert_allclose(points["hopper-medium-v5"][1800.0][10][0], [7.0, 7.0])
+    assert report.plot_context_by_k(study, tmp_path / "k.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    lines = report.context_by_k_lines(study, "images/k.png")
+    assert "![02_context_length.yaml: return mean and standard deviation vs. context length](images/k.png)" in lines
+    assert report.context_by_k_lines(study, None) == []
+    nothing = report.SpecResults(path, spec, [report.RunResult(p, "pending") for p in expand(spec)])
+    assert report.plot_context_by_k(nothing, tmp_path / "none.png") is None and report.context_by_k_lines(nothing, "x.png") == []
+
+
 def test_a_study_evaluated_during_training_shows_its_curves(tmp_path):
     """Tokenization and architecture evaluate every 5000 steps (the seed-001 report's Figures 6-11
     are learning curves): their section links the plot, whose lines pool each setting's seeds."""
