@@ -343,7 +343,7 @@ def data_mean_cell(dataset: str, env_id: str, records: dict[str, dict[str, Any]]
 
 
 def main_table_section(main: SpecResults, seeds: SpecResults | None, records: dict[str, dict[str, Any]],
-                       curves_image: str | None = None) -> list[str]:
+                       curves_image: str | None = None, loss_image: str | None = None) -> list[str]:
     out = [f"### Main table (`{main.path.name}`)", ""]
     runs = main.finished()
     if not runs:
@@ -370,6 +370,7 @@ def main_table_section(main: SpecResults, seeds: SpecResults | None, records: di
             "The published columns are on D4RL's v2 datasets (other data, made with other behaviour policies "
             "in the v2 environments), for orientation only.", ""]
     out += curves_lines(runs, curves_image)
+    out += loss_lines(runs, loss_image)
     pairs = [line for r in runs if (line := versions_compared(r))]
     if pairs:
         envs = dict.fromkeys(final(r)["env_id"].rsplit("-v", 1)[0] for r in runs if versions_compared(r))
@@ -414,6 +415,51 @@ def curves_lines(runs: list[RunResult], image: str | None) -> list[str]:
     if image:
         out += [f"![Main table: normalized score vs. training step]({image})", ""]
     return out + falls_lines(runs, steps)
+
+
+LOSS_PLOT = "main_table_loss.png"
+LOSS_WINDOW = 10  # logged rows (train.log_every steps each) a point of the loss curve averages
+
+
+def smoothed_loss(train_rows: list[dict[str, Any]], window: int = LOSS_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, loss) of a run's training rows, each loss the mean of the last ``window`` logged ones
+    (fewer at the start): a row logs one batch's loss, too noisy to read alone."""
+    rows = [r for r in train_rows if "loss" in r]
+    steps = np.array([r["step"] for r in rows], dtype=np.int64)
+    total = np.concatenate([[0.0], np.cumsum([r["loss"] for r in rows])])
+    ends = np.arange(1, len(rows) + 1)
+    counts = np.minimum(ends, window)
+    return steps, (total[ends] - total[ends - counts]) / counts
+
+
+def loss_lines(runs: list[RunResult], image: str | None) -> list[str]:
+    if image is None or not any(r.record.train_rows for r in runs):
+        return []
+    return [f"Training loss (the seed-001 report's Figure 2): the action loss each run logged, the mean of the last "
+            f"{LOSS_WINDOW} logged batches, seed 0.", "", f"![Main table: training loss vs. training step]({image})", ""]
+
+
+def plot_losses(s: SpecResults, path: Path) -> Path | None:
+    """The main table's training loss: a panel per environment, a line per dataset level (``smoothed_loss``)."""
+    runs = [r for r in s.finished() if r.record.train_rows]
+    if not runs:
+        return None
+    import matplotlib
+
+    from seqrl.experiments.report import _STYLE, _figure, _save
+
+    panels: dict[str, list[RunResult]] = {}
+    for run in runs:
+        panels.setdefault(run.plan.setting.split("-", 1)[0], []).append(run)
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _figure(len(panels), ncols=min(len(panels), 2))
+        for ax, (family, mine) in zip(axes, panels.items(), strict=True):
+            for run in mine:
+                ax.plot(*smoothed_loss(run.record.train_rows), label=run.plan.setting.split("-", 1)[1])
+            ax.set(title=family, xlabel="training step", ylabel="training loss", yscale="log")
+            ax.legend(frameon=False)
+        fig.suptitle(f"Main table: training loss, the mean of the last {LOSS_WINDOW} logged batches, seed 0")
+        return _save(fig, path)
 
 
 def falls(evaluation: dict[str, Any], target: float) -> tuple[int, int, float | None]:
@@ -727,7 +773,7 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
         if s.spec.name == CALIBRATION:
             out += calibration_section(s, link(CALIBRATION_PLOT), specs)
         elif s.spec.name == MAIN:
-            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)))
+            out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)), link(LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
             out += settings_section(s, link(curves_plot(s.spec.name)))
         if s.spec.name == CONTEXT:
@@ -825,6 +871,7 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
             plots.append(plot_calibration(s, Path(images) / CALIBRATION_PLOT))
         elif s.spec.name == MAIN:
             plots.append(plot_curves(s, Path(images) / curves_plot(MAIN)))
+            plots.append(plot_losses(s, Path(images) / LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS:  # the context-length figures show the episodes' spread
             band = "std" if s.spec.name == CONTEXT else "se"
             plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name), band))

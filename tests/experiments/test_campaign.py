@@ -405,7 +405,7 @@ def test_report_of_collected_results(collected, tmp_path):
     assert f"- hopper-medium, target 3600: 30 (later level {level:.1f} ± {noise:.1f})" in text
     assert "- hopper-medium, target 1800: 20 (" in text
     assert "Latest plateau: step 30." in text and "`01_main_table.yaml` 20 (below the latest plateau)" in text
-    assert plots == [images / "calibration.png", images / "main_table_curves.png"]
+    assert plots == [images / "calibration.png", images / "main_table_curves.png", images / "main_table_loss.png"]
     assert all(plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for plot in plots)
     # the main table's learning curves: hopper-medium's two evaluations (ant-medium has one: no curve)
     def se(returns):
@@ -415,6 +415,7 @@ def test_report_of_collected_results(collected, tmp_path):
     assert "| dataset | target | step 10 | step 20 |\n| --- | ---: | ---: | ---: |\n" \
            f"| hopper-medium | 3600 | {se(CURVE_START)} | {se(RETURNS['hopper-medium/seed=0'])} |\n\n" in text
     assert "![Main table: normalized score vs. training step](images/campaign/main_table_curves.png)" in text
+    assert "![Main table: training loss vs. training step](images/campaign/main_table_loss.png)" in text
     # a spec without a finished run says so; seeds spec has no section of its own
     assert "### Tokenization (`04_tokenization.yaml`)\n\nToken orders.\n\nNo finished runs committed yet." in text
     assert "### Main table seeds" not in text
@@ -623,6 +624,24 @@ def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_run
     assert "| hopper-medium | ODT pretrained | 3600 | 2 | 350 ± 150 | 50 | 350 ± 166 | 1903.0 ± 179.1 |" in block
     assert "| hopper-medium | ODT finetuned | 3600 | 2 | 550 ± 150 | 50 | 550 ± 166 | 1998.0 ± 289.0 |" in block
     assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in block
+
+
+def test_the_training_loss_curve_is_a_running_mean_of_the_logged_batches():
+    rows = [{"kind": "train", "step": 100 * (i + 1), "loss": loss} for i, loss in enumerate([1.0, 2.0, 3.0, 6.0])]
+    steps, loss = report.smoothed_loss([*rows[:2], {"kind": "train", "step": 250}, *rows[2:]], window=2)  # a row without loss: left out
+    np.testing.assert_array_equal(steps, [100, 200, 300, 400])
+    np.testing.assert_allclose(loss, [1.0, 1.5, 2.5, 4.5])  # the first point averages the one row there is
+    np.testing.assert_allclose(report.smoothed_loss(rows, window=10)[1], [1.0, 1.5, 2.0, 3.0])
+    assert [len(a) for a in report.smoothed_loss([])] == [0, 0]
+
+
+def test_the_main_tables_training_loss_is_plotted_and_linked(collected, tmp_path):
+    specs_dir, _, dest, _ = collected
+    [main] = [s for s in report.load_campaign(specs_dir, dest) if s.spec.name == "main_table"]
+    assert report.plot_losses(main, tmp_path / "loss.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    lines = report.main_table_section(main, None, {}, None, "images/loss.png")
+    assert "![Main table: training loss vs. training step](images/loss.png)" in lines
+    assert not any("training loss" in line for line in report.main_table_section(main, None, {}))
 
 
 def test_the_context_length_study_is_drawn_against_k_as_the_reports_figures_7_to_9(tmp_path):
