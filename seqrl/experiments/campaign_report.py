@@ -544,21 +544,39 @@ def plot_curves(s: SpecResults, path: Path) -> Path | None:
     return _draw_curves(panels, path, "Main table: DT per dataset level, mean ± standard error over episodes, seed 0")
 
 
+def study_panels(runs: list[RunResult]) -> dict[str, dict[str, list[RunResult]]]:
+    """A study's runs by panel and line (a setting, its seeds' runs). A study of several datasets
+    gets a panel per dataset; a study of one, a panel per setting name's key (``n_layer`` of
+    ``n_layer=4``), as the seed-001 report draws its Figures 6-11, each also showing the settings
+    whose name has no key (``baseline``)."""
+    datasets = {r.plan.config["data"]["dataset"] for r in runs}
+    panels: dict[str, dict[str, list[RunResult]]] = {}
+    if len(datasets) > 1:
+        for run in runs:
+            panels.setdefault(run.plan.config["data"]["dataset"], {}).setdefault(run.plan.setting, []).append(run)
+        return panels
+    [dataset] = datasets
+    keys = list(dict.fromkeys(r.plan.setting.split("=", 1)[0] for r in runs if "=" in r.plan.setting))
+    plain = [r for r in runs if "=" not in r.plan.setting]
+    for key in keys or [dataset]:
+        for run in plain + [r for r in runs if r.plan.setting.split("=", 1)[0] == key]:
+            panels.setdefault(f"{dataset}: {key}" if keys else dataset, {}).setdefault(run.plan.setting, []).append(run)
+    return panels
+
+
 def plot_study_curves(s: SpecResults, path: Path, band: str = "se") -> Path | None:
-    """A study's curves: a panel per dataset, a line per setting (its seeds' episodes pooled), at
-    the higher target."""
+    """A study's curves: a panel per ``study_panels`` entry, a line per setting (its seeds'
+    episodes pooled), at the higher target."""
     runs = with_curve(s.finished())
     if not runs:
         return None
-    by_dataset: dict[str, dict[str, list[RunResult]]] = {}
-    for run in runs:
-        by_dataset.setdefault(run.plan.config["data"]["dataset"], {}).setdefault(run.plan.setting, []).append(run)
-    panels = {f"{dataset} (target {_first_target(next(iter(lines.values()))[0]):g})":
+    panels = {f"{panel} (target {_first_target(next(iter(lines.values()))[0]):g})":
               {setting: (mine, _first_target(mine[0])) for setting, mine in lines.items()}
-              for dataset, lines in by_dataset.items()}
-    seeds = ", ".join(map(str, sorted({r.plan.seed for r in runs})))
+              for panel, lines in study_panels(runs).items()}
+    seeds = sorted({r.plan.seed for r in runs})
+    seeds = f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}"
     what = "standard error" if band == "se" else "standard deviation"
-    return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of seeds {seeds}", band)
+    return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of {seeds}", band)
 
 
 CONTEXT_BY_K_PLOT = "context_length_by_k.png"

@@ -682,6 +682,24 @@ def test_the_context_length_study_is_drawn_against_k_as_the_reports_figures_7_to
     assert report.plot_context_by_k(nothing, tmp_path / "none.png") is None and report.context_by_k_lines(nothing, "x.png") == []
 
 
+def test_a_study_of_one_dataset_gets_a_panel_per_varied_key_with_the_baseline_in_each():
+    from types import SimpleNamespace
+
+    def run(setting, dataset="halfcheetah-medium-v5"):
+        return report.RunResult(SimpleNamespace(setting=setting, config={"data": {"dataset": dataset}}), "done")
+
+    runs = [run("baseline"), run("n_layer=1"), run("embed_dim=32"), run("n_layer=4")]
+    panels = report.study_panels(runs)
+    assert {panel: list(lines) for panel, lines in panels.items()} == {  # the seed-001 report's Figures 6-9
+        "halfcheetah-medium-v5: n_layer": ["baseline", "n_layer=1", "n_layer=4"],
+        "halfcheetah-medium-v5: embed_dim": ["baseline", "embed_dim=32"]}
+    assert panels["halfcheetah-medium-v5: embed_dim"]["baseline"] == [runs[0]]
+    assert list(report.study_panels([runs[0]])) == ["halfcheetah-medium-v5"]  # nothing varied: one panel
+    by_dataset = report.study_panels([run("hopper,context_length=10", "hopper-medium-v5"),
+                                      run("walker2d,context_length=10", "walker2d-medium-v5")])
+    assert list(by_dataset) == ["hopper-medium-v5", "walker2d-medium-v5"]  # several datasets: a panel each
+
+
 def test_a_study_evaluated_during_training_shows_its_curves(tmp_path):
     """Tokenization and architecture evaluate every 5000 steps (the seed-001 report's Figures 6-11
     are learning curves): their section links the plot, whose lines pool each setting's seeds."""
