@@ -573,10 +573,14 @@ def plot_study_curves(s: SpecResults, path: Path, band: str = "se") -> Path | No
     panels = {f"{panel} (target {_first_target(next(iter(lines.values()))[0]):g})":
               {setting: (mine, _first_target(mine[0])) for setting, mine in lines.items()}
               for panel, lines in study_panels(runs).items()}
-    seeds = sorted({r.plan.seed for r in runs})
-    seeds = f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}"
     what = "standard error" if band == "se" else "standard deviation"
-    return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of {seeds}", band)
+    return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of {_seeds_text(runs)}", band)
+
+
+def _seeds_text(runs: list[RunResult]) -> str:
+    """'seed 0', 'seeds 0, 1, 2': the seeds of ``runs``."""
+    seeds = sorted({r.plan.seed for r in runs})
+    return f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}"
 
 
 CONTEXT_BY_K_PLOT = "context_length_by_k.png"
@@ -622,8 +626,8 @@ def plot_context_by_k(s: SpecResults, path: Path) -> Path | None:
                                 marker="o", markersize=4, capsize=3, label=f"target {target:g}")
                 ax.set(title=dataset, xlabel="context length K", ylabel=what, xticks=sorted({k for t in targets.values() for k in t}))
                 ax.legend(frameon=False)
-        seeds = ", ".join(map(str, sorted({r.plan.seed for r in s.finished()})))
-        fig.suptitle(f"{s.path.name}: final evaluation against K, mean over seeds {seeds} ± their standard deviation")
+        fig.suptitle(f"{s.path.name}: final evaluation against K, mean over {_seeds_text(s.finished())} "
+                     "± their standard deviation")
         return _save(fig, path)
 
 
