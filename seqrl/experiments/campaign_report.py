@@ -25,7 +25,7 @@ from seqrl.experiments.dataset_report import D4RL_RETURNS, load_records
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, other_version
 from seqrl.experiments.report import RunRecord, _load_run, episodes_by_target
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec, ran_as_planned
-from seqrl.experiments.timing import cost_seconds
+from seqrl.experiments.timing import cost_seconds, step_arithmetic
 from seqrl.experiments.docblocks import current_block, replace_block
 from seqrl.utils.io import atomic_write_text
 
@@ -243,7 +243,22 @@ def _time_left(s: SpecResults) -> str:
         return ""
     minutes = float(np.mean(took)) / 60
     runs = "a finished run" if len(took) == 1 else f"its {len(took)} finished runs"
-    return f"; about {left * minutes / 60:.0f} hours of a core left at the {minutes:.0f} minutes {runs} took"
+    return f"; about {left * minutes / 60:.0f} hours of a core left at the {minutes:.0f} minutes {runs} took{_heavier(s)}"
+
+
+def _heavier(s: SpecResults) -> str:
+    """' (3 pending settings do more arithmetic per step than any finished run, up to 9.5 times as
+    much: expect longer)', where the estimate from the finished runs' time is low (``step_arithmetic``)."""
+    done = [a for r in s.runs if r.state == "done" and (a := step_arithmetic(r.plan.config))]
+    finished_settings = {r.plan.setting for r in s.runs if r.state == "done"}
+    pending = {r.plan.setting: a for r in s.runs if r.state != "done" and r.plan.setting not in finished_settings
+               and (a := step_arithmetic(r.plan.config))}
+    heavier = {setting: a for setting, a in pending.items() if done and a > 1.05 * max(done)}
+    if not heavier:
+        return ""
+    settings = "1 pending setting does" if len(heavier) == 1 else f"{len(heavier)} pending settings do"
+    return (f" ({settings} more arithmetic per step than any finished run, up to {max(heavier.values()) / max(done):.2g} "
+            "times as much: expect longer)")
 
 
 def trained_in(run: RunResult) -> str:

@@ -74,6 +74,22 @@ def run_cost_and_rate(run_dir: Path) -> tuple[float, float | None]:
     return seconds + evaluated, trained / seconds if seconds else None
 
 
+def step_arithmetic(config: dict[str, Any]) -> float | None:
+    """The multiply-adds of one training step's transformer blocks, forward (backward about twice
+    that): batch x T tokens x layers x (12 d^2 + 2 T d), with T = 3K tokens and d the embedding
+    size: the blocks' projections (4 d^2 in attention, 8 d^2 in the MLP) and attention's scores and
+    mixing. How a model or batch change scales a step's work on any machine (small models take
+    longer than this says: their steps are not all arithmetic); None for a config without these keys."""
+    model, train = config.get("model") or {}, config.get("train") or {}
+    try:
+        d, layers, k, batch = (int(model["embed_dim"]), int(model["n_layer"]), int(model["context_length"]),
+                               int(train["batch_size"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+    tokens = 3 * k
+    return float(batch * tokens * layers * (12 * d * d + 2 * tokens * d))
+
+
 def progress(rows: list[dict[str, Any]], steps: int | None) -> str:
     """A running run's progress from its last training ``rows``: "at step N of M, about X min of
     training left at R steps/s". R is the median pace of those rows (one row's pace follows

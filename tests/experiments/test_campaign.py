@@ -771,6 +771,38 @@ def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace
     assert line.endswith("4 pending")
 
 
+def test_step_arithmetic_counts_the_blocks_multiply_adds():
+    config = {"model": {"embed_dim": 4, "n_layer": 2, "context_length": 1}, "train": {"batch_size": 3}}
+    # batch 3 x 3 tokens x 2 layers x (12 * 4^2 + 2 * 3 * 4) = 18 * 216
+    assert timing.step_arithmetic(config) == 3888.0
+    wider = {**config, "model": {**config["model"], "embed_dim": 8}}  # 18 * (768 + 48)
+    assert timing.step_arithmetic(wider) == 14688.0
+    assert timing.step_arithmetic({"model": {"embed_dim": 4}}) is None
+
+
+def test_status_says_where_pending_settings_do_more_work_per_step_than_the_finished_ones(tmp_path):
+    """The architecture study finished its two smallest models first: the time its other runs
+    need is then far more than its finished runs' time says, and the status line says so."""
+    from seqrl.experiments.report import RunRecord
+
+    path = tmp_path / "05_architecture.yaml"
+    path.write_text(yaml.safe_dump({"name": "architecture", "base": {"train": {"steps": 20}}, "settings": [
+        {"name": "small", "model.embed_dim": 32}, {"name": "baseline"}, {"name": "wide", "model.embed_dim": 256},
+        {"name": "batch=256", "train.batch_size": 256}]}))
+    spec = load_spec(path)
+    small, baseline, wide, big_batch = plans = expand(spec)
+    rows = [{"step": 20, "kind": "train", "steps_per_s": 1.0}]
+    record = RunRecord(small.name, small.setting, 0, "done", None, [{"step": 20, "seconds": 0.0}], rows, small.config)
+    runs = [report.RunResult(small, "done", record=record), *(report.RunResult(p, "pending") for p in plans[1:])]
+    [line] = [x for x in report.status_section([report.SpecResults(path, spec, runs)]) if x.startswith("- ")]
+    ratio = timing.step_arithmetic(big_batch.config) / timing.step_arithmetic(small.config)  # 4 x 211968 / 16128
+    assert f"(3 pending settings do more arithmetic per step than any finished run, up to {ratio:.2g} times as much: " \
+           "expect longer)" in line
+    runs[1:3] = [report.RunResult(baseline, "done", record=record), report.RunResult(wide, "done", record=record)]
+    [line] = [x for x in report.status_section([report.SpecResults(path, spec, runs)]) if x.startswith("- ")]
+    assert "arithmetic" not in line  # batch 256 at embedding 128: within 5% of the wide model's step (1.04 times)
+
+
 # ----------------------------------------------------------------------------------------------
 # --finish-by: the runs that fit the time left first
 
