@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from seqrl.data.sampling import SamplerConfig
+from seqrl.data.sampling import WINDOWS, SamplerConfig
 from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
 from seqrl.evaluation import EVAL_PRECISIONS
 from seqrl.models.config import DTConfig
@@ -61,6 +61,9 @@ class DataConfig:
     # timesteps are clipped to timestep_limit - 1 (and the model's timestep table holds them)
     timestep_limit: int = SamplerConfig.timestep_limit
     top_fraction: float = 1.0  # keep only the best fraction of episodes by return (%BC); 1.0 keeps all
+    # "start": a training window starts at a uniformly drawn step (the DT code's); "end": it ends there,
+    # which trains an episode's first actions K times as often (seqrl.data.sampling)
+    window_sampling: str = SamplerConfig.window_sampling
 
     def __post_init__(self):
         check_finite_fields(self, "data")
@@ -72,6 +75,8 @@ class DataConfig:
             raise ConfigError(f"data.top_fraction must be in (0, 1], got {self.top_fraction}")
         if self.timestep_limit < 1:
             raise ConfigError(f"data.timestep_limit must be >= 1, got {self.timestep_limit}")
+        if self.window_sampling not in WINDOWS:
+            raise ConfigError(f"data.window_sampling must be one of {', '.join(WINDOWS)}, got {self.window_sampling!r}")
 
 
 OPTIMIZERS = ("adamw", "lamb")
@@ -251,6 +256,7 @@ RENAMED_KEYS = {
 ADDED_KEYS = {
     "model.timestep_embedding": True,
     "eval.interim_episodes": None,
+    "data.window_sampling": "start",
 }
 
 

@@ -269,6 +269,7 @@ def make_sampler(config: ExperimentConfig, dataset: TrajectoryDataset, model_con
         return_scale=return_scale,
         timestep_limit=config.data.timestep_limit,
         discount=config.data.discount,
+        window_sampling=config.data.window_sampling,
     )
     return WindowSampler(kept, sampler_config, state_mean, state_std, seed=config.train.seed,
                          gather_observations=gather_observations)

@@ -104,22 +104,26 @@ def test_a_sweep_run_finished_before_a_rename_is_still_done(tmp_path, capsys):
     assert run_state(run_dir, plan) == "changed"
 
 
-def test_a_sweep_run_finished_before_a_setting_was_added_is_still_done(tmp_path):
-    """model.timestep_embedding came after finished campaign runs: they ran with a table (true)."""
+@pytest.mark.parametrize("dotted, earlier, other", [("model.timestep_embedding", True, False),
+                                                     ("data.window_sampling", "start", "end")])
+def test_a_sweep_run_finished_before_a_setting_was_added_is_still_done(tmp_path, dotted, earlier, other):
+    """Settings that came after finished campaign runs: those ran as the setting's earlier value
+    (model.timestep_embedding: a table; data.window_sampling: windows from a drawn start step)."""
     import yaml
 
     from seqrl.experiments.runner import run_state
     from seqrl.experiments.spec import expand, load_spec
 
     plans = {}
-    for value in ("true", "false"):
+    for value in (earlier, other):
         [plans[value]] = expand(load_spec({"name": "s", "kind": "dt", "seeds": [0],
-                                           "settings": [{"name": "a", "model.timestep_embedding": value == "true"}]}))
+                                           "settings": [{"name": "a", dotted: value}]}))
     run_dir = tmp_path / "run"
     run_dir.mkdir()
-    written = json.loads(json.dumps(plans["true"].config))
-    del written["model"]["timestep_embedding"]  # as written before the setting existed
+    written = json.loads(json.dumps(plans[earlier].config))
+    section, key = dotted.split(".")
+    del written[section][key]  # as written before the setting existed
     (run_dir / "config.yaml").write_text(yaml.safe_dump(written))
     (run_dir / "done.json").write_text(json.dumps({"config_sha256": "hash before the setting"}))
-    assert run_state(run_dir, plans["true"]) == "done"
-    assert run_state(run_dir, plans["false"]) == "changed"
+    assert run_state(run_dir, plans[earlier]) == "done"
+    assert run_state(run_dir, plans[other]) == "changed"

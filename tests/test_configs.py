@@ -1,5 +1,6 @@
 """Configs ship in the package and are addressed by name from any folder; ``seqrl configs`` lists them."""
 
+import numpy as np
 import pytest
 
 from seqrl import __version__
@@ -74,3 +75,22 @@ def test_did_you_mean_guesses_typos_and_common_short_names(name, known, guess):
     from seqrl.utils.names import did_you_mean
 
     assert did_you_mean(name, known) == guess
+
+
+@pytest.mark.parametrize("value", ["start", "end"])
+def test_data_window_sampling_reaches_the_training_sampler(hopper_hdf5, value):
+    from seqrl.setup import build
+
+    config = load_config(None, [f"data.dataset={hopper_hdf5}", f"data.window_sampling={value}", "model.embed_dim=8"])
+    sampler = build(config).sampler
+    assert sampler.config.window_sampling == value
+    indices, mask = sampler.sample_indices(512)
+    short = mask.sum(axis=1) < mask.shape[1]  # windows cut by an episode's bounds
+    first_valid = indices[short][mask[short]].reshape(-1)[np.cumsum([0, *mask[short].sum(axis=1)[:-1]])]
+    starts = sampler.starts
+    ends = starts + sampler.lengths
+    assert short.any()
+    if value == "end":  # a window holds fewer than K steps only where its episode starts
+        assert np.isin(first_valid, starts).all()
+    else:  # ... or only where its episode ends
+        assert np.isin(indices[short, -1] + 1, ends).all() and not np.isin(first_valid, starts).all()

@@ -9,6 +9,12 @@ Windows run from the start step for up to K steps, are cut at the episode end an
 to K. Padding holds zeros in every array and ``mask == False``; the original code pads actions
 with -10 and states with -mean/std, values that the attention mask hides from every real token,
 so the choice does not change any real output (a test checks exactly that).
+
+``window_sampling="end"`` draws the window's last step uniformly instead, and the window holds
+the up to K steps that end there. A step t < K - 1 of an episode is then predicted with all the
+context the evaluation gives it (its t earlier steps) in K - t of the K windows that hold it,
+where start-drawn windows give it that context once, in the window that starts the episode: the
+episode's first action, which no earlier step helps to choose, is trained K times as often.
 """
 
 from __future__ import annotations
@@ -30,6 +36,11 @@ class SamplerConfig:
     return_scale: float = 1000.0  # returns-to-go are divided by this (MuJoCo convention of the DT code)
     timestep_limit: int = 1000  # timesteps are clipped to timestep_limit - 1 (data.timestep_limit)
     discount: float = 1.0
+    window_sampling: str = "start"  # the uniformly drawn step starts the window (the DT code's) or ends it
+
+    def __post_init__(self):
+        if self.window_sampling not in WINDOWS:
+            raise ValueError(f"window_sampling must be one of {tuple(WINDOWS)}, got {self.window_sampling!r}")
 
     @classmethod
     def for_model(cls, model_config, **settings) -> SamplerConfig:
@@ -56,10 +67,37 @@ def window_indices(
     episode = np.searchsorted(starts, window_starts, side="right") - 1
     episode_end = starts[episode] + lengths[episode]
     n_valid = np.minimum(context_length, episode_end - window_starts)  # (B,)
+    return _right_aligned(window_starts, n_valid, context_length)
+
+
+def windows_ending_at(
+    starts: np.ndarray,
+    lengths: np.ndarray,
+    window_ends: np.ndarray,
+    context_length: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Flat source indices (B, K) and validity mask (B, K) of windows whose last step is ``window_ends``:
+    each covers ``[max(episode_start, end - K + 1), end]``, right-aligned and left-padded as in
+    ``window_indices``.
+
+    >>> idx, mask = windows_ending_at(np.array([0, 3]), np.array([3, 2]), np.array([0, 4]), 3)
+    >>> idx.tolist(), mask.tolist()
+    ([[0, 0, 0], [3, 3, 4]], [[False, False, True], [False, True, True]])
+    """
+    episode = np.searchsorted(starts, window_ends, side="right") - 1
+    window_starts = np.maximum(starts[episode], window_ends - context_length + 1)
+    return _right_aligned(window_starts, window_ends - window_starts + 1, context_length)
+
+
+def _right_aligned(window_starts: np.ndarray, n_valid: np.ndarray, context_length: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and mask of windows of ``n_valid`` steps from ``window_starts``, in the last slots of K."""
     offset = np.arange(context_length)[None, :] - (context_length - n_valid)[:, None]  # (B, K)
     mask = offset >= 0
     indices = window_starts[:, None] + np.where(mask, offset, 0)
     return indices, mask
+
+
+WINDOWS = {"start": window_indices, "end": windows_ending_at}  # window_sampling: the drawn steps' role
 
 
 class WindowSampler:
@@ -110,8 +148,8 @@ class WindowSampler:
     # -- sampling ----------------------------------------------------------------------------
     def sample_indices(self, batch_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         batch_size = batch_size or self.config.batch_size
-        window_starts = self.rng.integers(0, self.dataset.num_transitions, size=batch_size)
-        return window_indices(self.starts, self.lengths, window_starts, self.config.context_length)
+        drawn = self.rng.integers(0, self.dataset.num_transitions, size=batch_size)
+        return WINDOWS[self.config.window_sampling](self.starts, self.lengths, drawn, self.config.context_length)
 
     def gather(self, indices: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
         """Arrays of a batch for the given (B, K) flat indices; padded slots are zero."""

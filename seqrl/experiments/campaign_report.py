@@ -48,6 +48,7 @@ PUBLISHED = {
     "walker2d-medium-expert": ("108.1 ± 0.2", "107.11 / 108.71"),
 }
 MAIN, MAIN_SEEDS, CALIBRATION, CONTEXT = "main_table", "main_table_seeds", "calibration", "context_length"
+WINDOWS = "window_sampling"  # its rows get the main table's beside them (the start-drawn arm)
 
 # Offline vs online (the seed-002 report's Tables 12-13): the offline DT is the context-length
 # study's K = 20 (the report's batch 8, 5 x 10k updates); ODT is `odt/<task>-medium-report002` as
@@ -703,17 +704,22 @@ def _seeds_cell(runs: list[RunResult], target: float) -> str:
     return "" if len(means) < 2 else f"{_pm(np.array(means))} ({len(means)} seeds)"
 
 
-def settings_section(s: SpecResults, curves_image: str | None = None) -> list[str]:
+def settings_section(s: SpecResults, curves_image: str | None = None, baseline: SpecResults | None = None) -> list[str]:
     """One row per setting and target: the seeds' final evaluations; the plot of their learning
-    curves where the runs evaluated during training."""
+    curves where the runs evaluated during training. With ``baseline`` (the main table), each row
+    also gets that study's score on the same dataset, target and seeds."""
     out = [f"### {s.spec.name.replace('_', ' ').capitalize()} (`{s.path.name}`)", ""]
     out += [s.spec.description, ""] if s.spec.description else []
     runs = s.finished()
     if not runs:
         return out + ["No finished runs committed yet.", ""]
-    out += ["| setting | env | target | seeds | return: mean ± std across seeds | return std over episodes (mean over seeds) "
-            "| D4RL-normalized: mean ± std across seeds |",
-            "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    header = ("| setting | env | target | seeds | return: mean ± std across seeds | return std over episodes (mean over seeds) "
+              "| D4RL-normalized: mean ± std across seeds |")
+    rule = "| --- | --- | ---: | ---: | ---: | ---: | ---: |"
+    if baseline is not None:
+        header += f" {baseline.path.name}, the same dataset and seeds: D4RL-normalized |"
+        rule += " ---: |"
+    out += [header, rule]
     mixed = len({trained_in(r) for r in runs}) > 1
     for setting in dict.fromkeys(r.plan.setting for r in runs):
         mine = [r for r in runs if r.plan.setting == setting]
@@ -723,8 +729,11 @@ def settings_section(s: SpecResults, curves_image: str | None = None) -> list[st
             means = np.array([g["returns"].mean() for g in groups])
             spreads = np.array([g["returns"].std() for g in groups])
             normalized = None if any(g["normalized"] is None for g in groups) else np.array([g["normalized"].mean() for g in groups])
-            out.append(f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)}{seeds} | {_across_seeds(means)} "
-                       f"| {spreads.mean():.1f} | {_across_seeds(normalized)} |")
+            row = (f"| {setting} | {final(mine[0])['env_id']} | {target:g} | {len(groups)}{seeds} | {_across_seeds(means)} "
+                   f"| {spreads.mean():.1f} | {_across_seeds(normalized)} |")
+            if baseline is not None:
+                row += f" {_baseline_cell(baseline, mine, target)} |"
+            out.append(row)
     out += ["", f"Each seed's final evaluation: {_episodes(runs)} episodes per target return."]
     if mixed:
         out[-1] += (" The runs trained in more than one precision (machines with and without native bf16), "
@@ -735,6 +744,17 @@ def settings_section(s: SpecResults, curves_image: str | None = None) -> list[st
     if curves_image and with_curve(runs):
         out += [f"![{s.path.name}: score vs. training step]({curves_image})", ""]
     return out
+
+
+def _baseline_cell(baseline: SpecResults, runs: list[RunResult], target: float) -> str:
+    """The normalized score of ``baseline``'s finished runs on the dataset and seeds of ``runs``, at ``target``."""
+    dataset = runs[0].plan.config["data"]["dataset"]
+    seeds = {r.plan.seed for r in runs}
+    matched = [r for r in baseline.finished() if r.plan.config["data"]["dataset"] == dataset and r.plan.seed in seeds]
+    groups = [g for r in matched if (g := by_target(final(r)).get(target)) is not None]
+    if len(groups) < len(seeds) or any(g["normalized"] is None for g in groups):
+        return "–"
+    return _across_seeds(np.array([g["normalized"].mean() for g in groups]))
 
 
 def odt_evaluations(folder: Path, arm: str = ODT_ARM) -> list[tuple[dict[str, Any], dict[str, Any]]]:
@@ -812,7 +832,8 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
         elif s.spec.name == MAIN:
             out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)), link(LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
-            out += settings_section(s, link(curves_plot(s.spec.name)))
+            baseline = by_name.get(MAIN) if s.spec.name == WINDOWS else None
+            out += settings_section(s, link(curves_plot(s.spec.name)), baseline)
         if s.spec.name == CONTEXT:
             out += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
             out += offline_online_section(s, Path(odt_dir))

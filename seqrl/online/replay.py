@@ -27,7 +27,7 @@ import numpy as np
 from seqrl.data import transforms
 from seqrl.data.frame_dataset import frames_from_stacks, stack_frames
 from seqrl.data.dataset import TrajectoryDataset
-from seqrl.data.sampling import SamplerConfig, window_indices
+from seqrl.data.sampling import WINDOWS, SamplerConfig
 
 STORED_KEYS = ("observations", "actions", "rewards", "returns_to_go")
 
@@ -162,8 +162,9 @@ class TrajectoryReplay:
         flat = self._flatten()
         batch_size = batch_size or self.config.batch_size
         total = int(flat["lengths"].sum())
-        window_starts = (self.rng if rng is None else rng).integers(0, total, size=batch_size)
-        indices, mask = window_indices(flat["starts"], flat["lengths"], window_starts, self.config.context_length)
+        drawn = (self.rng if rng is None else rng).integers(0, total, size=batch_size)
+        indices, mask = WINDOWS[self.config.window_sampling](flat["starts"], flat["lengths"], drawn,
+                                                             self.config.context_length)
 
         def take(key: str) -> np.ndarray:
             out = flat[key][indices]

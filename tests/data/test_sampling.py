@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from seqrl.data.dataset import TrajectoryDataset
-from seqrl.data.sampling import SamplerConfig, WindowSampler, window_indices
+from seqrl.data.sampling import SamplerConfig, WindowSampler, window_indices, windows_ending_at
 
 
 def tiny_dataset(lengths=(3, 5, 2), obs_dim=2, act_dim=1):
@@ -84,3 +84,52 @@ def test_sampler_state_round_trip_repeats_batches():
 def test_context_length_must_be_positive():
     with pytest.raises(ValueError, match="context_length"):
         WindowSampler(tiny_dataset(), SamplerConfig(context_length=0))
+
+
+def test_windows_ending_at_hold_the_k_steps_up_to_the_drawn_one():
+    starts, lengths = np.array([0, 3]), np.array([3, 5])
+    idx, mask = windows_ending_at(starts, lengths, np.array([0, 2, 4, 7]), 4)
+    # end 0: the episode's first step alone, in the last slot
+    assert mask[0].tolist() == [False, False, False, True] and idx[0, 3] == 0
+    # end 2: steps 0, 1, 2 of episode 0 (nothing of another episode before them)
+    assert mask[1].tolist() == [False, True, True, True] and idx[1, 1:].tolist() == [0, 1, 2]
+    # end 4: episode 1 starts at 3, so steps 3 and 4
+    assert mask[2].tolist() == [False, False, True, True] and idx[2, 2:].tolist() == [3, 4]
+    # end 7: a full window, steps 4..7
+    assert mask[3].all() and idx[3].tolist() == [4, 5, 6, 7]
+
+
+def test_end_drawn_windows_train_an_episodes_first_step_k_times_as_often():
+    """Over every drawable step, the first step of an episode is a prediction target (a valid
+    slot) in K windows when the drawn step ends the window, and in one when it starts it."""
+    dataset = tiny_dataset(lengths=(6, 9))
+    every_step = np.arange(dataset.num_transitions)
+    starts, lengths, K = dataset.episode_starts, dataset.episode_lengths, 4
+    ends_idx, ends_mask = windows_ending_at(starts, lengths, every_step, K)
+    starts_idx, starts_mask = window_indices(starts, lengths, every_step, K)
+    for first in starts:  # the first step of each episode: 0 and 6
+        assert np.sum((ends_idx == first) & ends_mask) == K
+        assert np.sum((starts_idx == first) & starts_mask) == 1
+    # with all the context the evaluation would give it (no valid slot before it) in K - t windows
+    for t in range(K - 1):
+        alone_before = (ends_idx == t) & ends_mask & (np.cumsum(ends_mask, axis=1) == t + 1)
+        assert alone_before.sum() == K - t
+    # each drawn step is its window's last slot, and no window crosses an episode's start
+    assert np.array_equal(ends_idx[:, -1], every_step)
+    episode_of = np.searchsorted(starts, ends_idx, side="right") - 1
+    assert np.all(episode_of[ends_mask] == np.repeat(episode_of[:, -1], K).reshape(-1, K)[ends_mask])
+
+
+def test_sampler_draws_window_ends_when_configured():
+    dataset = tiny_dataset(lengths=(1, 9))
+    holds_long_first = {}
+    for sampling in ("start", "end"):
+        config = SamplerConfig(context_length=3, batch_size=20000, window_sampling=sampling)
+        indices, mask = WindowSampler(dataset, config, seed=0).sample_indices()
+        holds_long_first[sampling] = np.mean(((indices == 1) & mask).any(axis=1))
+    # step 1 starts the nine-step episode: held by the windows drawn at steps 1, 2, 3 when drawn
+    # steps end windows (3 of 10 steps), by the one drawn at step 1 when they start them
+    assert holds_long_first["end"] == pytest.approx(0.3, abs=0.01)
+    assert holds_long_first["start"] == pytest.approx(0.1, abs=0.01)
+    with pytest.raises(ValueError, match="window_sampling"):
+        SamplerConfig(context_length=3, window_sampling="middle")

@@ -48,7 +48,7 @@ def test_only_runs_the_specs_in_the_order_given_and_a_pattern_picks_a_specs_runs
 def test_campaign_specs_run_in_order_with_the_fast_settings():
     paths = campaign.campaign_specs(SPECS)
     assert [p.stem for p in paths] == ["00_calibration", "01_main_table", "02_context_length", "04_tokenization",
-                                       "05_architecture", "06_main_table_seeds"]
+                                       "05_architecture", "06_main_table_seeds", "07_window_sampling"]
     for path in paths:
         for plan in expand(load_spec(path)):
             train, evaluation = plan.config["train"], plan.config["eval"]
@@ -75,6 +75,12 @@ def test_main_table_covers_every_v5_dataset_and_is_also_evaluated_in_v4():
     main_configs = {p.setting: p.config for p in plans}
     for plan in seed_plans:
         assert {**plan.config, "train": {**plan.config["train"], "seed": 0}} == main_configs[plan.setting]
+    # the window-sampling check is the main table's run but for end-drawn windows
+    windows = expand(spec_named("window_sampling"))
+    assert windows[0].setting == "walker2d-medium-expert" and {p.seed for p in windows} == {0}
+    for plan in windows:
+        assert plan.config["data"]["window_sampling"] == "end"
+        assert {**plan.config, "data": {**plan.config["data"], "window_sampling": "start"}} == main_configs[plan.setting]
 
 
 def test_studies_vary_what_the_reports_vary():
@@ -1010,3 +1016,41 @@ def test_a_study_trained_in_two_precisions_says_which_seed_used_which(tmp_path):
     lines = report.settings_section(report.SpecResults(specs_dir / "04_tokenization.yaml", spec, alike))
     assert [line.split(" | ")[3] for line in lines if line.startswith("| token_order")] == ["2", "2"]
     assert not any("precision" in line for line in lines)
+
+
+def test_the_window_sampling_rows_get_the_main_tables_score_on_the_same_dataset_and_seeds(tmp_path):
+    """07_window_sampling.yaml changes one thing from the main table: each of its rows sets the
+    main table's normalized score beside its own, matched by dataset, target and seed."""
+    from seqrl.experiments.report import RunRecord
+
+    def finished(plan, returns):
+        record = RunRecord(plan.name, plan.setting, plan.seed, "done", None,
+                           [evaluation("Hopper-v5", {3600: returns}, 20)], [], plan.config)
+        return report.RunResult(plan, "done", record=record)
+
+    def spec_of(name, seeds):
+        spec = load_spec({"name": name, "seeds": seeds, "base": {"train": {"steps": 20}},
+                          "settings": [{"name": "hopper-medium", "data.dataset": "hopper-medium-v5"}]})
+        return spec, expand(spec)
+
+    main_spec, main_plans = spec_of("main_table", [0, 1])
+    main = report.SpecResults(tmp_path / "01_main_table.yaml", main_spec,
+                              [finished(main_plans[0], [1000.0, 2000.0]), finished(main_plans[1], [3000.0])])
+    spec, plans = spec_of("window_sampling", [0])
+    windows = report.SpecResults(tmp_path / "07_window_sampling.yaml", spec, [finished(plans[0], [2500.0])])
+    lines = report.settings_section(windows, None, main)
+    header = next(line for line in lines if line.startswith("| setting |"))
+    assert header.endswith("| D4RL-normalized: mean ± std across seeds | 01_main_table.yaml, the same dataset and seeds: D4RL-normalized |")
+    [row] = [line for line in lines if line.startswith("| hopper-medium |")]
+    seed0 = np.mean([normalized_score("Hopper-v5", r) for r in (1000.0, 2000.0)])  # seed 0 only, as the row's
+    assert row.endswith(f"| {normalized_score('Hopper-v5', 2500.0):.1f} | {seed0:.1f} |")
+    both = report.SpecResults(windows.path, load_spec({**spec.raw, "seeds": [0, 1]}), [])
+    both.runs = [finished(p, [2500.0]) for p in expand(both.spec)]
+    [row] = [line for line in report.settings_section(both, None, main) if line.startswith("| hopper-medium |")]
+    seed1 = normalized_score("Hopper-v5", 3000.0)
+    assert row.endswith(f"| {np.mean([seed0, seed1]):.1f} ± {np.std([seed0, seed1]):.1f} |")
+    missing = report.SpecResults(main.path, main_spec, main.runs[:1])  # the baseline lacks seed 1
+    [row] = [line for line in report.settings_section(both, None, missing) if line.startswith("| hopper-medium |")]
+    assert row.endswith("| – |")
+    alone = next(line for line in report.settings_section(windows) if line.startswith("| setting |"))
+    assert alone.endswith("| D4RL-normalized: mean ± std across seeds |")  # no baseline, no column

@@ -122,3 +122,19 @@ def test_state_round_trip_gives_the_same_contents_and_batches():
         assert all(np.array_equal(x[key], y[key]) for x, y in zip(a.trajectories, b.trajectories))
     for x, y in zip(a.sample(16).values(), b.sample(16).values()):
         assert np.array_equal(x, y)
+
+
+def test_end_drawn_windows_in_the_replay():
+    """data.window_sampling=end reaches the buffer through its SamplerConfig: the first step of a
+    four-step trajectory is held by the windows drawn at its steps 0, 1, 2 (3 of 5 steps held)
+    rather than by the one drawn at step 0."""
+    shares = {}
+    for sampling in ("start", "end"):
+        config = SamplerConfig(context_length=3, batch_size=4, return_scale=1.0, window_sampling=sampling)
+        buf = TrajectoryReplay(2, config, np.zeros(2, np.float32), np.ones(2, np.float32), seed=0)
+        buf.add([relabel(trajectory([1.0], tag=5.0)), relabel(trajectory([1.0, 1.0, 1.0, 1.0], tag=1.0))])
+        batch = buf.sample(4000)
+        holds_first = (batch["states"][..., 0] == 1.0) & batch["mask"]  # the 4-step one's step 0 (tag 1 + 0)
+        shares[sampling] = np.mean(holds_first.any(axis=1))
+    assert shares["end"] == pytest.approx(0.6, abs=0.03)
+    assert shares["start"] == pytest.approx(0.2, abs=0.03)

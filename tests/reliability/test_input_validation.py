@@ -168,6 +168,7 @@ def test_dataset_actions_that_do_not_fit_the_environment(capsys, tmp_path, hoppe
     ("train.num_threads=0", "train.num_threads must be >= 1"),
     ("train.device=tpu", "train.device must be 'auto', 'cpu', 'cuda' or 'cuda:N'"),
     ("data.timestep_limit=0", "data.timestep_limit must be >= 1"),
+    ("data.window_sampling=middle", "data.window_sampling must be one of start, end, got 'middle'"),
     ("eval.max_episode_steps=0", "eval.max_episode_steps must be >= 1"),
 ])
 def test_impossible_config_values_are_named(capsys, finished_run, override, message):
