@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from seqrl.data.dataset import TrajectoryDataset
-from seqrl.data.sampling import SamplerConfig, WindowSampler, window_indices
+from seqrl.data.sampling import WINDOWS, SamplerConfig, WindowSampler
 
 
 @st.composite
@@ -50,7 +50,7 @@ def episodes_by_loop(dataset: TrajectoryDataset) -> tuple[np.ndarray, np.ndarray
     return episode, first, np.array([ends[e] for e in episode])
 
 
-def check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, return_scale):
+def check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, return_scale, sampling="start"):
     episode, first, end = episodes_by_loop(dataset)
     for b in range(indices.shape[0]):
         n_valid = int(mask[b].sum())
@@ -62,7 +62,10 @@ def check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, ret
         # contiguous, inside one episode, and as long as K and the episode allow
         assert steps.tolist() == list(range(start, start + n_valid))
         assert len(set(episode[steps].tolist())) == 1
-        assert n_valid == min(K, end[start] - start)
+        if sampling == "start":  # the drawn step starts the window: cut at the episode's end or K
+            assert n_valid == min(K, end[start] - start)
+        else:  # it ends the window: cut at the episode's start or K
+            assert n_valid == min(K, steps[-1] - first[steps[-1]] + 1)
         for k, t in zip(range(pad, K), steps):
             suffix = sum(discount ** (u - t) * float(dataset.rewards[u]) for u in range(t, end[t]))
             assert np.isclose(batch["returns_to_go"][b, k, 0], suffix / return_scale, rtol=1e-5, atol=1e-5)
@@ -75,19 +78,19 @@ def check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, ret
 
 @settings(max_examples=150, deadline=None)
 @given(dataset=datasets(), K=st.integers(1, 10), max_episode_len=st.integers(1, 12),
-       discount=st.sampled_from([1.0, 0.9]), seed=st.integers(0, 2**16))
-def test_windows_stay_in_one_episode_and_match_brute_force(dataset, K, max_episode_len, discount, seed):
+       discount=st.sampled_from([1.0, 0.9]), seed=st.integers(0, 2**16), sampling=st.sampled_from(list(WINDOWS)))
+def test_windows_stay_in_one_episode_and_match_brute_force(dataset, K, max_episode_len, discount, seed, sampling):
     cfg = SamplerConfig(context_length=K, batch_size=16, return_scale=2.0, timestep_limit=max_episode_len,
-                        discount=discount)
+                        discount=discount, window_sampling=sampling)
     sampler = WindowSampler(dataset, cfg, np.zeros(2, np.float32), np.ones(2, np.float32), seed=seed)
-    # every possible window start ...
-    every_start = np.arange(dataset.num_transitions)
-    indices, mask = window_indices(dataset.episode_starts, dataset.episode_lengths, every_start, K)
-    check_batch(dataset, sampler.gather(indices, mask), indices, mask, K, max_episode_len, discount, 2.0)
+    # the window of every step that can be drawn ...
+    every_step = np.arange(dataset.num_transitions)
+    indices, mask = WINDOWS[sampling](dataset.episode_starts, dataset.episode_lengths, every_step, K)
+    check_batch(dataset, sampler.gather(indices, mask), indices, mask, K, max_episode_len, discount, 2.0, sampling)
     # ... and a sampled batch
     indices, mask = sampler.sample_indices()
     batch = sampler.gather(indices, mask)
-    check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, 2.0)
+    check_batch(dataset, batch, indices, mask, K, max_episode_len, discount, 2.0, sampling)
     assert batch["states"].shape == (16, K, 2) and batch["returns_to_go"].shape == (16, K, 1)
     assert np.array_equal(batch["states"][mask], dataset.observations[indices[mask]])
 
