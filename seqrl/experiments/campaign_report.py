@@ -48,7 +48,7 @@ PUBLISHED = {
     "walker2d-medium-expert": ("108.1 ± 0.2", "107.11 / 108.71"),
 }
 MAIN, MAIN_SEEDS, CALIBRATION, CONTEXT = "main_table", "main_table_seeds", "calibration", "context_length"
-WINDOWS = "window_sampling"  # its rows get the main table's beside them (the start-drawn arm)
+WINDOW_SAMPLING = "window_sampling"  # its rows get the main table's beside them (the start-drawn arm)
 
 # Offline vs online (the seed-002 report's Tables 12-13): the offline DT is the context-length
 # study's K = 20 (the report's batch 8, 5 x 10k updates); ODT is `odt/<task>-medium-report002` as
@@ -832,7 +832,7 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
         elif s.spec.name == MAIN:
             out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)), link(LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
-            baseline = by_name.get(MAIN) if s.spec.name == WINDOWS else None
+            baseline = by_name.get(MAIN) if s.spec.name == WINDOW_SAMPLING else None
             out += settings_section(s, link(curves_plot(s.spec.name)), baseline)
         if s.spec.name == CONTEXT:
             out += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
