@@ -580,16 +580,36 @@ def study_panels(runs: list[RunResult]) -> dict[str, dict[str, list[RunResult]]]
     return panels
 
 
-def plot_study_curves(s: SpecResults, path: Path, band: str = "se") -> Path | None:
-    """A study's curves: a panel per ``study_panels`` entry, a line per setting (its seeds'
-    episodes pooled), at the higher target."""
+def study_curves(s: SpecResults, baseline: SpecResults | None = None) -> dict[str, dict[str, tuple[list[RunResult], float]]]:
+    """What ``plot_study_curves`` draws: {panel title: {line label: (runs, target)}}, a panel per
+    ``study_panels`` entry and a line per setting (its seeds' runs) at the higher target; with
+    ``baseline`` (the main table), also its runs on each line's dataset and seeds, every line
+    labelled with its spec's file."""
     runs = with_curve(s.finished())
     if not runs:
+        return {}
+    panels = {}
+    for panel, lines in study_panels(runs).items():
+        drawn = {}
+        for setting, mine in lines.items():
+            target = _first_target(mine[0])
+            if baseline is None:
+                drawn[setting] = (mine, target)
+                continue
+            drawn[f"{setting} ({s.path.name})"] = (mine, target)
+            if theirs := with_curve(baseline_runs(baseline, mine)):
+                drawn[f"{setting} ({baseline.path.name})"] = (theirs, target)
+        panels[f"{panel} (target {_first_target(next(iter(lines.values()))[0]):g})"] = drawn
+    return panels
+
+
+def plot_study_curves(s: SpecResults, path: Path, band: str = "se", baseline: SpecResults | None = None) -> Path | None:
+    """A study's ``study_curves``, ± the episodes' standard error (``band="se"``) or deviation."""
+    panels = study_curves(s, baseline)
+    if not panels:
         return None
-    panels = {f"{panel} (target {_first_target(next(iter(lines.values()))[0]):g})":
-              {setting: (mine, _first_target(mine[0])) for setting, mine in lines.items()}
-              for panel, lines in study_panels(runs).items()}
     what = "standard error" if band == "se" else "standard deviation"
+    runs = with_curve(s.finished())
     return _draw_curves(panels, path, f"{s.path.name}: mean ± {what} over the episodes of {_seeds_text(runs)}", band)
 
 
@@ -746,13 +766,17 @@ def settings_section(s: SpecResults, curves_image: str | None = None, baseline: 
     return out
 
 
-def _baseline_cell(baseline: SpecResults, runs: list[RunResult], target: float) -> str:
-    """The normalized score of ``baseline``'s finished runs on the dataset and seeds of ``runs``, at ``target``."""
+def baseline_runs(baseline: SpecResults, runs: list[RunResult]) -> list[RunResult]:
+    """``baseline``'s finished runs on the dataset and seeds of ``runs`` (one setting's)."""
     dataset = runs[0].plan.config["data"]["dataset"]
     seeds = {r.plan.seed for r in runs}
-    matched = [r for r in baseline.finished() if r.plan.config["data"]["dataset"] == dataset and r.plan.seed in seeds]
-    groups = [g for r in matched if (g := by_target(final(r)).get(target)) is not None]
-    if len(groups) < len(seeds) or any(g["normalized"] is None for g in groups):
+    return [r for r in baseline.finished() if r.plan.config["data"]["dataset"] == dataset and r.plan.seed in seeds]
+
+
+def _baseline_cell(baseline: SpecResults, runs: list[RunResult], target: float) -> str:
+    """The normalized score of ``baseline``'s runs on the dataset and seeds of ``runs``, at ``target``."""
+    groups = [g for r in baseline_runs(baseline, runs) if (g := by_target(final(r)).get(target)) is not None]
+    if len(groups) < len({r.plan.seed for r in runs}) or any(g["normalized"] is None for g in groups):
         return "–"
     return _across_seeds(np.array([g["normalized"].mean() for g in groups]))
 
@@ -923,6 +947,7 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
              for page, (block, begin, end) in pages.items()}
     for page, text in texts.items():
         atomic_write_text(page, text)
+    by_name = {s.spec.name: s for s in specs}
     plots = []
     for s in specs:
         if s.spec.name == CALIBRATION:
@@ -932,7 +957,8 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
             plots.append(plot_losses(s, Path(images) / LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS:  # the context-length figures show the episodes' spread
             band = "std" if s.spec.name == CONTEXT else "se"
-            plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name), band))
+            baseline = by_name.get(MAIN) if s.spec.name == WINDOW_SAMPLING else None
+            plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name), band, baseline))
             if s.spec.name == CONTEXT:
                 plots.append(plot_context_by_k(s, Path(images) / CONTEXT_BY_K_PLOT))
     return [p for p in plots if p]

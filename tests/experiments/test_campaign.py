@@ -1054,3 +1054,35 @@ def test_the_window_sampling_rows_get_the_main_tables_score_on_the_same_dataset_
     assert row.endswith("| – |")
     alone = next(line for line in report.settings_section(windows) if line.startswith("| setting |"))
     assert alone.endswith("| D4RL-normalized: mean ± std across seeds |")  # no baseline, no column
+
+
+def test_the_window_sampling_curves_draw_the_main_tables_run_on_the_same_dataset_beside_each_line(tmp_path):
+    from seqrl.experiments.report import RunRecord
+
+    def finished(plan, steps):
+        evaluations = [evaluation("Hopper-v5", {3600: [1000.0 + step]}, step) for step in steps]
+        return report.RunResult(plan, "done", record=RunRecord(plan.name, plan.setting, plan.seed, "done", None,
+                                                               evaluations, [], plan.config))
+
+    def spec_of(name, datasets):
+        spec = load_spec({"name": name, "seeds": [0], "base": {"train": {"steps": 20}},
+                          "settings": [{"name": d, "data.dataset": f"{d}-v5"} for d in datasets]})
+        return spec, expand(spec)
+
+    main_spec, main_plans = spec_of("main_table", ["hopper-medium", "hopper-expert", "walker2d-medium"])
+    main = report.SpecResults(tmp_path / "01_main_table.yaml", main_spec,
+                              [finished(main_plans[0], (10, 20)), finished(main_plans[1], (20,)),
+                               finished(main_plans[2], (10, 20))])
+    spec, plans = spec_of("window_sampling", ["hopper-medium", "hopper-expert"])
+    windows = report.SpecResults(tmp_path / "07_window_sampling.yaml", spec, [finished(p, (10, 20)) for p in plans])
+    curves = report.study_curves(windows, main)
+    assert list(curves) == ["hopper-medium-v5 (target 3600)", "hopper-expert-v5 (target 3600)"]
+    medium = curves["hopper-medium-v5 (target 3600)"]
+    assert list(medium) == ["hopper-medium (07_window_sampling.yaml)", "hopper-medium (01_main_table.yaml)"]
+    assert medium["hopper-medium (01_main_table.yaml)"] == ([main.runs[0]], 3600.0)
+    # the main table's hopper-expert has no curve (one evaluation): its panel has the study's line alone
+    assert list(curves["hopper-expert-v5 (target 3600)"]) == ["hopper-expert (07_window_sampling.yaml)"]
+    # without a baseline the lines keep their settings' names
+    assert list(report.study_curves(windows)["hopper-medium-v5 (target 3600)"]) == ["hopper-medium"]
+    assert report.plot_study_curves(windows, tmp_path / "w.png", baseline=main).read_bytes()[:4] == b"\x89PNG"
+    assert report.study_curves(report.SpecResults(windows.path, spec, [])) == {}
