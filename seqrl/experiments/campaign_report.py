@@ -244,7 +244,9 @@ def _time_left(s: SpecResults) -> str:
         return ""
     minutes = float(np.mean(took)) / 60
     runs = "a finished run" if len(took) == 1 else f"its {len(took)} finished runs"
-    return f"; about {left * minutes / 60:.0f} hours of a core left at the {minutes:.0f} minutes {runs} took{_heavier(s)}"
+    total = left * minutes
+    amount = f"{total:.0f} minutes" if total < 90 else f"{total / 60:.0f} hours"  # never "1 hours" or "0 hours"
+    return f"; about {amount} of a core left at the {minutes:.0f} minutes {runs} took{_heavier(s)}"
 
 
 def _heavier(s: SpecResults) -> str:

@@ -771,6 +771,11 @@ def test_status_says_how_long_the_rest_of_a_spec_takes_at_its_finished_runs_pace
     # (4600 + 5400) / 2 s = 83 minutes a run; 2 runs left: 167 minutes
     assert line.endswith("1 pending; about 3 hours of a core left at the 83 minutes its 2 finished runs took; "
                          "trained in fp32: 2")
+    # one run left of 83 minutes: minutes, not "1 hours"
+    runs = runs[:3] + [done(plans[3], [0.5, 0.5], 1400.0)]
+    [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
+              if x.startswith("- ")]
+    assert "; about 86 minutes of a core left at the 86 minutes its 3 finished runs took" in line, line  # (4600 + 2 x 5400) / 3 s
     runs = [report.RunResult(plan, "pending") for plan in plans]
     [line] = [x for x in report.status_section([report.SpecResults(specs_dir / "04_tokenization.yaml", spec, runs)])
               if x.startswith("- ")]
