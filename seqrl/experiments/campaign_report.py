@@ -768,6 +768,11 @@ def settings_section(s: SpecResults, curves_image: str | None = None, baseline: 
     return out
 
 
+def _baseline_of(s: SpecResults, by_name: dict[str, SpecResults]) -> SpecResults | None:
+    """The study ``s``'s rows and curves are set beside: the main table for the window-sampling check."""
+    return by_name.get(MAIN) if s.spec.name == WINDOW_SAMPLING else None
+
+
 def baseline_runs(baseline: SpecResults, runs: list[RunResult]) -> list[RunResult]:
     """``baseline``'s finished runs on the dataset and seeds of ``runs`` (one setting's)."""
     dataset = runs[0].plan.config["data"]["dataset"]
@@ -858,7 +863,7 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
         elif s.spec.name == MAIN:
             out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)), link(LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
-            baseline = by_name.get(MAIN) if s.spec.name == WINDOW_SAMPLING else None
+            baseline = _baseline_of(s, by_name)
             out += settings_section(s, link(curves_plot(s.spec.name)), baseline)
         if s.spec.name == CONTEXT:
             out += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
@@ -959,7 +964,7 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
             plots.append(plot_losses(s, Path(images) / LOSS_PLOT))
         elif s.spec.name != MAIN_SEEDS:  # the context-length figures show the episodes' spread
             band = "std" if s.spec.name == CONTEXT else "se"
-            baseline = by_name.get(MAIN) if s.spec.name == WINDOW_SAMPLING else None
+            baseline = _baseline_of(s, by_name)
             plots.append(plot_study_curves(s, Path(images) / curves_plot(s.spec.name), band, baseline))
             if s.spec.name == CONTEXT:
                 plots.append(plot_context_by_k(s, Path(images) / CONTEXT_BY_K_PLOT))
