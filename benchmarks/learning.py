@@ -13,7 +13,7 @@ the attention's input projection Xavier-uniform as in ``nn.MultiheadAttention``)
 same optimiser and budget and evaluated on the same episode seeds by ``evaluate_reference``: the
 level seqrl's default is held to is measured in the same run, on the same machine. CORL's own
 figures quoted in the DT learning-gap issue (72.3 and 64.3, mean of two seeds) did not reproduce
-when CORL's code was run here (docs/results.md, "Why seqrl's DT learned less than a reference DT"),
+when CORL's code was run here (docs/results/learning-gap.md),
 so they stay as orientation only.
 """
 
@@ -39,7 +39,7 @@ TARGETS = (3600.0, 1800.0)
 # CORL's DT on this data and budget, mean normalized score of seeds 0 and 1 at each target, as the
 # DT learning-gap issue reports them (not reproduced by CORL's code run here: orientation only)
 CORL_ISSUE_LEVEL = {3600.0: 72.3, 1800.0: 64.3}
-# single runs at this budget spread by 8 to 19 normalized points across seeds (docs/results/
+# single runs at this budget spread by 8 to 19 normalized points across seeds (research/results/
 # learning-gap/): the default may fall short of the reference's mean by two standard errors of the
 # difference of the two means (about 24 points with three seeds each), and by at least TOLERANCE,
 # so that the goal fails for a real slowdown (the issue's was about 30 points), not for seed luck

@@ -181,7 +181,7 @@ def render(results: list[Result]) -> str:
     return "\n".join(parts).rstrip() + "\n"
 
 
-DOCS_WITH_BLOCKS = (ROOT / "docs" / "results.md",)
+DOCS_WITH_BLOCKS = (ROOT / "docs" / "results" / "learning-gap.md",)
 BLOCK = re.compile(r"(<!-- benchmark:(?P<name>[\w-]+) -->\n).*?(<!-- /benchmark -->)", re.S)
 
 

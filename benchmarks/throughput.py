@@ -4,7 +4,7 @@ The campaign trains many independent DT runs. Two ways to spend two cores on two
 once with one torch thread each, or one after the other with two threads each. This benchmark
 times both on the campaign's workload (the DT paper's gym config on hopper-medium-v5, bf16
 autocast, then an evaluation of every target) and reports finished runs per hour; the campaign
-runs the faster way (``seqrl campaign run --workers``, ``train.num_threads``).
+runs the faster way (``python -m research.campaign run --workers``, ``train.num_threads``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-# Sourced by scripts/campaign.sh and scripts/odt_chain.sh: one background job per PIDFILE, in
+# Sourced by research/campaign.sh and research/odt_chain.sh: one background job per PIDFILE, in
 # its own session (setsid), hence its own scheduler autogroup, whose niceness is set to NICE
 # (default 19) as well as the job's own (DEVELOPMENT.md, "Sharing the two cores").
 # JOB names the job: its pid file and log are ROOT/JOB.pid and ROOT/JOB.log, ROOT being

@@ -8,14 +8,12 @@
     seqrl data make NAME [--seed S] [--transitions N] [--hdf5 PATH]   (MuJoCo levels; Atari: breakout-dqn-replay-v5 ...)
     seqrl sac train ENV_ID --run-dir DIR [--steps N] [--seed S]
     seqrl sac ship RUN_DIR (--out DIR | --into-package) [--force]
+    seqrl atari learn GAME --run-dir DIR [--steps N] [--seed S] [--record-dir DIR]   (resumes DIR's run)
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--runs GLOB] [--finish-by HH:MM] [--dry-run]
     seqrl report SWEEP_DIR | RUN_DIR [RUN_DIR ...]
     seqrl configs
-    seqrl campaign run [section.key=value ...] [--root DIR] [--only SPEC[:GLOB] ...] [--workers N] [--finish-by HH:MM] [--dry-run]
-    seqrl campaign collect [--root DIR] [--dest results/campaign]
-    seqrl campaign report [--check]
 """
 
 from __future__ import annotations
@@ -413,122 +411,6 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_campaign_run(args) -> int:
-    from seqrl.experiments import campaign
-
-    if args.dry_run:
-        from seqrl.experiments import run_sweep
-        from seqrl.experiments.runner import select_runs
-        from seqrl.experiments.spec import expand, load_spec
-
-        for path, pattern in campaign.campaign_passes(args.specs, args.only):
-            spec = load_spec(path, list(args.overrides))
-            runs = pattern and [pattern]
-            result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True, make_datasets=not args.no_make_datasets,
-                               skip=campaign.committed_runs(spec, select_runs(expand(spec), runs), args.results), runs=runs)
-            missing = f"\n{result.missing_report()}" if result.missing_datasets else ""
-            print(f"{path.name}{f' ({pattern})' if pattern else ''}: {result.summary()}{missing}")
-            for outcome in result.outcomes:
-                if outcome.status == "running":
-                    print(f"  running {outcome.name}: {outcome.error}")
-        return 0
-    from seqrl.experiments.timing import parse_finish_by
-
-    finish_by = parse_finish_by(args.finish_by) if args.finish_by else None
-    result = campaign.run_campaign(args.specs, args.root, args.workers, args.only, list(args.overrides),
-                                   make_datasets=not args.no_make_datasets, results_dir=args.results,
-                                   collect_finished=args.collect, finish_by=finish_by)
-    for line in result.failed:
-        print(f"seqrl: failed: {line}", file=sys.stderr)
-    return 1 if result.failed else 0
-
-
-def cmd_campaign_collect(args) -> int:
-    from seqrl.experiments.campaign import collect
-
-    summary = collect(args.root, args.dest)
-    print(f"{summary.runs} finished runs, {summary.unfinished} unfinished; {len(summary.copied)} files written to {args.dest}")
-    return 0
-
-
-def cmd_campaign_report(args) -> int:
-    from seqrl.config import ConfigError
-    from seqrl.experiments import campaign_report as report
-    from seqrl.experiments import dataset_report
-    from seqrl.experiments.campaign import DATASETS_DIR
-
-    # a mistyped folder would give a page of pending runs, written over the real one
-    for option, path, folder in (("--specs", args.specs, True), ("--results", args.results, True),
-                                 ("--odt-results", args.odt_results, True), ("--doc", args.doc, False),
-                                 ("--datasets-doc", args.datasets_doc, False), ("--readme", args.readme, False)):
-        if not (Path(path).is_dir() if folder else Path(path).is_file()):
-            raise ConfigError(f"{option} {path}: no such {'folder' if folder else 'page'} (the defaults are the "
-                              "seqrl checkout's: run `seqrl campaign report` at its root)")
-    paths = (args.specs, args.results, args.doc, args.images, args.odt_results)
-    records = Path(args.results) / DATASETS_DIR
-    if args.check:
-        stale_pages = report.stale_pages(*paths, readme=args.readme)
-        stale = []
-        if Path(args.doc) in stale_pages:
-            stale.append(f"{args.doc}: the campaign block differs from what {args.results} gives")
-        if not dataset_report.check_report(records, args.datasets_doc):
-            stale.append(f"{args.datasets_doc}: the statistics block differs from what {records} gives")
-        if Path(args.readme) in stale_pages:
-            stale.append(f"{args.readme}: the results at a glance differ from what {args.results} gives")
-        for line in stale:
-            print(f"seqrl: {line} (run seqrl campaign report)", file=sys.stderr)
-        if not stale:
-            print(f"{args.doc}, {args.datasets_doc} and {args.readme}: the generated blocks match {args.results}")
-        return 1 if stale else 0
-    plots = report.write_report(*paths, readme=args.readme)
-    dataset_report.write_report(records, args.datasets_doc)
-    print(f"wrote the campaign block of {args.doc}, {len(plots)} plots in {args.images}, the statistics of "
-          f"{args.datasets_doc} and the results at a glance of {args.readme}")
-    return 0
-
-
-def add_campaign_parser(sub) -> None:
-    from seqrl.experiments import campaign
-    from seqrl.experiments import campaign_report as report
-
-    commands = sub.add_parser("campaign", help="the results campaign: seqrl/configs/campaign/ run in order, collected, reported")
-    commands = commands.add_subparsers(dest="campaign_command", required=True)
-    p = commands.add_parser("run", help="run (or resume) every campaign spec in order, with its datasets and extra evaluations")
-    p.add_argument("overrides", nargs="*", help="section.key=value for every run (e.g. a smoke test's train.steps=20)")
-    p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="the folder of campaign specs (default: %(default)s)")
-    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="the sweeps' folder (default: %(default)s)")
-    p.add_argument("--only", nargs="+", metavar="SPEC[:PATTERN]",
-                   help="only these specs (file stem or spec name, e.g. 00_calibration), in this order; "
-                        "SPEC:PATTERN only its runs matching the glob (e.g. '02_context_length:hopper,*')")
-    p.add_argument("--workers", type=int, default=campaign.DEFAULT_WORKERS, help="runs at once (default: %(default)s)")
-    p.add_argument("--results", default=str(campaign.RESULTS_DIR),
-                   help="the committed results: a run finished there is not trained again (default: %(default)s)")
-    p.add_argument("--collect", action="store_true",
-                   help="copy each run's result files to --results as it finishes (what `campaign collect` copies)")
-    p.add_argument("--no-make-datasets", action="store_true", help="a run whose dataset the store lacks fails, naming it, instead of making it first")
-    p.add_argument("--finish-by", metavar="HH:MM",
-                   help="until then, start only runs expected to end by then (from the spec's finished and committed "
-                        "runs), in order across every spec; the others after them (for a machine whose run folders "
-                        "may not outlive that time; also YYYY-MM-DDTHH:MM)")
-    p.add_argument("--dry-run", action="store_true", help="list each spec's runs and missing datasets, run nothing")
-    p.set_defaults(func=cmd_campaign_run)
-    p = commands.add_parser("collect", help="copy the finished runs' small result files and the local datasets' records into the repository")
-    p.add_argument("--root", default=str(campaign.DEFAULT_ROOT), help="default: %(default)s")
-    p.add_argument("--dest", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
-    p.set_defaults(func=cmd_campaign_collect)
-    p = commands.add_parser("report", help="write docs/results.md's campaign block, its plots and docs/datasets.md's statistics")
-    p.add_argument("--specs", default=str(campaign.SPECS_DIR), help="default: %(default)s")
-    p.add_argument("--results", default=str(campaign.RESULTS_DIR), help="default: %(default)s")
-    p.add_argument("--doc", default=str(report.DOC), help="default: %(default)s")
-    p.add_argument("--images", default=str(report.IMAGES), help="default: %(default)s")
-    p.add_argument("--odt-results", default=str(report.ODT_RESULTS),
-                   help="the collected ODT runs of the offline-vs-online table (default: %(default)s)")
-    p.add_argument("--datasets-doc", default="docs/datasets.md", help="the page with the dataset statistics (default: %(default)s)")
-    p.add_argument("--readme", default=str(report.README), help="the page with the results at a glance (default: %(default)s)")
-    p.add_argument("--check", action="store_true", help="only say whether the pages match the files (exit 1 if not)")
-    p.set_defaults(func=cmd_campaign_report)
-
-
 # ----------------------------------------------------------------------------------------------
 
 
@@ -538,7 +420,7 @@ VECTOR_ENV_HELP = ("eval.vector_env (default: the run's): auto is sync (measured
                    "spare core (on one core it is slower than sync); async: a process per copy")
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     """argparse's parser, whose error for a mistyped subcommand ends with a guess."""
 
     def error(self, message: str):
@@ -591,7 +473,7 @@ def _command_keys(command: argparse.ArgumentParser) -> list[str]:
 
     if not any(action.dest == "overrides" for action in command._actions):
         return []
-    if command.prog.endswith(("finetune", "sweep", "campaign run")):  # ODT keys too
+    if command.prog.endswith(("finetune", "sweep", " run")):  # ODT keys too (a sweep of specs: research.campaign run)
         from seqrl.online.finetune import FinetuneConfig
 
         return config_keys(FinetuneConfig())
@@ -615,11 +497,11 @@ def _unrecognized(parser: argparse.ArgumentParser, argv: list[str], extra: list[
 def build_parser() -> argparse.ArgumentParser:
     from seqrl._version import __version__
 
-    parser = _Parser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
+    parser = Parser(prog="seqrl", description="Reinforcement learning as sequence modeling.")
     parser.add_argument("--version", action="version", version=f"seqrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (add_train_parsers, add_finetune_parser, add_data_parser, add_sac_parser, add_interop_parsers,
-                add_sweep_parsers, add_campaign_parser):
+    for add in (add_train_parsers, add_finetune_parser, add_data_parser, add_sac_parser, add_atari_parser,
+                add_interop_parsers, add_sweep_parsers):
         add(sub)
     return parser
 
@@ -757,6 +639,43 @@ def add_sac_parser(sub) -> None:
     p.set_defaults(func=cmd_sac_ship)
 
 
+# ----------------------------------------------------------------------------------------------
+# Atari behaviour learners, their whole runs logged
+
+
+def cmd_atari_learn(args) -> int:
+    from seqrl.collection.atari_learn_config import AtariLearnConfig
+    from seqrl.collection.atari_learning import AtariLearningRun
+    from seqrl.config import ConfigError
+
+    if args.threads < 1:
+        raise ConfigError(f"--threads {args.threads}: must be >= 1")
+    run_dir = output_folder(args.run_dir, "--run-dir")
+    record_dir = output_folder(args.record_dir, "--record-dir")
+    cfg = AtariLearnConfig(game=args.game, seed=args.seed, total_steps=args.steps, shard_rollouts=args.shard_rollouts)
+    AtariLearningRun(cfg, run_dir, record_dir).train(progress=not args.no_progress, log=say, threads=args.threads)
+    return 0
+
+
+def add_atari_parser(sub) -> None:
+    """seqrl atari learn."""
+    atari = sub.add_parser("atari", help="Atari behaviour learners whose whole run is logged")
+    atari = atari.add_subparsers(dest="atari_command", required=True)
+    p = atari.add_parser("learn", help="start a logged PPO run (rl-zoo3's Atari settings), or resume it from its "
+                         "last checkpoint")
+    p.add_argument("game", help="breakout, pong, qbert or seaquest")
+    p.add_argument("--run-dir", required=True, help="the run's folder (log/, checkpoint/, snapshots/, curve.json); "
+                   "a folder with a checkpoint is resumed")
+    p.add_argument("--steps", type=int, default=10_000_000, help="environment steps in all (default: %(default)s, zoo's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--shard-rollouts", type=int, default=16, help="a log shard and a checkpoint every N rollouts "
+                   "(1024 steps each; default: %(default)s)")
+    p.add_argument("--record-dir", help="also write curve.json and curve.png here (e.g. training/atari/breakout_seed0)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_atari_learn)
+
+
 def add_interop_parsers(sub) -> None:
     """seqrl import-hf and export-hf."""
     p = sub.add_parser("import-hf", help="import a Hugging Face transformers DecisionTransformerModel folder")
@@ -796,7 +715,7 @@ def add_sweep_parsers(sub) -> None:
     p = sub.add_parser("report", help="tables and plots of a sweep (aggregated over seeds) or of run folders")
     p.add_argument("folders", nargs="+", metavar="FOLDER",
                    help="a sweep folder; one or more run folders of seqrl train / finetune (each its own setting, "
-                        "a sweep's runs grouped by setting); or a folder of run folders, e.g. results/campaign/tokenization")
+                        "a sweep's runs grouped by setting); or a folder of run folders, e.g. research/results/campaign/tokenization")
     p.add_argument("--output-dir", help="where report.md and the plots go (default: FOLDER/report; "
                                         "required for several run folders)")
     p.set_defaults(func=cmd_report)
@@ -805,7 +724,13 @@ def add_sweep_parsers(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    return run_parser(build_parser(), argv)
+
+
+def run_parser(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
+    """Parse ``argv`` with ``parser`` (its subcommands set ``func``) and run the chosen command, as
+    ``seqrl`` does: ``section.key=value`` overrides may follow the options, an unknown option ends
+    with a guess, and a user's error is one line on stderr with exit status 2."""
     args, extra = parser.parse_known_args(argv)
     # `section.key=value` overrides may also come after the options
     if extra:

@@ -19,6 +19,7 @@ import yaml
 
 from seqrl.data.sampling import WINDOWS, SamplerConfig
 from seqrl.envs import MAX_SEED, VECTOR_ENV_MODES
+from seqrl import evaluation
 from seqrl.evaluation import EVAL_PRECISIONS
 from seqrl.models.config import DTConfig
 from seqrl.utils.io import json_ready
@@ -94,6 +95,9 @@ class TrainConfig:
     lr_schedule: str = "constant"  # "constant" (DT gym) or "cosine" (DT Atari)
     optimizer: str = "adamw"  # "adamw" (DT code) or "lamb" (ODT code; seqrl.training.lamb)
     grad_clip: float = 0.25
+    # an exponential moving average of the weights (each step: ema = d * ema + (1 - d) * weights),
+    # which evaluations and the saved model use; None: the weights themselves (the DT code's)
+    ema_decay: float | None = None
     state_loss_weight: float = 0.0
     return_loss_weight: float = 0.0
     log_every: int = 100
@@ -127,6 +131,8 @@ class TrainConfig:
             raise ConfigError(f"train.betas must be in [0, 1), got {list(self.betas)}")
         if self.grad_clip <= 0:
             raise ConfigError(f"train.grad_clip must be > 0, got {self.grad_clip}")
+        if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+            raise ConfigError(f"train.ema_decay must be in (0, 1) (or null: no average), got {self.ema_decay}")
         check_seed("train.seed", self.seed)
         for key in ("state_loss_weight", "return_loss_weight"):
             if getattr(self, key) < 0:
@@ -151,17 +157,17 @@ class TrainConfig:
 @dataclass(frozen=True)
 class EvalConfig:
     env_id: str | None = None  # None: the dataset's environment
-    episodes: int = 10  # per target return (the papers use 100)
+    episodes: int = evaluation.EPISODES  # per target return (the papers use 100)
     # per target return at the train.eval_every evaluations before the last step (a learning curve
     # for less than the final evaluation's cost); None: as many as `episodes`
     interim_episodes: int | None = None
     target_returns: tuple[float, ...] | None = None  # None: the environment's defaults (DT paper)
-    max_episode_steps: int = 1000  # an evaluation episode ends after this many steps
-    seed: int = 1_000_000  # episode i of an evaluation resets with seed + i
+    max_episode_steps: int = evaluation.MAX_EPISODE_STEPS  # an evaluation episode ends after this many steps
+    seed: int = evaluation.SEED  # episode i of an evaluation resets with seed + i
     # "sync", "async" (a process per copy), "pipelined" (seqrl.evaluation.rollout: env workers step
     # half the episodes while the model acts for the other half) or "auto": sync, measured the
     # fastest on the real workload (BENCHMARKS.md, eval-real; a fixed rule, never the load)
-    vector_env: str = "auto"
+    vector_env: str = evaluation.VECTOR_ENV
     slots: int | None = None  # episodes in flight (a new one starts as one ends); None: every episode at once
     # inference "fp32", "bf16" (autocast) or "auto": on hardware with native bf16 (CUDA compute
     # capability 8+, a CPU with AMX or AVX-512 bf16), bf16 for a bf16-trained model and where it was
@@ -257,6 +263,7 @@ ADDED_KEYS = {
     "model.timestep_embedding": True,
     "eval.interim_episodes": None,
     "data.window_sampling": "start",
+    "train.ema_decay": None,
 }
 
 
@@ -399,13 +406,24 @@ def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
 CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
 
 
+# shipped configs that were renamed, old name -> new: the old name still loads, with a one-line note
+RENAMED_CONFIGS = {
+    "odt/report002": "odt/dt-architecture",
+    **{f"odt/{task}-medium-report002": f"odt/{task}-medium-dt-architecture" for task in ("hopper", "walker2d", "halfcheetah")},
+}
+
+
 def resolve_config(spec: str | Path) -> Path:
     """A YAML file's path, or the name of a config shipped in the package: ``dt/hopper-medium``
-    (also with ``.yaml``, or as the checkout's old ``configs/dt/hopper-medium.yaml``)."""
+    (also with ``.yaml``, or as the checkout's old ``configs/dt/hopper-medium.yaml``; an old name
+    of ``RENAMED_CONFIGS`` as its new one)."""
     path = Path(spec)
     if path.exists() or path.is_absolute():
         return path
     name = path.as_posix().removeprefix("configs/")
+    if (new := RENAMED_CONFIGS.get(name.removesuffix(".yaml"))) is not None:
+        print(f"seqrl: note: the config '{name.removesuffix('.yaml')}' is now named '{new}'", file=sys.stderr)
+        name = new
     shipped = CONFIGS_DIR / (name if name.endswith((".yaml", ".yml")) else f"{name}.yaml")
     return shipped if shipped.is_file() else path
 

@@ -71,7 +71,7 @@ def _train(setup: RunSetup, run_dir: Path, resume: bool, progress: bool,
                       run_dir=run_dir, model_info=setup.model_info, progress=progress)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        agent = setup.agent(tr.model, tr.device, config.eval.deterministic, setup.evaluation_precision())
+        agent = setup.agent(tr.policy_model, tr.device, config.eval.deterministic, setup.evaluation_precision())
         result = setup.evaluate(agent, progress=progress, interim=tr.step < config.train.steps)
         result.extra["step"] = tr.step
         result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
@@ -82,7 +82,7 @@ def _train(setup: RunSetup, run_dir: Path, resume: bool, progress: bool,
 
     evaluations = trainer.fit(setup.sampler, evaluate=run_eval, resume=resume)
     trainer.logger.close()
-    save_model(run_dir / "model", trainer.model, setup.model_info)
+    save_model(run_dir / "model", trainer.policy_model, setup.model_info)
     final = None
     final_path = run_dir / "eval" / f"step_{trainer.step:08d}.json"
     if final_path.exists():

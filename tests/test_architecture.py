@@ -17,7 +17,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "seqrl"
 LAYERS = [
     ("_version", "utils"),
     ("data", "envs", "models"),
-    ("config", "evaluation"),
+    ("evaluation",),  # batched acting and rollouts; their defaults are EvalConfig's (seqrl/evaluation/__init__.py)
+    ("config",),
     ("training", "collection", "interop", "policy"),
     ("setup",),
     ("offline", "online"),
@@ -135,3 +136,16 @@ def test_configs_and_the_cli_parser_load_without_torch():
             "build_parser(); load_config('dt/hopper-medium'); listing(); print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"  # seqrl data list as well (it took 3 s: the policies' module imports torch)
+
+
+def test_the_library_holds_none_of_the_repositorys_research():
+    """The results campaign (its code, specs and results) lives in research/, which is not installed:
+    no seqrl module imports it, and nothing of it is inside the package."""
+    importing = []
+    for module, path in module_files().items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            importing += [module for name in names if name.split(".")[0] in ("research", "benchmarks", "tests")]
+    assert not importing, f"seqrl modules importing the repository's research: {sorted(set(importing))}"
+    assert not sorted(p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*campaign*")), "campaign files inside seqrl/"

@@ -105,7 +105,7 @@ def test_bad_input_gives_one_line_error_and_exit_2(tmp_path, hopper_hdf5, args, 
     "args, message",
     [
         (["evl", "run"], "invalid choice: 'evl' (choose from 'train', "),
-        (["evl", "run"], "'campaign'); did you mean 'eval'?"),
+        (["evl", "run"], "'configs'); did you mean 'eval'?"),
         (["data", "mak", "hopper-medium-v5"], "seqrl data: error: argument data_command: invalid choice: 'mak'"),
         (["data", "mak", "hopper-medium-v5"], "; did you mean 'make'?"),
         (["eval", "run", "--max_episode_steps", "5"], "seqrl eval: error: unrecognized arguments: --max_episode_steps 5; "

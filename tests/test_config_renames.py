@@ -127,3 +127,17 @@ def test_a_sweep_run_finished_before_a_setting_was_added_is_still_done(tmp_path,
     (run_dir / "done.json").write_text(json.dumps({"config_sha256": "hash before the setting"}))
     assert run_state(run_dir, plans[earlier]) == "done"
     assert run_state(run_dir, plans[other]) == "changed"
+
+
+def test_an_old_shipped_config_name_loads_its_renamed_config_with_a_note(capsys):
+    from seqrl.config import RENAMED_CONFIGS, resolve_config
+    from seqrl.online.finetune import load_finetune_config
+
+    for new in RENAMED_CONFIGS.values():
+        assert resolve_config(new).is_file(), new
+    old_name = next(name for name, new in RENAMED_CONFIGS.items() if new == "odt/hopper-medium-dt-architecture")
+    old = load_finetune_config(old_name)
+    note = capsys.readouterr().err
+    assert note == f"seqrl: note: the config '{old_name}' is now named 'odt/hopper-medium-dt-architecture'\n"
+    assert old == load_finetune_config("odt/hopper-medium-dt-architecture")
+    assert capsys.readouterr().err == ""

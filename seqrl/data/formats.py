@@ -77,6 +77,7 @@ def load_d4rl_hdf5(path: str | os.PathLike) -> TrajectoryDataset:
         raise DatasetError(f"{path}: 'next_observations' has shape {next_obs.shape}, 'observations' {arrays['observations'].shape}")
     if arrays["rewards"].ndim != 1:
         arrays["rewards"] = arrays["rewards"].reshape(n)
+    check_float32_range({**arrays, "next_observations": next_obs}, path)
     kind, frame_options = TrajectoryDataset, {}
     if FRAME_STACK_KEY in attrs:  # single Atari frames, written by write_d4rl_hdf5 with their stacking
         kind, frame_options = FrameDataset, {"frame_stack": int(attrs[FRAME_STACK_KEY]), "final_frames": final_frames,
@@ -297,6 +298,21 @@ def load_dataset(spec: str | os.PathLike) -> TrajectoryDataset:
 
 # ----------------------------------------------------------------------------------------------
 # Helpers
+
+
+def check_float32_range(arrays: dict[str, np.ndarray | None], source: str | Path) -> None:
+    """seqrl holds a dataset in float32: a float64 value beyond float32's range would become inf in
+    the cast (after numpy's overflow warning). Name the first such value instead."""
+    limit = np.finfo(np.float32).max
+    for key, x in arrays.items():
+        if x is None or x.dtype != np.float64 or x.size == 0:
+            continue
+        rows = x.reshape(x.shape[0], -1)
+        beyond = np.abs(rows) > limit  # NaN compares false; validate_arrays names it after the cast
+        if beyond.any():
+            row = int(np.flatnonzero(beyond.any(axis=1))[0])
+            raise DatasetError(f"{source}: '{key}' holds {float(rows[row][beyond[row]][0]):g} at row {row}: "
+                               f"beyond float32's range (seqrl holds datasets in float32)")
 
 
 def _as_observations(x: np.ndarray) -> np.ndarray:

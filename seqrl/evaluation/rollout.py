@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from seqrl.config import EvalConfig
+from seqrl.evaluation import EPISODES, MAX_EPISODE_STEPS, SEED, VECTOR_ENV
 from seqrl.envs import VECTOR_ENV_MODES
 from seqrl.envs.make import env_factory, make_vector_env
 from seqrl.envs.scores import normalized_score, score_name
@@ -43,8 +43,8 @@ def run_episodes(
     env_fn: Callable[[], gym.Env],
     target_returns: np.ndarray,
     seeds: list[int],
-    max_episode_steps: int = EvalConfig.max_episode_steps,
-    vector_env: str = "sync",
+    max_episode_steps: int = MAX_EPISODE_STEPS,
+    vector_env: str = VECTOR_ENV,
     record: bool = False,
     progress: bool = False,
     envs: gym.vector.VectorEnv | None = None,
@@ -361,10 +361,10 @@ def evaluate(
     agent: DTAgent,
     env_id: str,
     target_returns: tuple[float, ...] | list[float],
-    episodes: int = EvalConfig.episodes,
-    max_episode_steps: int = EvalConfig.max_episode_steps,
-    seed: int = EvalConfig.seed,
-    vector_env: str = "sync",
+    episodes: int = EPISODES,
+    max_episode_steps: int = MAX_EPISODE_STEPS,
+    seed: int = SEED,
+    vector_env: str = VECTOR_ENV,
     progress: bool = False,
     env_kwargs: dict[str, Any] | None = None,
     env_fn: Callable[[], gym.Env] | None = None,

@@ -5,7 +5,7 @@
 """
 
 from seqrl.experiments.report import make_report
-from seqrl.experiments.runner import run_sweep
+from seqrl.experiments.runner import SweepHooks, run_sweep
 from seqrl.experiments.spec import expand, load_spec
 
-__all__ = ["run_sweep", "make_report", "load_spec", "expand"]
+__all__ = ["run_sweep", "SweepHooks", "make_report", "load_spec", "expand"]

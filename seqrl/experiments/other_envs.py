@@ -1,5 +1,5 @@
 """A finished run's final model evaluated in another version of its environment (a spec's
-``also_evaluate``): the seed-001 report trains on one simulator version and evaluates on another.
+``also_evaluate``): the Exploration report trains on one simulator version and evaluates on another.
 
 Each evaluation goes to ``<run>/eval_envs/<ENV_ID>.json`` (e.g. ``Hopper-v4.json``), with the same
 episodes and seeds as the run's own final evaluation. A model whose observations the other

@@ -2,7 +2,7 @@
 
 Run folders of ``seqrl train`` or ``seqrl finetune`` are reported the same way, each its own
 setting (``seqrl report runs/a runs/b``: two runs' curves on one plot), finished or still training.
-A sweep's run folders outside their sweep (``results/campaign/tokenization/*/seed=*``, or that
+A sweep's run folders outside their sweep (``research/results/campaign/tokenization/*/seed=*``, or that
 folder itself) are grouped by setting again, from their ``run.json``.
 
 It reads what every run writes: its evaluations, ``eval/step_XXXXXXXX.json`` (ODT runs:
@@ -29,7 +29,8 @@ import numpy as np
 
 from seqrl.config import ConfigError
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR
-from seqrl.utils.io import atomic_write_text, read_json, save_png
+from seqrl.utils.io import atomic_write_text, read_json
+from seqrl.utils.plotting import STYLE, colors, figure, save
 from seqrl.utils.logger import read_jsonl
 
 Panel = tuple[str, float]  # (env_id, target return)
@@ -108,7 +109,7 @@ def load_study(sweep_dir: str | Path) -> Study:
     if not manifest_path.exists():
         raise ConfigError(f"{sweep_dir}: not a sweep folder (no sweep.json); `seqrl sweep SPEC` makes one")
     manifest = read_json(manifest_path, ConfigError)
-    runs = [_load_run(sweep_dir / run["dir"], run) for run in manifest["runs"]]
+    runs = [load_run(sweep_dir / run["dir"], run) for run in manifest["runs"]]
     return Study(manifest["name"], manifest.get("description") or "", manifest.get("budget") or "",
                  [s["name"] for s in manifest["settings"]], runs, list(manifest.get("cli_overrides") or []))
 
@@ -117,7 +118,7 @@ def load_runs(run_dirs: list[str | Path]) -> Study:
     """Run folders of ``seqrl train`` or ``seqrl finetune``, each a setting named by the end of its
     path (as much of it as tells them apart), its seed ``train.seed``; a run without its final
     model (still training, or stopped) is "incomplete" and shows the evaluations it has. A sweep's
-    run folder (``SETTING/seed=N`` with its ``run.json``, as ``results/campaign/`` keeps them) is a
+    run folder (``SETTING/seed=N`` with its ``run.json``, as ``research/results/campaign/`` keeps them) is a
     seed of its setting instead: the seeds of one setting folder are aggregated."""
     run_dirs = [Path(d) for d in run_dirs]
     for run_dir in run_dirs:
@@ -137,7 +138,7 @@ def load_runs(run_dirs: list[str | Path]) -> Study:
     for run_dir, seed, setting_dir in zip(run_dirs, seeds, setting_dirs):
         setting = setting_names[setting_dir]
         name = setting if seed is None else f"{setting}/seed={seed}"
-        run = _load_run(run_dir, {"name": name, "setting": setting, "seed": seed or 0},
+        run = load_run(run_dir, {"name": name, "setting": setting, "seed": seed or 0},
                         finished=("done.json", "model/model.json"))
         if seed is None:
             config_seed = _lookup(run.config or {}, "train.seed")
@@ -179,7 +180,7 @@ def distinct_names(paths: list[Path]) -> list[str]:
     raise ConfigError(f"{paths[0]}: the same run folder is given twice")
 
 
-def _load_run(run_dir: Path, entry: dict[str, Any], finished: tuple[str, ...] = ("done.json",)) -> RunRecord:
+def load_run(run_dir: Path, entry: dict[str, Any], finished: tuple[str, ...] = ("done.json",)) -> RunRecord:
     evaluations = []
     # offline runs write eval/step_<step>.json, online (ODT) runs eval/round_<round>.json; both
     # record the training step they were made at
@@ -472,39 +473,6 @@ _PLOT_TITLES = {
     "return_conditioning": "Achieved vs. target return",
     "return_distribution": "Per-episode returns",
 }
-_STYLE = {
-    "font.size": 11, "axes.titlesize": 12, "axes.labelsize": 12, "legend.fontsize": 10,
-    "xtick.labelsize": 10, "ytick.labelsize": 10, "axes.grid": True, "grid.alpha": 0.3,
-    "axes.spines.top": False, "axes.spines.right": False,
-}
-
-
-def _colors(settings: list[str]) -> dict[str, Any]:
-    from matplotlib import colormaps
-
-    cmap = colormaps["tab10" if len(settings) <= 10 else "tab20"]
-    return {s: cmap(i % cmap.N) for i, s in enumerate(settings)}
-
-
-def _figure(n_panels: int, ncols: int | None = None, panel_size=(5.2, 3.8)):
-    from matplotlib.figure import Figure
-
-    ncols = ncols or min(n_panels, 3)
-    nrows = math.ceil(n_panels / ncols)
-    fig = Figure(figsize=(panel_size[0] * ncols + 0.4, panel_size[1] * nrows + 1.0), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
-    for ax in axes[n_panels:]:
-        ax.set_visible(False)
-    return fig, axes[:n_panels]
-
-
-def _save(fig, path: Path, handles=None, labels=None) -> Path:
-    if handles:
-        columns = min(len(labels), 4, max(1, int(fig.get_figwidth() // 2.4)))
-        fig.legend(handles, labels, loc="outside lower center", ncols=columns, frameon=False)
-    return save_png(fig, path, dpi=150, bbox_inches="tight")
-
-
 def _panel_title(panel: Panel) -> str:
     return f"{panel[0]}, target {panel[1]:g}"
 
@@ -515,18 +483,18 @@ def plot_eval_returns(study: Study, path: Path) -> Path | None:
     curves = eval_curves(study)
     if not curves:
         return None
-    colors = _colors(study.settings)
-    with matplotlib.rc_context(_STYLE):
-        fig, axes = _figure(len(curves), ncols=_targets_per_env(curves))
+    palette = colors(study.settings)
+    with matplotlib.rc_context(STYLE):
+        fig, axes = figure(len(curves), ncols=_targets_per_env(curves))
         handles = {}
         for ax, (panel, by_setting) in zip(axes, curves.items()):
             for setting, c in by_setting.items():
-                (line,) = ax.plot(c.steps, c.mean, marker="o", markersize=3, color=colors[setting], label=setting)
-                ax.fill_between(c.steps, c.mean - c.std, c.mean + c.std, color=colors[setting], alpha=0.2, linewidth=0)
+                (line,) = ax.plot(c.steps, c.mean, marker="o", markersize=3, color=palette[setting], label=setting)
+                ax.fill_between(c.steps, c.mean - c.std, c.mean + c.std, color=palette[setting], alpha=0.2, linewidth=0)
                 handles.setdefault(setting, line)
             ax.set(title=_panel_title(panel), xlabel="training step", ylabel="evaluation return")
         fig.suptitle(f"{study.name}: evaluation return (mean ± std over seeds)")
-        return _save(fig, path, list(handles.values()), list(handles))
+        return save(fig, path, list(handles.values()), list(handles))
 
 
 def plot_train_loss(study: Study, path: Path) -> Path | None:
@@ -535,18 +503,18 @@ def plot_train_loss(study: Study, path: Path) -> Path | None:
     keys = [k for k in loss_keys(study) if loss_curves(study, k)]
     if not keys:
         return None
-    colors = _colors(study.settings)
-    with matplotlib.rc_context(_STYLE):
-        fig, axes = _figure(len(keys))
+    palette = colors(study.settings)
+    with matplotlib.rc_context(STYLE):
+        fig, axes = figure(len(keys))
         handles = {}
         for ax, key in zip(axes, keys):
             curves = loss_curves(study, key)
             log_scale = all((c.mean > 0).all() for c in curves.values())
             for setting, c in curves.items():
-                (line,) = ax.plot(c.steps, c.mean, color=colors[setting], label=setting)
+                (line,) = ax.plot(c.steps, c.mean, color=palette[setting], label=setting)
                 # on a log axis the band's lower edge stays positive
                 lower = np.maximum(c.mean - c.std, c.mean * 1e-3) if log_scale else c.mean - c.std
-                ax.fill_between(c.steps, lower, c.mean + c.std, color=colors[setting], alpha=0.2, linewidth=0)
+                ax.fill_between(c.steps, lower, c.mean + c.std, color=palette[setting], alpha=0.2, linewidth=0)
                 handles.setdefault(setting, line)
             if log_scale:
                 ax.set_yscale("log")
@@ -554,7 +522,7 @@ def plot_train_loss(study: Study, path: Path) -> Path | None:
             if len(keys) > 1:
                 ax.set_title(key.replace("_", " "))
         fig.suptitle(f"{study.name}: training loss")
-        return _save(fig, path, list(handles.values()), list(handles))
+        return save(fig, path, list(handles.values()), list(handles))
 
 
 def plot_return_conditioning(study: Study, rows: list[Row], path: Path) -> Path | None:
@@ -564,9 +532,9 @@ def plot_return_conditioning(study: Study, rows: list[Row], path: Path) -> Path 
     if not rows:
         return None
     envs = list(dict.fromkeys(r.env_id for r in rows))
-    colors = _colors(study.settings)
-    with matplotlib.rc_context(_STYLE):
-        fig, axes = _figure(len(envs), panel_size=(4.6, 4.2))
+    palette = colors(study.settings)
+    with matplotlib.rc_context(STYLE):
+        fig, axes = figure(len(envs), panel_size=(4.6, 4.2))
         handles = {}
         for ax, env_id in zip(axes, envs):
             env_rows = [r for r in rows if r.env_id == env_id]
@@ -575,7 +543,7 @@ def plot_return_conditioning(study: Study, rows: list[Row], path: Path) -> Path 
                 if not mine:
                     continue
                 line = ax.errorbar([r.target for r in mine], [r.return_mean for r in mine],
-                                   yerr=[r.return_std for r in mine], marker="o", capsize=3, color=colors[setting],
+                                   yerr=[r.return_std for r in mine], marker="o", capsize=3, color=palette[setting],
                                    label=setting)
                 handles.setdefault(setting, line)
             values = [r.target for r in env_rows] + [r.return_mean + s * r.return_std for r in env_rows for s in (-1, 1)]
@@ -584,7 +552,7 @@ def plot_return_conditioning(study: Study, rows: list[Row], path: Path) -> Path 
             handles.setdefault("achieved = target", oracle)
             ax.set(title=env_id, xlabel="target return", ylabel="achieved return (mean ± std over seeds)")
         fig.suptitle(f"{study.name}: return conditioning")
-        return _save(fig, path, list(handles.values()), list(handles))
+        return save(fig, path, list(handles.values()), list(handles))
 
 
 def plot_return_distribution(study: Study, rows: list[Row], path: Path) -> Path | None:
@@ -594,17 +562,17 @@ def plot_return_distribution(study: Study, rows: list[Row], path: Path) -> Path 
     if not rows:
         return None
     panels = list(dict.fromkeys((r.env_id, r.target) for r in rows))
-    colors = _colors(study.settings)
-    with matplotlib.rc_context(_STYLE):
+    palette = colors(study.settings)
+    with matplotlib.rc_context(STYLE):
         n_settings = max(sum(1 for r in rows if (r.env_id, r.target) == p) for p in panels)
-        fig, axes = _figure(len(panels), ncols=min(len(panels), 2), panel_size=(max(4.6, 0.9 * n_settings + 1.5), 4.2))
+        fig, axes = figure(len(panels), ncols=min(len(panels), 2), panel_size=(max(4.6, 0.9 * n_settings + 1.5), 4.2))
         for ax, panel in zip(axes, panels):
             mine = [r for r in rows if (r.env_id, r.target) == panel]
             boxes = ax.boxplot([r.episode_returns for r in mine], patch_artist=True, widths=0.6, showfliers=False,
                                medianprops={"color": "black"})
             jitter = np.random.default_rng(0)  # every episode as a dot: shows modes a box hides
             for i, (patch, r) in enumerate(zip(boxes["boxes"], mine), start=1):
-                patch.set(facecolor=colors[r.setting], alpha=0.5)
+                patch.set(facecolor=palette[r.setting], alpha=0.5)
                 x = i + jitter.uniform(-0.15, 0.15, r.episode_returns.size)
                 ax.scatter(x, r.episode_returns, s=9, color="black", alpha=0.5, linewidths=0, zorder=3)
             ax.set_xticks(range(1, len(mine) + 1),
@@ -612,7 +580,7 @@ def plot_return_distribution(study: Study, rows: list[Row], path: Path) -> Path 
                           rotation=30 if len(mine) > 4 else 0, ha="right" if len(mine) > 4 else "center")
             ax.set(title=_panel_title(panel), ylabel="episode return")
         fig.suptitle(f"{study.name}: per-episode returns, all seeds (CV = std / |mean|)")
-        return _save(fig, path)
+        return save(fig, path)
 
 
 def _targets_per_env(curves: dict[Panel, Any]) -> int:
@@ -626,7 +594,7 @@ def _targets_per_env(curves: dict[Panel, Any]) -> int:
 def make_report(folders: str | Path | list[str | Path], output_dir: str | Path | None = None) -> Report:
     """Write ``report.md`` and the plots (PNG) into ``output_dir``. ``folders``: a sweep folder
     (default output ``SWEEP_DIR/report``), one or more run folders (one: ``RUN_DIR/report``;
-    several need ``output_dir``), or a folder of run folders, such as ``results/campaign/tokenization``
+    several need ``output_dir``), or a folder of run folders, such as ``research/results/campaign/tokenization``
     (``FOLDER/report``)."""
     folders = [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
     sweeps = [f for f in folders if (f / "sweep.json").exists()]

@@ -131,6 +131,36 @@ def default_workers() -> int:
 # The sweep
 
 
+def _nowhere(plan: RunPlan) -> Path | None:
+    return None
+
+
+@dataclass(frozen=True)
+class SweepHooks:
+    """What a program that runs many sweeps adds to one (for instance a results campaign that keeps
+    its finished runs' files in a results folder, which may outlive the sweep folder). The
+    defaults make a plain sweep.
+
+    ``finished_copy``: the folder of a run finished outside the sweep folder, or None. Such a run
+    is not trained again (where ``complete`` says so) and its time counts in ``finish_by``'s
+    estimates. ``complete``: whether that copy is all the run needs (say, its extra evaluations are
+    there too); default: any copy. ``other_finished``: finished runs of other sweeps, for the
+    estimates of a sweep none of whose runs has finished. ``on_finished``: called with each run's
+    outcome as it ends. ``run_deferred``: with ``finish_by``, run the deferred runs at the end
+    (False: leave them ``deferred`` for the caller, to fill the time with other sweeps first).
+    """
+
+    finished_copy: Callable[[RunPlan], Path | None] = _nowhere
+    complete: Callable[[RunPlan, Path], bool] = lambda plan, folder: True
+    other_finished: Callable[[], list[tuple[RunPlan, Path]]] = list
+    on_finished: Callable[[RunOutcome], None] | None = None
+    run_deferred: bool = True
+
+    def finished_elsewhere(self, plans: list[RunPlan]) -> set[str]:
+        """The names of the plans finished outside the sweep folder: not run."""
+        return {plan.name for plan in plans if (folder := self.finished_copy(plan)) and self.complete(plan, folder)}
+
+
 def run_sweep(
     spec: str | Path | dict[str, Any] | SweepSpec,
     sweep_dir: str | Path | None = None,
@@ -140,36 +170,28 @@ def run_sweep(
     overrides: list[str] | None = None,
     ray_address: str | None = None,
     log: Callable[[str], None] | None = print,
-    skip: list[str] | None = None,
     make_datasets: bool = False,
-    on_finished: Callable[[RunOutcome], None] | None = None,
     runs: list[str] | None = None,
     finish_by: _dt.datetime | None = None,
-    finished_elsewhere: Callable[[RunPlan], Path | None] | None = None,
-    run_deferred: bool = True,
-    other_finished: Callable[[], list[tuple[RunPlan, Path]]] = list,
+    hooks: SweepHooks | None = None,
 ) -> SweepResult:
     """Expand ``spec`` (a file, a mapping or a loaded spec) and run every run not finished yet.
 
     ``workers`` bounds the runs at once (default: half the cores locally; with Ray, every run is
     submitted and Ray's scheduler places them by the spec's ``resources``). ``dry_run`` validates
-    and lists the runs with their state, writing nothing. The runs named in ``skip`` are counted
-    as finished elsewhere and not run (the campaign's committed runs). ``make_datasets``: a run
-    whose dataset seqrl can make and the store lacks makes it first, at its standard size (so the
-    first run trains while the later runs' datasets are not made yet). A spec's ``also_evaluate``
-    evaluates each run's final model in another environment version as soon as it finishes, and
-    first catches up on the finished runs that lack such an evaluation (``seqrl.experiments.other_envs``).
-    ``on_finished`` is called with each run's outcome as it ends (the campaign copies its files).
+    and lists the runs with their state, writing nothing. ``make_datasets``: a run whose dataset
+    seqrl can make and the store lacks makes it first, at its standard size (so the first run
+    trains while the later runs' datasets are not made yet). A spec's ``also_evaluate`` evaluates
+    each run's final model in another environment version as soon as it finishes, and first
+    catches up on the finished runs that lack such an evaluation (``seqrl.experiments.other_envs``).
     ``runs``: only the runs whose name matches one of these glob patterns (``select_runs``); the
     sweep is still the whole spec's, so that it shares its folder with a sweep of other runs of it.
     ``finish_by`` (local backend): until then, a run expected to end later waits while another
-    fits (``seqrl.experiments.timing``; the estimate reads the sweep's finished runs, and the
-    folder ``finished_elsewhere`` gives for a run finished elsewhere, the campaign's committed
-    copy, and where none of the sweep's runs has finished, the runs ``other_finished`` lists: the
-    campaign's other specs'; each scaled by this machine's training speed); the waiting runs
-    follow once nothing else fits, or with ``run_deferred=False`` are left ``deferred`` for the
-    caller (the campaign fills the time with its later specs' runs first).
+    fits (``seqrl.experiments.timing``; the estimate reads the sweep's finished runs, scaled by
+    this machine's training speed); the waiting runs follow once nothing else fits. ``hooks``:
+    ``SweepHooks`` (default: a plain sweep's).
     """
+    hooks = hooks or SweepHooks()
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     if workers is not None and workers < 1:
@@ -182,19 +204,20 @@ def run_sweep(
     selected = select_runs(plans, runs)
     sweep_dir = Path(sweep_dir) if sweep_dir is not None else spec.default_sweep_dir()
     log = log or (lambda line: None)
+    skip = hooks.finished_elsewhere(selected)
     if dry_run:
-        return _dry_run(selected, sweep_dir, set(skip or ()), make_datasets)
+        return _dry_run(selected, sweep_dir, skip, make_datasets)
 
     if len(selected) < len(plans):
         log(f"{spec.name}: {len(selected)} of its {len(plans)} runs match --runs {' '.join(runs)}")
     rates: dict[str, float | None] = {}
     defer = None if finish_by is None else timing.finish_by_deferral(
-        lambda: finished_runs(plans, sweep_dir, finished_elsewhere), lambda plan: run_folder(sweep_dir, plan), finish_by,
-        elsewhere=other_finished, rate=lambda plan: timing.rate_here(plan, rates))
+        lambda: finished_runs(plans, sweep_dir, hooks.finished_copy), lambda plan: run_folder(sweep_dir, plan), finish_by,
+        elsewhere=hooks.other_finished, rate=lambda plan: timing.rate_here(plan, rates))
     with sweep_lock(sweep_dir, study_key(plans)):
         prepare_sweep_dir(spec, plans, sweep_dir)
-        result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, set(skip or ()), make_datasets,
-                            on_finished, defer, run_deferred)
+        result = _run_plans(spec, selected, sweep_dir, workers, backend, ray_address, log, skip, make_datasets,
+                            hooks.on_finished, defer, hooks.run_deferred)
     log(result.summary())
     return result
 

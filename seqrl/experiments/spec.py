@@ -319,7 +319,7 @@ def _evaluation(value: Any, where: str) -> dict[str, Any]:
 
 def _also_evaluate(value: Any, where: str) -> tuple[dict[str, int], ...]:
     """``[{env_version: 4, episodes: 100}]``: evaluate each finished run's model again in that
-    version of its environment (``seqrl campaign run`` does; ``seqrl sweep`` ignores the key)."""
+    version of its environment (``python -m research.campaign run`` does; ``seqrl sweep`` ignores the key)."""
     if value is None:
         return ()
     if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):

@@ -1,7 +1,7 @@
 """How long a run takes, read from its files, and which runs fit the time left (``--finish-by``).
 
 A machine whose run folders may not outlive a time (a session's end, a batch allocation) loses
-the run in progress then. With ``--finish-by``, ``seqrl sweep`` and ``seqrl campaign run`` start
+the run in progress then. With ``--finish-by``, ``seqrl sweep`` and ``python -m research.campaign run`` start
 only runs expected to end before it while there are any, and the others after them: a run that
 may resume beats an idle core. A run is expected to take the median wall time of the finished
 runs of its setting (the longest finished run's where its own setting has none, of those of

@@ -54,7 +54,7 @@ class DTConfig:
     timestep_table_size: int = 1000  # rows of the timestep embedding: timesteps 0 .. timestep_table_size - 1
     # False: no timestep embedding at all, as the ODT code's model (facebookresearch/online-dt,
     # main.py's --ordering default 0, so decision_transformer.py adds no order embedding and its GPT-2
-    # has no position embedding): the tokens carry no absolute time (docs/results.md, issue 21)
+    # has no position embedding): the tokens carry no absolute time (docs/results/odt.md)
     timestep_embedding: bool = True
     token_order: str = "RSA"  # any permutation of R (return-to-go), S (state), A (action)
     information_integration: bool = False
@@ -65,7 +65,7 @@ class DTConfig:
     # does by passing position_ids of zeros to GPT-2 (kept so its checkpoints import exactly)
     position_embedding: str = "none"
     layer_norm_eps: float = 1e-5  # of the GPT blocks' LayerNorms (GPT-2's layer_norm_epsilon)
-    # "normal" fits the data markedly faster than the DT gym code's "original" (docs/results.md,
+    # "normal" fits the data markedly faster than the DT gym code's "original" (docs/results/README.md,
     # "Why seqrl's DT learned less than a reference DT"): an N(0, 1) timestep table swamps the state
     # and return-to-go signal in the shared embedding LayerNorm
     weight_init: str = "normal"

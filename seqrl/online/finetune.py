@@ -25,7 +25,7 @@ Choices the ODT code (facebookresearch/online-dt) makes differently are options:
 trains with LAMB, ``seqrl.training.lamb``; default AdamW, as the DT code) and
 ``eval.context_length`` (the ODT code conditions evaluation and exploration on the last 5 of
 K = 20 steps; default the whole K) and ``model.timestep_embedding`` (the ODT code's model adds no
-timestep embedding; default on, as the DT code); the report002 and odt-paper configs take the
+timestep embedding; default on, as the DT code); the odt/dt-architecture and odt-paper configs take the
 ODT code's choice for all three.
 Departure kept: entropy averaged over real steps only (see ``seqrl.training.odt_objective``).
 
@@ -125,6 +125,8 @@ class FinetuneConfig(ExperimentConfig):
         if self.online.init_from is None and self.model.action_head not in STOCHASTIC_HEADS:
             raise ConfigError(f"model.action_head must be 'tanh_gaussian' or 'categorical' (discrete actions) for online "
                               f"finetuning, got '{self.model.action_head}'")
+        if self.train.ema_decay is not None:  # exploration and the buffer would follow other weights than evaluation
+            raise ConfigError("train.ema_decay: a moving average of the weights is for offline training only (seqrl train)")
 
 
 def load_finetune_config(path: str | Path | None = None, overrides: list[str] | None = None,

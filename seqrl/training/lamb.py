@@ -11,8 +11,8 @@ averaged gradients, no trust-ratio clipping. Per parameter ``p`` with gradient `
 
 The trust ratio r makes every tensor move by lr times its own norm per step, whatever its
 gradient's scale; Adam moves every element by up to about lr (less when gradients are noisy). For
-weights of std 0.02 that makes Adam's step up to 50x LAMB's at the same lr; on the report002
-model at batch 8 the measured ratio is 10x (docs/results.md, the ODT finetuning ablation).
+weights of std 0.02 that makes Adam's step up to 50x LAMB's at the same lr; on the dt-architecture
+model at batch 8 the measured ratio is 10x (docs/results/odt.md, the finetuning ablation).
 The ODT code's LAMB also rescales the global gradient norm to at most 1.0; it runs after the
 0.25 norm clip of its trainer, so it never acts, and this implementation leaves it out (the
 trainer's ``train.grad_clip`` is the only clip).
@@ -44,7 +44,7 @@ class Lamb(torch.optim.Optimizer):
 
     def _update(self, params: list[torch.Tensor], group: dict) -> None:
         """One step of every tensor of a group as whole-list (foreach) operations, the same arithmetic
-        as a loop over the tensors in fewer calls (on the report002 model's 50 tensors, 4.3 ms a
+        as a loop over the tensors in fewer calls (on the odt/dt-architecture model's 50 tensors, 4.3 ms a
         step against the loop's 5.2 on one contended core)."""
         beta1, beta2 = group["betas"]
         states = [self._state(p) for p in params]

@@ -13,7 +13,7 @@ the ODT code (trainer.py there: the temperature loss uses the entropy of the sam
 policy step). Both terms average over real steps only; the ODT code averages the entropy over
 padded positions too, which lets padding shift the constraint.
 
-``CategoricalODTObjective`` is the same objective for discrete actions (Atari, as the seed-002
+``CategoricalODTObjective`` is the same objective for discrete actions (Atari, as the Survey
 report extends ODT): a softmax policy, the NLL of the dataset's action indices and the exact
 entropy ``-sum_a p(a) log p(a)``. Its default target entropy is ``0.5 * log|A|``: ODT's -dim(A)
 cannot bind here (a categorical's entropy is never negative, so lambda would only decay to 0).

@@ -105,6 +105,12 @@ class Trainer:
         self._first_bad: torch.Tensor | None = None  # (1-based step, loss, grad norm) of the first non-finite update
         self._begun = False  # set once the run has been seeded fresh or restored from a checkpoint
         self._forward_model = torch.compile(self.model) if config.compile else self.model
+        self.ema = _averaged(self.model, config.ema_decay)
+
+    @property
+    def policy_model(self) -> torch.nn.Module:
+        """The weights that act: the moving average where ``train.ema_decay`` is set, else the model."""
+        return self.model if self.ema is None else self.ema.module
 
     # -- one update ---------------------------------------------------------------------------
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -117,6 +123,8 @@ class Trainer:
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
         self._watch(loss.detach(), grad_norm.detach())
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.model)
         metrics.update(self.objective.after_step(self._forward_model, batch, None))
         self.step += 1
         metrics["loss"] = loss.detach()
@@ -237,6 +245,9 @@ class Trainer:
         objective_state = self.objective.state_dict()
         for key, value in objective_state.get("tensors", {}).items():
             tensors[f"objective.{key}"] = value
+        if self.ema is not None:  # the model files hold the average (what evaluates), these the weights trained
+            tensors.update({f"weights.{k}": v for k, v in self.model.state_dict().items()})
+            tensors["ema.n_averaged"] = self.ema.n_averaged
         source_state, source_arrays = _split_arrays(source.get_state(), "source")
         tensors.update({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in source_arrays.items()})
         state = {
@@ -244,7 +255,7 @@ class Trainer:
             "source_state": source_state,
             "objective": objective_state.get("plain", {}),
         }
-        return ckpt.save_training_checkpoint(self.checkpoint_root, self.step, self.model, self.model_info, tensors, state,
+        return ckpt.save_training_checkpoint(self.checkpoint_root, self.step, self.policy_model, self.model_info, tensors, state,
                                              keep=self.config.keep_checkpoints)
 
     def resume(self, source: BatchSource) -> bool:
@@ -279,7 +290,12 @@ class Trainer:
 
     def _restore(self, model: torch.nn.Module, tensors: dict[str, torch.Tensor], state: dict[str, Any],
                  source: BatchSource) -> None:
-        self.model.load_state_dict(model.state_dict())
+        if self.ema is None:
+            self.model.load_state_dict(model.state_dict())
+        else:
+            self.model.load_state_dict({k[len("weights."):]: v for k, v in tensors.items() if k.startswith("weights.")})
+            self.ema.module.load_state_dict(model.state_dict())
+            self.ema.n_averaged.copy_(tensors["ema.n_averaged"])
         ckpt.optimizer_from_tensors(self.optimizer, tensors, state["optimizer"])
         torch.set_rng_state(tensors["rng.torch"])
         if "rng.cuda" in tensors and torch.cuda.is_available():
@@ -288,6 +304,16 @@ class Trainer:
         objective_tensors = {k[len("objective."):]: v for k, v in tensors.items() if k.startswith("objective.")}
         self.objective.load_state_dict({"tensors": objective_tensors, "plain": state.get("objective", {})})
         self.step = int(state["step"])
+
+
+def _averaged(model: torch.nn.Module, decay: float | None):
+    """torch's ``AveragedModel`` of ``model`` as an exponential moving average (parameters and
+    buffers), or None without a decay."""
+    if decay is None:
+        return None
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -185,7 +185,7 @@ def test_distinct_names_are_the_shortest_tails_that_differ(tmp_path):
 
 
 def test_a_sweeps_run_folders_away_from_it_are_grouped_by_setting_again(tmp_path, synthetic_sweep):
-    # results/campaign/ keeps a sweep's runs as SETTING/seed=N with their run.json, without sweep.json
+    # research/results/campaign/ keeps a sweep's runs as SETTING/seed=N with their run.json, without sweep.json
     import shutil
 
     kept = tmp_path / "kept"

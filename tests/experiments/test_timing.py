@@ -80,7 +80,7 @@ def test_a_run_waits_when_it_would_end_after_finish_by(tmp_path):
 
 
 def test_expected_time_scales_each_run_by_its_rate_over_the_rate_here(tmp_path):
-    """Session 22: the committed main-table runs trained at about 4.6 steps/s and took about 89
+    """The committed main-table runs trained at about 4.6 steps/s and took about 89
     minutes; this machine trained at 2.5, and --finish-by still expected 89 minutes."""
     a0, a1, b0 = plans_of(["a", "b"], [0, 1])[:3]
     finished = [(a0, finished_run(tmp_path / "a0", [1.0], [200.0])),  # 1000 s training at 1 step/s, 200 s evaluation
@@ -162,7 +162,7 @@ def test_the_rate_here_trains_the_configs_model_and_batch_and_keeps_the_thread_c
 
 
 def test_the_longest_run_is_taken_among_runs_of_the_same_steps_else_scaled_by_steps(tmp_path):
-    """Session 24: the architecture study had no finished run, and the longest committed run
+    """The architecture study had no finished run, and the longest committed run
     elsewhere was a 50k-step calibration run that evaluated ten times: it said 683 minutes for a
     20k-step run that the 20k-step runs beside it put at about 140."""
     c0 = plans_of(["c"], [0], steps=20)[0]

@@ -127,7 +127,7 @@ def test_tanh_bounded_actions_and_discrete_variant():
 def test_default_initialisation_keeps_the_timestep_table_small():
     # an N(0, 1) timestep table (torch's Embedding default, the DT gym code's) swamps the state and
     # return-to-go projections inside the shared embedding LayerNorm and slowed learning markedly
-    # (docs/results.md, "Why seqrl's DT learned less than a reference DT"); "normal" draws it, like every Linear, from N(0, 0.02)
+    # (docs/results/learning-gap.md); "normal" draws it, like every Linear, from N(0, 0.02)
     torch.manual_seed(0)
     model = DecisionTransformer(DTConfig(observation_shape=(11,), act_dim=3))
     for layer in (model.embed_timestep, model.embed_state, model.embed_return, model.embed_action, model.action_head.linear):

@@ -184,7 +184,7 @@ def test_shipped_configs_load(path):
 
 
 def test_the_report_config_is_the_seed_002_setting():
-    config = load_finetune_config("odt/hopper-medium-report002")
+    config = load_finetune_config("odt/hopper-medium-dt-architecture")
     m = config.model
     assert (m.n_layer, m.n_head, m.embed_dim, m.context_length) == (3, 1, 128, 20)
     assert config.online.exploration_return == 7200 and config.eval.target_returns == (3600.0,)

@@ -1,4 +1,4 @@
-"""What an ODT run logs per round (issue 21): exploration return, temperature, the policy's
+"""What an ODT run logs per round: exploration return, temperature, the policy's
 entropy on a fixed-seed buffer batch, the buffer's return distribution, and evaluations with both
 the mean and sampled actions; and what the buffer holds after a scripted round."""
 

@@ -241,7 +241,7 @@ def test_collecting_a_run_interrupted_keeps_the_collected_files_whole(out, monke
     lost machine must not leave a cut file there to be committed."""
     import shutil
 
-    from seqrl.experiments.campaign import copy_results
+    from research.campaign.run import copy_results
 
     run, dest = out / "run", out / "results"
     (run / "eval").mkdir(parents=True)

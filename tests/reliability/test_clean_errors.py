@@ -202,7 +202,7 @@ def test_a_mujoco_gl_that_mujoco_does_not_know_is_named(tmp_path, hopper_hdf5):
     assert "Traceback" not in done.stderr
 
 
-@pytest.mark.parametrize("command", [["train", "dt/hopper-medium"], ["finetune", "odt/hopper-medium-report002"]])
+@pytest.mark.parametrize("command", [["train", "dt/hopper-medium"], ["finetune", "odt/hopper-medium-dt-architecture"]])
 def test_a_run_whose_dataset_fails_announces_no_run_folder(capsys, tmp_path, command):
     """Before: "run folder: runs/... (watch it: tensorboard ...)", then the error, and no folder."""
     from seqrl.cli import main

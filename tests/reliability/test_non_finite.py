@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import struct
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,16 @@ def test_rewards_that_overflow_float32_in_training_are_refused(capsys, tmp_path,
     arrays["terminals"][:] = arrays["timeouts"][:] = False
     write_d4rl_file(path, arrays)
     assert_user_error(capsys, ["data", "stats", path], f"{path}: {message}")
+
+
+def test_a_float64_value_beyond_float32s_range_is_one_line_without_numpys_warning(capsys, tmp_path, hopper_arrays):
+    path = tmp_path / "float64.hdf5"
+    arrays = small_arrays(hopper_arrays)
+    arrays["rewards"] = np.where(np.arange(len(arrays["rewards"])) == 5, 1e300, arrays["rewards"]).astype(np.float64)
+    write_d4rl_file(path, arrays, dtype=np.float64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # numpy's "overflow encountered in cast" fails the test
+        assert_user_error(capsys, ["data", "stats", path], f"{path}: 'rewards' holds 1e+300 at row 5: beyond float32's range")
 
 
 def test_a_loss_that_goes_nan_stops_the_run_and_keeps_the_last_good_checkpoint(capsys, tmp_path, hopper_hdf5,

@@ -69,7 +69,7 @@ def test_sac_ship_refuses_picks_that_miss_their_level_unless_forced(capsys, weak
 
 
 def test_data_make_if_missing_leaves_a_stored_dataset_alone(capsys):
-    from seqrl.experiments.dataset_report import dataset_folder, files_fingerprint
+    from research.campaign.datasets import dataset_folder, files_fingerprint
 
     make = ["data", "make", "hopper-random-v5", "--transitions", 200, "--num-envs", 2, "--no-progress"]
     code, err = seqrl(capsys, *make, "--if-missing")  # not there yet: made

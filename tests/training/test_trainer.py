@@ -110,3 +110,49 @@ def test_keep_checkpoints_must_not_be_negative():
 
     with pytest.raises(ConfigError, match="train.keep_checkpoints"):
         TrainConfig(keep_checkpoints=-1)
+
+
+def test_ema_averages_the_weights_step_by_step(hopper_hdf5):
+    """torch's AveragedModel copies the weights at its first update, then ema = d * ema + (1 - d) * w."""
+    from seqrl.training.trainer import batch_to_tensors
+
+    sampler, model = setup(hopper_hdf5)
+    trainer = Trainer(model, TrainConfig(steps=3, batch_size=16, warmup_steps=0, learning_rate=1e-2, ema_decay=0.9,
+                                         num_threads=1), progress=False)
+    weights = []
+    for _ in range(3):
+        trainer.train_step(batch_to_tensors(sampler.sample(), trainer.device))
+        weights.append({k: v.clone() for k, v in trainer.model.state_dict().items()})
+    averaged = trainer.policy_model.state_dict()
+    for name, w in weights[-1].items():
+        expected = 0.9 * (0.9 * weights[0][name] + 0.1 * weights[1][name]) + 0.1 * w
+        assert torch.allclose(averaged[name].float(), expected.float(), atol=1e-6), name
+    assert not torch.equal(averaged["embed_state.weight"], trainer.model.state_dict()["embed_state.weight"])
+
+
+def test_ema_resumes_exactly_and_its_average_is_the_saved_model(hopper_hdf5, tmp_path):
+    from seqrl.training.checkpoint import latest_training_checkpoint, load_model
+
+    cfg = TrainConfig(steps=30, batch_size=16, warmup_steps=5, log_every=5, checkpoint_every=10, num_threads=1,
+                      ema_decay=0.8)
+
+    def run(run_dir, stop_at=None):
+        sampler, model = setup(hopper_hdf5)
+        trainer = Trainer(model, cfg, run_dir=run_dir, progress=False)
+        trainer.fit(sampler, steps=stop_at, resume=True)
+        return trainer
+
+    straight = run(tmp_path / "a")
+    run(tmp_path / "b", stop_at=20)
+    resumed = run(tmp_path / "b")
+    for mine, theirs in ((straight.model, resumed.model), (straight.policy_model, resumed.policy_model)):
+        for (name, p), (_, q) in zip(mine.state_dict().items(), theirs.state_dict().items()):
+            assert torch.equal(p, q), name
+    saved, _ = load_model(latest_training_checkpoint(tmp_path / "a" / "checkpoints"))
+    for name, p in saved.state_dict().items():
+        assert torch.equal(p, straight.policy_model.state_dict()[name]), name
+
+
+def test_ema_decay_must_be_between_0_and_1():
+    with pytest.raises(Exception, match="train.ema_decay must be in"):
+        TrainConfig(ema_decay=1.0)

@@ -1,7 +1,7 @@
-# ODT on Atari Breakout, the report002 setting (docs/results.md) (section 3.3, Tables 8 and 9): 6 layers,
+# ODT on Atari Breakout, the Survey report's setting (section 3.3, Tables 8 and 9): 6 layers,
 # 8 heads, embedding 128, K = 20, ReLU, lr 1e-4, batch 8, 300 updates between rollouts;
 # evaluation RTG 90 and exploration RTG 180; pretraining on the trajectories with the top
-# 0.2 % of returns. Values the report does not give are those of report002.yaml (the ODT code's:
+# 0.2 % of returns. Values the report does not give are those of dt-architecture.yaml (the ODT code's:
 # warm-up, weight decay, clip, temperature; 25000 pretraining updates, 100 rounds, buffer 1000).
 #
 # Discrete actions: the categorical head (a softmax policy, so exploration samples from it) with

@@ -1,4 +1,4 @@
-# ODT on Atari Pong, the report002 setting (docs/results.md) (Tables 8 and 9): atari-breakout.yaml with
+# ODT on Atari Pong, the Survey report's setting (Tables 8 and 9): atari-breakout.yaml with
 # evaluation RTG 20 and exploration RTG 40. The report keeps K = 20 here (the DT code's Pong
 # uses 50 offline). Target entropy 0.5 * log 6 = 0.90 nats for Pong's 6 actions.
 base: atari-breakout.yaml

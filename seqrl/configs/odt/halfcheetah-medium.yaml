@@ -1,5 +1,5 @@
-# ODT on HalfCheetah medium: evaluation RTG 6000, online (exploration) RTG 12000 (the seed-002
-# report's Tables 5 and 6, as in the -report002 file); every other value is the ODT paper's, odt-paper.yaml.
+# ODT on HalfCheetah medium: evaluation RTG 6000, online (exploration) RTG 12000 (the Survey
+# report's Tables 5 and 6, as in the -dt-architecture file); every other value is the ODT paper's, odt-paper.yaml.
 base: odt-paper.yaml
 data:
   dataset: halfcheetah-medium-v5

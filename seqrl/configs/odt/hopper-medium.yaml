@@ -1,5 +1,5 @@
-# ODT on Hopper medium: evaluation RTG 3600, online (exploration) RTG 7200 (reference-facts.md,
-# ODT paper code defaults for hopper-medium).
+# ODT on Hopper medium: evaluation RTG 3600, online (exploration) RTG 7200 (the ODT paper's
+# code, facebookresearch/online-dt, its hopper-medium settings).
 base: odt-paper.yaml
 data:
   dataset: hopper-medium-v5

@@ -1,8 +1,7 @@
 # Online Decision Transformer with the defaults of the ODT paper's code (Zheng et al. 2022,
-# facebookresearch/online-dt main.py), as recorded for hopper-medium in
-# shared/guides/reference-facts.md ("ODT (paper code defaults, hopper-medium)"). The per-task files
-# beside this one set the dataset and the two return targets; the values here are the recorded
-# hopper-medium ones, used for every task (reference-facts records no per-task table).
+# facebookresearch/online-dt main.py and its hopper-medium command line). The per-task files
+# beside this one set the dataset and the two return targets; the values here are the hopper-medium
+# ones, used for every task.
 #
 #   seqrl finetune odt/hopper-medium            (pretrain 5000 updates, then 1500 rounds)
 #   seqrl finetune odt/hopper-medium --from runs/<offline run>/model online.pretrain_updates=0

@@ -1,9 +1,9 @@
-# Seed-002 report ("Survey on RL via Sequence Modeling using DT"), section 4.3, Figures 7-9 and
+# "Survey on Reinforcement Learning via Sequence Modeling using Decision Transformer" report, section 4.3, Figures 7-9 and
 # Table 12: offline DT with context length K = 10, 20, 30 on Hopper, Walker2d and HalfCheetah
 # medium, evaluated at both of the DT paper's target returns with 100 episodes, 3 runs. As the
 # report (its Table 2): 3 layers, 1 head, embedding 128, ReLU, lr 1e-4, batch size 8, "5 epochs"
 # (read as the DT code's 5 iterations of 10k updates). Other values are the DT gym code's
-# (shared/guides/reference-facts.md). The ODT half of the study: context_length_odt.yaml.
+# (kzl/decision-transformer gym/experiment.py). The ODT half of the study: context_length_odt.yaml.
 #
 #   seqrl sweep studies/context_length_dt [--workers N] [--backend ray]
 #   seqrl report sweeps/context_length_dt

@@ -1,4 +1,4 @@
-# Seed-001 report, section 5.1, Figures 3-5: the baseline DT (3 layers, 1 head, embedding 128,
+# "Exploration of Sequence Modeling for Reinforcement Learning" report, section 5.1, Figures 3-5: the baseline DT (3 layers, 1 head, embedding 128,
 # K = 20, batch 64, lr 1e-4, 10 epochs; the DT gym code's hyperparameters) trained on the random,
 # medium and expert datasets of HalfCheetah, Hopper and Walker2d, each evaluated at the DT paper's
 # two target returns. Datasets are the ones seqrl makes (`seqrl data make hopper-medium-v5`; see
@@ -8,7 +8,7 @@
 #   seqrl report sweeps/dataset_level
 name: dataset_level
 description: >-
-  DT trained on random, medium and expert data of HalfCheetah, Hopper and Walker2d (seed-001
+  DT trained on random, medium and expert data of HalfCheetah, Hopper and Walker2d (Exploration report
   report, section 5.1, Figures 3-5).
 budget: >-
   3 environments x 3 levels x 3 seeds = 27 runs; each 100k updates at batch 64 and 10 evaluations

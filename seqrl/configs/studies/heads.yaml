@@ -1,6 +1,6 @@
-# Seed-001 report ("Exploration of Sequence Modeling for RL"), sections 5.2 (architecture) and
+# "Exploration of Sequence Modeling for Reinforcement Learning" report, sections 5.2 (architecture) and
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
-# 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
+# 10 epochs; the DT gym code's hyperparameters, kzl/decision-transformer gym/experiment.py) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds and the DT code's 100 evaluation episodes per target.
 #

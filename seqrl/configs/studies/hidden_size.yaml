@@ -1,6 +1,6 @@
-# Seed-001 report ("Exploration of Sequence Modeling for RL"), sections 5.2 (architecture) and
+# "Exploration of Sequence Modeling for Reinforcement Learning" report, sections 5.2 (architecture) and
 # 5.3 (tokenization): the baseline DT (3 layers, 1 head, embedding 128, K = 20, batch 64, lr 1e-4,
-# 10 epochs; the DT gym code's hyperparameters, shared/guides/reference-facts.md) trained on
+# 10 epochs; the DT gym code's hyperparameters, kzl/decision-transformer gym/experiment.py) trained on
 # HalfCheetah medium, one value changed at a time. The report states no seed or episode count:
 # 3 seeds and the DT code's 100 evaluation episodes per target.
 #
@@ -8,7 +8,7 @@
 #   seqrl report sweeps/hidden_size
 name: hidden_size
 description: >-
-  DT on HalfCheetah medium with hidden (embedding) size 32, 64, 128 (default), 256, 512 (seed-001
+  DT on HalfCheetah medium with hidden (embedding) size 32, 64, 128 (default), 256, 512 (Exploration report
   report, Figure 6).
 budget: >-
   5 settings x 3 seeds = 15 runs; each 100k updates at batch 64 and 10 evaluations x 2 targets x

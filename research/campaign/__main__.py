@@ -1,0 +1,5 @@
+import sys
+
+from research.campaign.cli import main
+
+sys.exit(main())

@@ -1,9 +1,0 @@
-# The ODT setting of report002.yaml on halfcheetah medium: evaluation RTG 6000,
-# exploration RTG 12000 (the report's Tables 5 and 6).
-base: report002.yaml
-data:
-  dataset: halfcheetah-medium-v5
-eval:
-  target_returns: [6000]
-online:
-  exploration_return: 12000
