@@ -52,10 +52,14 @@ class EnvSlotsWorker:
 
     def __init__(self, factory: Callable[[], gym.Env], num_envs: int):
         self.num_envs = num_envs
-        self._connection, child = mp.Pipe()
-        # the default start method (fork on Linux), as Gymnasium's AsyncVectorEnv: spawn or forkserver would
-        # break every user script without an `if __name__ == "__main__":` guard; the child only steps environments
-        self._process = mp.Process(target=_serve, args=(child, CloudpickleWrapper(factory), num_envs), daemon=True)
+        # spawned, not forked: the parent runs torch's threads, and a fork copies their locks in whatever
+        # state they are (a child that then takes one waits forever). It costs the child's imports once per
+        # evaluation (a 10-slot Hopper worker started in 0.55 s against a fork's 0.26, on a loaded 2-core
+        # AMD EPYC Zen 5), and a script that evaluates with pipelined workers needs the
+        # `if __name__ == "__main__":` guard that spawned processes need.
+        context = mp.get_context("spawn")
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=_serve, args=(child, CloudpickleWrapper(factory), num_envs), daemon=True)
         self._process.start()
         child.close()
         self._connection.send(("spaces", None))

@@ -81,3 +81,13 @@ def test_the_model_leaves_one_core_to_the_workers_and_gets_it_back():
     finally:
         DTAgent.act = act
         torch.set_num_threads(previous)
+
+
+def test_the_worker_is_spawned_not_forked_from_a_threaded_parent():
+    """A fork would copy the locks of torch's running threads in whatever state they are."""
+    worker = EnvSlotsWorker(env_factory("Hopper-v5"), 1)
+    try:
+        assert type(worker._process).__name__ == "SpawnProcess"
+        assert worker.single_action_space.shape == (3,)
+    finally:
+        worker.close()
