@@ -59,8 +59,10 @@ def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5
     proc = seqrl("data", "stats", hopper_hdf5, hopper_hdf5, "--json", "--plot", png)
     assert set(json.loads(proc.stdout)) == {str(hopper_hdf5)}  # stdout: the JSON alone
     assert f"episode returns and lengths: {png}" in proc.stderr
-    width, height = Image.open(png).size
-    assert (width, height) == (1100, 616)  # 10 x 2.8 inches a row at 110 dpi, two rows
+    one = tmp_path / "stats" / "one.png"
+    seqrl("data", "stats", hopper_hdf5, "--plot", one)
+    (width, height), (_, one_height) = Image.open(png).size, Image.open(one).size
+    assert width > 1000 and height > 1.7 * one_height  # a row of two panels per dataset
 
 
 @pytest.mark.parametrize(

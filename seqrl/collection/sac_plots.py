@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.collection.sac_config import SACConfig
-from seqrl.utils.io import save_png
+from seqrl.utils.plotting import figure, save
 
 
 def plot_training_curve(rows: list[dict[str, Any]], out_path: Path, cfg: SACConfig,
@@ -22,15 +22,10 @@ def plot_training_curve(rows: list[dict[str, Any]], out_path: Path, cfg: SACConf
     evals = [r for r in rows if r["kind"] == "eval"]
     if not evals:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     steps = np.array([r["step"] for r in evals])
     mean = np.array([r["return_mean"] for r in evals])
     std = np.array([r["return_std"] for r in evals])
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    fig, (ax,) = figure(1, panel_size=(6, 3))
     ax.plot(steps, mean, marker="o", markersize=3, label=f"SAC seed {cfg.seed}")
     ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
     for (name, step), color in zip((marks or {}).items(), ("tab:orange", "tab:green", "tab:red")):
@@ -40,10 +35,7 @@ def plot_training_curve(rows: list[dict[str, Any]], out_path: Path, cfg: SACConf
     ax.set_title(cfg.env_id)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    save_png(fig, out_path)
-    plt.close(fig)
-    return out_path
+    return save(fig, out_path, dpi=120)
 
 
 def read_metrics(run_dir: str | os.PathLike) -> list[dict[str, Any]]:

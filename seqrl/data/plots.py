@@ -7,20 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from seqrl.data.dataset import TrajectoryDataset
-from seqrl.utils.io import save_png
+from seqrl.utils.plotting import figure, save
 
 
 def plot_episode_distributions(datasets: list[tuple[str, TrajectoryDataset]], path: str | Path) -> Path:
     """Histograms of each dataset's episode returns and episode lengths, a row per dataset: where
     the data's episodes end (a medium policy's falls) shows here and not in a mean."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
-    fig, axes = plt.subplots(len(datasets), 2, figsize=(10, 2.8 * len(datasets)), squeeze=False)
-    for (left, right), (name, dataset) in zip(axes, datasets):
+    fig, axes = figure(2 * len(datasets), ncols=2, panel_size=(5, 2.6))
+    for left, right, (name, dataset) in zip(axes[0::2], axes[1::2], datasets):
         returns, lengths = dataset.episode_returns(), dataset.episode_lengths
         left.hist(returns, bins=50, color="tab:blue")
         left.axvline(float(np.mean(returns)), color="black", linestyle="--", label=f"mean {np.mean(returns):.1f}")
@@ -30,7 +24,4 @@ def plot_episode_distributions(datasets: list[tuple[str, TrajectoryDataset]], pa
         right.axvline(float(np.median(lengths)), color="black", linestyle="--", label=f"median {np.median(lengths):g}")
         right.set(title=f"{name}: {dataset.num_transitions} steps", xlabel="episode length (steps)", ylabel="episodes")
         right.legend(frameon=False)
-    fig.tight_layout()
-    save_png(fig, path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=110)

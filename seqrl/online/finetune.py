@@ -61,7 +61,8 @@ from seqrl.training.odt_objective import make_odt_objective
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.trainer import Trainer, batch_to_tensors, check_device
-from seqrl.utils.io import atomic_write_text, save_png
+from seqrl.utils.io import atomic_write_text
+from seqrl.utils.plotting import figure, save
 from seqrl.utils.logger import read_jsonl
 from seqrl.utils.runs import run_lock
 
@@ -514,7 +515,7 @@ def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title
     evals = [r for r in rows if r["kind"] == "eval" and "online_env_steps" in r]
     if not evals:
         return None
-    fig, ax = _figure(1, 1, (7, 4.5))
+    fig, (ax,) = figure(1, panel_size=(7, 3.5))
     for label, style, points, mean, std in eval_curves(rows, "online_env_steps"):
         x = np.array([r["online_env_steps"] for r in points])
         ax.plot(x, mean, style, marker="o", label=label)
@@ -528,7 +529,7 @@ def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, out_path)
+    return save(fig, out_path, dpi=110)
 
 
 def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
@@ -538,7 +539,7 @@ def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "")
     online = [r for r in rows if r["kind"] == "online" and "temperature" in r]
     if not online:
         return None
-    fig, axes = _figure(3, 1, (7, 9))
+    fig, axes = figure(3, ncols=1, panel_size=(7, 2.7))
     x = [r["round"] for r in online]
     ax = axes[0]
     ax.plot(x, [r["return_mean"] for r in online], ".", color="gray", alpha=0.5, label="exploration")
@@ -559,7 +560,7 @@ def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "")
     axes[2].legend(fontsize=7)
     for a in axes:
         a.grid(alpha=0.3)
-    return _save(fig, out_path)
+    return save(fig, out_path, dpi=110)
 
 
 EVAL_KINDS = {"eval": "-", "eval_sampled": "--", "eval_mean": "--"}  # evaluation row kinds, their line styles
@@ -575,18 +576,3 @@ def eval_curves(rows: list[dict[str, Any]], x_key: str):
             label = f"evaluation ({points[0].get('actions', 'mean')}), target {prefix.removeprefix('target_')}"
             yield (label, style, points, np.array([r[f"{prefix}/return_mean"] for r in points]),
                    np.array([r[f"{prefix}/return_std"] for r in points]))
-
-
-def _figure(rows: int, cols: int, size: tuple[float, float]):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, cols, sharex=rows > 1)
-    return fig, axes
-
-
-def _save(fig, out_path: str | Path) -> Path:
-    fig.tight_layout()
-    return save_png(fig, out_path, dpi=110)
