@@ -19,6 +19,20 @@ def setup(hopper_hdf5, seed=0):
     return sampler, model
 
 
+def straight_and_resumed(hopper_hdf5, cfg, tmp_path):
+    """The same run trained straight to its end (in tmp_path/a), and stopped (with a checkpoint) at
+    step 20 then resumed (in tmp_path/b); returns both trainers."""
+    def run(run_dir, stop_at=None):
+        sampler, model = setup(hopper_hdf5)
+        trainer = Trainer(model, cfg, run_dir=run_dir, progress=False)
+        trainer.fit(sampler, steps=stop_at, resume=True)
+        return trainer
+
+    straight = run(tmp_path / "a")
+    run(tmp_path / "b", stop_at=20)
+    return straight, run(tmp_path / "b")
+
+
 def test_training_lowers_the_loss(hopper_hdf5):
     # actions that are a function of the state, so that there is something to learn (the fixture's
     # are random: a model starting near their mean has nothing left to lower)
@@ -48,16 +62,7 @@ def test_warmup_then_constant_and_cosine():
 
 def test_resume_gives_bitwise_identical_weights_and_logs(hopper_hdf5, tmp_path):
     cfg = TrainConfig(steps=30, batch_size=16, warmup_steps=5, log_every=5, checkpoint_every=10, num_threads=1)
-
-    def run(run_dir, stop_at=None):
-        sampler, model = setup(hopper_hdf5)
-        trainer = Trainer(model, cfg, run_dir=run_dir, progress=False)
-        trainer.fit(sampler, steps=stop_at, resume=True)
-        return trainer
-
-    straight = run(tmp_path / "a")
-    run(tmp_path / "b", stop_at=20)  # stops (and checkpoints) at 20
-    resumed = run(tmp_path / "b")
+    straight, resumed = straight_and_resumed(hopper_hdf5, cfg, tmp_path)
     for (name, p), (_, q) in zip(straight.model.state_dict().items(), resumed.model.state_dict().items()):
         assert torch.equal(p, q), name
 
@@ -135,16 +140,7 @@ def test_ema_resumes_exactly_and_its_average_is_the_saved_model(hopper_hdf5, tmp
 
     cfg = TrainConfig(steps=30, batch_size=16, warmup_steps=5, log_every=5, checkpoint_every=10, num_threads=1,
                       ema_decay=0.8)
-
-    def run(run_dir, stop_at=None):
-        sampler, model = setup(hopper_hdf5)
-        trainer = Trainer(model, cfg, run_dir=run_dir, progress=False)
-        trainer.fit(sampler, steps=stop_at, resume=True)
-        return trainer
-
-    straight = run(tmp_path / "a")
-    run(tmp_path / "b", stop_at=20)
-    resumed = run(tmp_path / "b")
+    straight, resumed = straight_and_resumed(hopper_hdf5, cfg, tmp_path)
     for mine, theirs in ((straight.model, resumed.model), (straight.policy_model, resumed.policy_model)):
         for (name, p), (_, q) in zip(mine.state_dict().items(), theirs.state_dict().items()):
             assert torch.equal(p, q), name
