@@ -1,6 +1,6 @@
 """The ``seqrl`` command line. Each subcommand calls one function of the Python API.
 
-    seqrl train [CONFIG] [section.key=value ...] [--run-dir DIR] [--resume]   (CONFIG: dt/hopper-medium or a YAML path)
+    seqrl train [CONFIG] [section.key=value ...] [--run-dir DIR] [--resume] [--init-from RUN_OR_MODEL]   (CONFIG: dt/hopper-medium or a YAML path)
     seqrl eval CHECKPOINT [eval.key=value ...] [--env ENV] [--targets R ...] [--episodes N]
     seqrl finetune [CONFIG.yaml] [section.key=value ...] [--from CHECKPOINT] [--run-dir DIR] [--resume]
     seqrl data stats DATASET
@@ -61,7 +61,8 @@ def cmd_train(args) -> int:
         if not config_path.exists():
             raise ConfigError(f"{config_path}: no such file (is {args.run_dir} a seqrl train run folder?)")
     config = load_config(config_path, overrides)
-    result = api.train(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress, log=say)
+    result = api.train(config, run_dir=args.run_dir, resume=args.resume, progress=not args.no_progress, log=say,
+                       init_from=args.init_from)
     return _print_train_result(result)
 
 
@@ -517,6 +518,9 @@ def add_train_parsers(sub) -> None:
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. train.steps=1000")
     p.add_argument("--run-dir", help="the run's folder (default: runs/<name>_<dataset>_seed<seed>_<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    p.add_argument("--init-from", metavar="RUN_OR_MODEL", help="start from this run's model (a run, model or "
+                   "checkpoints/step_* folder): all of it, or its transformer body for other observation or action "
+                   "sizes (same as train.init_from=...)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_train)
 

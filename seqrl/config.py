@@ -115,6 +115,12 @@ class TrainConfig:
     precision: str = "fp32"
     compile: bool = False  # torch.compile the model
     num_threads: int | None = None  # torch intra-op threads; None leaves torch's default
+    # a run folder, model folder or checkpoints/step_* folder whose weights this run starts from
+    # (seqrl train --init-from; seqrl.training.transfer): all of them where the observation and
+    # action sizes agree, else the transformer body with fresh state and action layers; None: a fresh model
+    init_from: str | None = None
+    freeze_body_steps: int = 0  # the carried-over body takes no update in the first this many steps
+    carried_lr_scale: float = 1.0  # the carried-over parameters learn at this times the learning rate
 
     def __post_init__(self):
         check_finite_fields(self, "train")
@@ -139,6 +145,7 @@ class TrainConfig:
                 raise ConfigError(f"train.{key} must be >= 0, got {getattr(self, key)}")
         if self.num_threads is not None and self.num_threads < 1:
             raise ConfigError(f"train.num_threads must be >= 1 (or null for torch's default), got {self.num_threads}")
+        self._check_init_from()
         if self.device != "auto":
             import torch
 
@@ -152,6 +159,14 @@ class TrainConfig:
             raise ConfigError(f"train.optimizer must be one of {', '.join(OPTIMIZERS)}, got '{self.optimizer}'")
         if self.precision not in TRAIN_PRECISIONS:
             raise ConfigError(f"train.precision must be one of {', '.join(TRAIN_PRECISIONS)}, got '{self.precision}'")
+
+    def _check_init_from(self) -> None:
+        if self.init_from == "":
+            raise ConfigError("train.init_from must name a run or model folder (or be null), got ''")
+        if self.freeze_body_steps < 0:
+            raise ConfigError(f"train.freeze_body_steps must be >= 0, got {self.freeze_body_steps}")
+        if self.carried_lr_scale <= 0:
+            raise ConfigError(f"train.carried_lr_scale must be > 0, got {self.carried_lr_scale}")
 
 
 @dataclass(frozen=True)
@@ -264,6 +279,9 @@ ADDED_KEYS = {
     "eval.interim_episodes": None,
     "data.window_sampling": "start",
     "train.ema_decay": None,
+    "train.init_from": None,
+    "train.freeze_body_steps": 0,
+    "train.carried_lr_scale": 1.0,
 }
 
 

@@ -8,6 +8,7 @@ folder is saved. ``seqrl.online.finetune`` is the other kind of run, on the same
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,20 +45,26 @@ def train(
     progress: bool = True,
     dataset: TrajectoryDataset | None = None,
     log: Callable[[str], None] | None = None,
+    init_from: str | Path | None = None,
 ) -> TrainResult:
     """Train a Decision Transformer as ``config`` says; evaluate as ``config.eval`` says.
 
     ``log`` (``seqrl train``: print) hears the run folder first (once the dataset and model are
-    ready), and the step a resume starts at.
+    ready), the step a resume starts at, and what a run started from another model carried over.
+    ``init_from`` (``seqrl train --init-from``): sets ``train.init_from``, the run, model or
+    checkpoint folder whose weights the model starts from (``seqrl.training.transfer``).
     """
+    if init_from is not None:
+        config = dataclasses.replace(config, train=dataclasses.replace(config.train, init_from=str(init_from)))
     run_dir = run_setup.chosen_run_dir(config, run_dir, resume)
     run_setup.check_run_folder(config, run_dir, resume, hint=f" (or with none: seqrl train --run-dir {run_dir} "
                                                              f"--resume reads this file)")
     check_device(config.train.device)
     config = run_setup.with_train_precision(config)
-    setup = run_setup.build(config, dataset)
+    setup = run_setup.build(config, dataset, run_dir if resume else None)
     run_setup.check_batch_memory(config, setup.model.config)
-    run_setup.announce_run(run_dir, resume, log)  # once the run can start: not for a dataset that fails to load
+    # once the run can start: not for a dataset or train.init_from model that fails to load
+    run_setup.announce_run(run_dir, resume, log, setup.carry_over)
     with run_lock(run_dir):
         run_setup.check_run_folder(config, run_dir, resume)  # again: another process may have started in it meanwhile
         return _train(setup, run_dir, resume, progress, log)
@@ -67,8 +74,8 @@ def _train(setup: RunSetup, run_dir: Path, resume: bool, progress: bool,
            log: Callable[[str], None] | None) -> TrainResult:
     config = setup.config
     atomic_write_text(run_dir / "config.yaml", config.to_yaml())
-    trainer = Trainer(setup.model, config.train, objective=setup.objective,
-                      run_dir=run_dir, model_info=setup.model_info, progress=progress)
+    trainer = Trainer(setup.model, config.train, objective=setup.objective, run_dir=run_dir,
+                      model_info=setup.model_info, progress=progress, carry_over=setup.carry_over)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
         agent = setup.agent(tr.policy_model, tr.device, config.eval.deterministic, setup.evaluation_precision())

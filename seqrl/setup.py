@@ -32,6 +32,7 @@ from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.models.precision import resolve_train_precision
 from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
+from seqrl.training import transfer
 from seqrl.training.odt_objective import ODTObjective
 from seqrl.training.trainer import resolve_device
 from seqrl.utils.io import read_json
@@ -40,7 +41,8 @@ from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
 __all__ = [
     "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
     "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
-    "check_eval_context", "run_model_config", "make_sampler", "objective_for", "measure_train_rate", "make_agent",
+    "check_eval_context", "run_model_config", "carry_over_into", "make_sampler", "objective_for", "measure_train_rate",
+    "make_agent",
     "default_run_dir", "chosen_run_dir", "check_run_folder", "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes",
     "check_batch_memory", "load_eval_result",
 ]
@@ -183,6 +185,7 @@ class RunSetup:
     targets: tuple[float, ...]
     sampler: WindowSampler
     objective: Any = None
+    carry_over: transfer.CarryOver | None = None  # what the model took from train.init_from's
 
     def agent(self, model, device, deterministic: bool, precision: str, generator=None) -> DTAgent:
         return make_agent(model, self.model_info, device, deterministic, precision, self.config.eval.context_length,
@@ -201,8 +204,11 @@ class RunSetup:
                                     resolve_device(self.config.train.device))
 
 
-def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) -> RunSetup:
-    """Load the dataset and build a fresh model, its sampler and objective as a config describes."""
+def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None,
+          resume_dir: Path | None = None) -> RunSetup:
+    """Load the dataset and build a fresh model, its sampler and objective as a config describes;
+    the model starts from ``train.init_from``'s where the config names one. ``resume_dir``: the
+    folder of a run being resumed, whose checkpoint then says what it carried over."""
     if dataset is None:
         dataset = load_dataset(config.data.dataset)
     env_id = infer_env_id(dataset, config.eval.env_id)
@@ -221,6 +227,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
 
     torch.manual_seed(config.train.seed)
     model = DecisionTransformer(model_config)
+    carry_over = carry_over_into(model, config, resume_dir)
     model_info = {
         "env_id": env_id,
         "dataset": config.data.dataset,
@@ -232,8 +239,29 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None) ->
     }
     if dataset_env_kwargs(dataset):
         model_info["env_kwargs"] = dataset_env_kwargs(dataset)
+    if carry_over is not None:
+        model_info[transfer.RECORD_KEY] = carry_over.to_record()
     return RunSetup(config, dataset, env_id, model, model_info, tuple(model_info["target_returns"]), sampler,
-                    objective_for(model))
+                    objective_for(model), carry_over)
+
+
+def carry_over_into(model: DecisionTransformer, config: ExperimentConfig,
+                    resume_dir: Path | None) -> transfer.CarryOver | None:
+    """``train.init_from``'s weights copied into the fresh ``model``, or, for a run resumed from a
+    checkpoint, what it carried over when it began: the source is not read again, since the
+    checkpoint's weights replace the model's."""
+    train = config.train
+    if train.init_from is None:
+        # checked here, not in TrainConfig: seqrl.train(init_from=...) sets train.init_from after the config is made
+        if train.freeze_body_steps or train.carried_lr_scale != 1.0:
+            key = "freeze_body_steps" if train.freeze_body_steps else "carried_lr_scale"
+            raise ConfigError(f"train.{key} applies to the parameters carried over from train.init_from, "
+                              f"which is not set")
+        return None
+    checkpoint = None if resume_dir is None else latest_training_checkpoint(Path(resume_dir) / "checkpoints")
+    if checkpoint is not None:
+        return transfer.recorded_carry_over(checkpoint)
+    return transfer.init_from(model, train.init_from)
 
 
 def run_model_config(config: ExperimentConfig, observation_shape: tuple[int, ...], act_dim: int) -> DTConfig:
@@ -376,16 +404,19 @@ def check_run_folder(config: ExperimentConfig, run_dir: Path, resume: bool, hint
                               f"resume with the same one{hint}")
 
 
-def announce_run(run_dir: Path, resume: bool, log: Callable[[str], None] | None) -> None:
-    """Say where a run writes before it starts (so TensorBoard can watch it train) and, resuming,
-    the step it continues from."""
+def announce_run(run_dir: Path, resume: bool, log: Callable[[str], None] | None,
+                 carry_over: transfer.CarryOver | None = None) -> None:
+    """Say where a run writes before it starts (so TensorBoard can watch it train), resuming, the
+    step it continues from, and starting, what it carried over from ``train.init_from``."""
     if log is None:
         return
     log(f"run folder: {run_dir}  (watch it: tensorboard --logdir {run_dir / 'tensorboard'})")
+    step = resume_step(run_dir) if resume else None
     if resume:
-        step = resume_step(run_dir)
         log(f"resuming from step {step} (checkpoint in {run_dir / 'checkpoints'})" if step is not None
             else f"no checkpoint in {run_dir / 'checkpoints'}: starting from step 0")
+    if carry_over is not None and step is None:
+        log(carry_over.note())
 
 
 def resume_step(run_dir: Path) -> int | None:

@@ -26,15 +26,20 @@ def pytest_unconfigure(config):
 
 def random_hopper_arrays(n_steps: int = 3000, seed: int = 0, max_episode_steps: int = 1000) -> dict[str, np.ndarray]:
     """Real Hopper-v5 transitions under uniform random actions, in D4RL's flat layout."""
+    return random_env_arrays("Hopper-v5", n_steps, seed, max_episode_steps)
+
+
+def random_env_arrays(env_id: str, n_steps: int, seed: int = 0, max_episode_steps: int = 1000) -> dict[str, np.ndarray]:
+    """Real transitions of a MuJoCo environment under uniform random actions, in D4RL's flat layout."""
     import gymnasium as gym
 
-    env = gym.make("Hopper-v5", max_episode_steps=max_episode_steps)
+    env = gym.make(env_id, max_episode_steps=max_episode_steps)
     rng = np.random.default_rng(seed)
     keys = ("observations", "actions", "rewards", "terminals", "timeouts", "next_observations")
     out = {k: [] for k in keys}
     obs, _ = env.reset(seed=seed)
     for _ in range(n_steps):
-        action = rng.uniform(-1, 1, 3).astype(np.float32)
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         for k, v in zip(keys, (obs, action, reward, terminated, truncated and not terminated, next_obs)):
             out[k].append(v)
@@ -62,6 +67,14 @@ def hopper_arrays():
 def hopper_hdf5(tmp_path, hopper_arrays):
     path = tmp_path / "hopper-random-tiny.hdf5"
     write_d4rl_file(path, hopper_arrays)
+    return path
+
+
+@pytest.fixture
+def walker_hdf5(tmp_path):
+    """A second tiny dataset, of another task's sizes (17 observations, 6 actions to Hopper's 11 and 3)."""
+    path = tmp_path / "walker2d-random-tiny.hdf5"
+    write_d4rl_file(path, random_env_arrays("Walker2d-v5", 1000))
     return path
 
 

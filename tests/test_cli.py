@@ -77,6 +77,7 @@ def test_data_stats_plot_draws_each_dataset_and_keeps_the_json_clean(hopper_hdf5
         (["train", "train.lr=1e-3"], "; did you mean 'train.learning_rate'?"),  # a common short name
         (["train", "train.steps=many"], "'train.steps' must be an integer"),
         (["train", "eval.env_id=Hopper-v99"], "unknown environment id 'Hopper-v99'"),
+        (["train", "--init-from", "TMP/nope"], "train.init_from (--init-from) TMP/nope: no such run or model folder"),
         (["eval", "no/such/run"], "no/such/run: no such checkpoint folder"),
         (["data", "stats", "missing-dataset-v0"], "missing-dataset-v0: no such dataset"),
         # an output named unlike what is written to it is refused before the work (it replaced notes.md with a PNG)
@@ -171,6 +172,20 @@ def test_resume_without_a_config_uses_the_runs_own(tmp_path, hopper_hdf5):
     assert (run_dir / "model" / "model.safetensors").read_bytes() == before  # already finished: nothing retrained
     proc = seqrl("train", "--run-dir", tmp_path / "missing", "--resume", check=False)
     assert proc.returncode == 2 and "missing/config.yaml: no such file" in proc.stderr
+
+
+def test_init_from_another_tasks_run_and_a_body_that_differs(tmp_path, hopper_hdf5, walker_hdf5):
+    common = ["train.steps=5", "train.num_threads=1", "train.eval_at_end=false", *TINY_MODEL, "--no-progress"]
+    seqrl("train", f"data.dataset={hopper_hdf5}", *common, "--run-dir", tmp_path / "hopper")
+    proc = seqrl("train", f"data.dataset={walker_hdf5}", *common, "--run-dir", tmp_path / "walker",
+                 "--init-from", tmp_path / "hopper")
+    assert (f"init from {tmp_path / 'hopper' / 'model'}: 19 tensors carried over; "
+            f"new: embed_state, embed_action, action_head\n") in proc.stdout
+    proc = seqrl("train", f"data.dataset={walker_hdf5}", *common, "model.n_layer=2", "--run-dir", tmp_path / "deeper",
+                 "--init-from", tmp_path / "hopper", check=False)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "the transformer body differs: 'gpt.blocks.1.ln_1.weight' is (16,) in this run's model, absent" in proc.stderr
+    assert not (tmp_path / "deeper").exists()
 
 
 def test_corrupt_checkpoint_is_reported(tmp_path, hopper_hdf5):

@@ -28,6 +28,12 @@ from seqrl.models.config import DTConfig
 from seqrl.models.gpt import GPT
 from seqrl.models.heads import CategoricalHead, DeterministicHead, TanhGaussianHead
 
+# the modules sized by the environment's observations and actions; every other one (the GPT, the
+# embedding LayerNorm, the timestep table, the return embedding and head) is the transformer body,
+# which a model of another MuJoCo task can take over (seqrl.training.transfer)
+ENV_LAYERS = ("embed_state", "embed_action", "action_head", "state_head")
+
+
 class DecisionTransformer(nn.Module):
     def __init__(self, config: DTConfig):
         super().__init__()

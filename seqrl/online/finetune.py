@@ -126,6 +126,8 @@ class FinetuneConfig(ExperimentConfig):
         if self.online.init_from is None and self.model.action_head not in STOCHASTIC_HEADS:
             raise ConfigError(f"model.action_head must be 'tanh_gaussian' or 'categorical' (discrete actions) for online "
                               f"finetuning, got '{self.model.action_head}'")
+        if self.train.init_from is not None:
+            raise ConfigError("train.init_from is seqrl train's; seqrl finetune starts from online.init_from (--from)")
         if self.train.ema_decay is not None:  # exploration and the buffer would follow other weights than evaluation
             raise ConfigError("train.ema_decay: a moving average of the weights is for offline training only (seqrl train)")
 

@@ -21,6 +21,7 @@ from seqrl.models.precision import autocast, native_bf16, resolve_train_precisio
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.losses import DTObjective, Objective
 from seqrl.training.optim import learning_rate_at, make_optimizer, set_learning_rate
+from seqrl.training.transfer import CarryOver
 from seqrl.utils.logger import RunLogger
 
 
@@ -84,7 +85,11 @@ class Trainer:
         model_info: dict[str, Any] | None = None,
         logger: RunLogger | None = None,
         progress: bool = True,
+        carry_over: CarryOver | None = None,
     ):
+        """``carry_over``: what the model took from another (``seqrl.training.transfer``), whose
+        parameters learn at ``train.carried_lr_scale`` times the rate, the body of them frozen for
+        the first ``train.freeze_body_steps`` steps."""
         self.config = config
         self.device = resolve_device(config.device)
         if config.num_threads:
@@ -96,7 +101,9 @@ class Trainer:
                           f"AVX-512 BF16 on a CPU, compute capability < 8 on CUDA): autocast emulates it, several "
                           f"times slower than fp32; train.precision=auto picks fp32 here", stacklevel=2)
         self.objective = objective or DTObjective(config.state_loss_weight, config.return_loss_weight)
-        self.optimizer = make_optimizer(self.model, config)
+        self.optimizer = make_optimizer(self.model, config, carry_over.carried if carry_over else ())
+        body = set(carry_over.body) if carry_over and config.freeze_body_steps else set()
+        self._frozen_body = [p for name, p in self.model.named_parameters() if name in body]
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.model_info = model_info or {}
         self.logger = logger or RunLogger(self.run_dir)
@@ -115,6 +122,7 @@ class Trainer:
     # -- one update ---------------------------------------------------------------------------
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         self.model.train()
+        self._freeze_body()
         set_learning_rate(self.optimizer, learning_rate_at(self.step, self.config))
         with autocast(self.precision, self.device):
             loss, metrics = self.objective(self._forward_model, batch)
@@ -130,6 +138,13 @@ class Trainer:
         metrics["loss"] = loss.detach()
         metrics["grad_norm"] = grad_norm.detach()
         return metrics
+
+    def _freeze_body(self) -> None:
+        # a parameter without a gradient is skipped by the optimiser: no step, no weight decay, and
+        # no moments until it is unfrozen (its Adam then starts as a fresh parameter's would)
+        frozen = self.step < self.config.freeze_body_steps
+        for p in self._frozen_body:
+            p.requires_grad_(not frozen)
 
     def _watch(self, loss: torch.Tensor, grad_norm: torch.Tensor) -> None:
         """Remember the first update whose loss or gradient norm is not finite, without a device
@@ -196,7 +211,7 @@ class Trainer:
             if due_log:
                 elapsed = time.perf_counter() - window_start
                 row = {k: float(v) for k, v in metrics.items()}
-                row["learning_rate"] = self.optimizer.param_groups[0]["lr"]
+                row["learning_rate"] = learning_rate_at(self.step - 1, cfg)  # the base rate (carried-over groups scale it)
                 row["steps_per_s"] = window_steps / max(elapsed, 1e-9)
                 self.logger.log(self.step, "train", row)
                 if bar is not None:
