@@ -8,7 +8,8 @@
     seqrl data make NAME [--seed S] [--transitions N] [--hdf5 PATH]   (MuJoCo levels; Atari: breakout-dqn-replay-v5 ...)
     seqrl sac train ENV_ID --run-dir DIR [--steps N] [--seed S]
     seqrl sac ship RUN_DIR (--out DIR | --into-package) [--force]
-    seqrl atari learn GAME --run-dir DIR [--steps N] [--seed S] [--record-dir DIR]   (resumes DIR's run)
+    seqrl atari learn GAME --run-dir DIR [--steps N] [--seed S] [--record-dir DIR] [--continue-from STAGE]
+    seqrl atari stage RUN_DIR --out DIR   (the run's checkpoint as a stage file that --continue-from starts from)
     seqrl import-hf HF_DIR OUT_DIR [--env ENV] [--state-stats stats.json] [--return-scale 1000]
     seqrl export-hf CHECKPOINT OUT_DIR
     seqrl sweep SPEC.yaml [section.key=value ...] [--workers N] [--backend local|ray] [--runs GLOB] [--finish-by HH:MM] [--dry-run]
@@ -657,7 +658,22 @@ def cmd_atari_learn(args) -> int:
     run_dir = output_folder(args.run_dir, "--run-dir")
     record_dir = output_folder(args.record_dir, "--record-dir")
     cfg = AtariLearnConfig(game=args.game, seed=args.seed, total_steps=args.steps, shard_rollouts=args.shard_rollouts)
-    AtariLearningRun(cfg, run_dir, record_dir).train(progress=not args.no_progress, log=say, threads=args.threads)
+    AtariLearningRun(cfg, run_dir, record_dir, args.continue_from).train(progress=not args.no_progress, log=say, threads=args.threads)
+    return 0
+
+
+def cmd_atari_stage(args) -> int:
+    from seqrl.collection.atari_learn_config import AtariLearnConfig
+    from seqrl.collection.atari_learning import AtariLearningRun
+    from seqrl.config import ConfigError
+    from seqrl.utils.io import read_json
+
+    config = Path(args.run_dir) / "config.json"
+    if not config.is_file():
+        raise ConfigError(f"RUN_DIR {args.run_dir}: not an Atari learning run (no config.json)")
+    cfg = AtariLearnConfig.from_dict(read_json(config, ConfigError))
+    path = AtariLearningRun(cfg, args.run_dir).write_stage(output_folder(args.out, "--out"))
+    say(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
@@ -675,9 +691,17 @@ def add_atari_parser(sub) -> None:
     p.add_argument("--shard-rollouts", type=int, default=16, help="a log shard and a checkpoint every N rollouts "
                    "(1024 steps each; default: %(default)s)")
     p.add_argument("--record-dir", help="also write curve.json and curve.png here (e.g. training/atari/breakout_seed0)")
+    p.add_argument("--continue-from", metavar="STAGE", help="start a new --run-dir from this stage file (seqrl atari "
+                   "stage) instead of from scratch")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_atari_learn)
+    p = atari.add_parser("stage", help="write a run's latest checkpoint as a stage file (float16 policy and the "
+                         "episode history: small enough to commit), which --continue-from starts a run from")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a learning run's folder (not running)")
+    p.add_argument("--out", required=True, help="the folder to write stage_<step>.safetensors into "
+                   "(e.g. training/atari/breakout_seed0/stages)")
+    p.set_defaults(func=cmd_atari_stage)
 
 
 def add_interop_parsers(sub) -> None:

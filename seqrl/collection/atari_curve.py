@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from seqrl.collection.atari_log import RECENT_EPISODES, episode_table
+from seqrl.collection.atari_stages import empty_history, join_histories
 from seqrl.utils.io import atomic_write_bytes, atomic_write_json, save_png
 
 CURVE_POINTS = 400
@@ -26,18 +27,24 @@ def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
     return (sums[ends] - sums[starts]) / (ends - starts)
 
 
-def learning_curve(log_dir: str | Path) -> dict[str, np.ndarray]:
-    """Per finished episode, in the order they ended: the learner step at its end, its return, and
-    the mean return of the last 100 episodes (itself included)."""
-    table = episode_table(log_dir)
-    returns = table["ep_return"].astype(np.float64)
-    return {"step": table["ep_end_step"], "return": returns, "length": table["ep_length"],
-            "return_100": trailing_mean(returns, RECENT_EPISODES)}
+def run_history(log_dir: str | Path, before: dict[str, np.ndarray] | None = None,
+                shards: int | None = None) -> dict[str, np.ndarray]:
+    """Every episode the run finished, in the order they ended: ``before`` (the history of the stage
+    a continued run started from) and then the log's (its first ``shards`` shards): the learner
+    step at the episode's end, its raw return and its length."""
+    table = episode_table(log_dir, shards)
+    return join_histories(before or empty_history(),
+                          {"step": table["ep_end_step"], "return": table["ep_return"], "length": table["ep_length"]})
 
 
-def curve_record(log_dir: str | Path, summary: dict[str, Any]) -> dict[str, Any]:
-    """``summary`` (the run's settings, steps and times) with the curve's statistics and points."""
-    curve = learning_curve(log_dir)
+def learning_curve(log_dir: str | Path, before: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """``run_history`` with the mean return of the last 100 episodes (each itself included)."""
+    history = run_history(log_dir, before)
+    return {**history, "return_100": trailing_mean(history["return"], RECENT_EPISODES)}
+
+
+def curve_record(curve: dict[str, np.ndarray], summary: dict[str, Any]) -> dict[str, Any]:
+    """``summary`` (the run's settings, steps and times) with the ``learning_curve``'s statistics and points."""
     n = len(curve["return"])
     points = np.unique(np.linspace(0, n - 1, min(n, CURVE_POINTS)).round().astype(int)) if n else np.zeros(0, int)
     stats = {"episodes": n}
@@ -53,10 +60,9 @@ def curve_record(log_dir: str | Path, summary: dict[str, Any]) -> dict[str, Any]
                                           "return_100": np.round(curve["return_100"][points], 3).tolist()}}
 
 
-def plot_curve(log_dir: str | Path, out_path: str | Path, title: str) -> Path | None:
-    """Episode returns (dots) and their mean over 100 episodes (line) against learner steps; None
-    before the first episode ends."""
-    curve = learning_curve(log_dir)
+def plot_curve(curve: dict[str, np.ndarray], out_path: str | Path, title: str) -> Path | None:
+    """Episode returns (dots) and their mean over 100 episodes (line) of a ``learning_curve``
+    against learner steps; None before the first episode ends."""
     if not len(curve["return"]):
         return None
     import matplotlib
@@ -78,15 +84,18 @@ def plot_curve(log_dir: str | Path, out_path: str | Path, title: str) -> Path | 
     return Path(out_path)
 
 
-def write_records(log_dir: str | Path, folders: list[Path], summary: dict[str, Any], title: str) -> dict[str, Any]:
-    """``curve.json`` and ``curve.png`` into each of ``folders``; returns the record."""
-    record = curve_record(log_dir, summary)
+def write_records(log_dir: str | Path, before: dict[str, np.ndarray] | None, folders: list[Path],
+                  summary: dict[str, Any], title: str) -> dict[str, Any]:
+    """``curve.json`` and ``curve.png`` of the run (``before`` its log: ``run_history``) into each
+    of ``folders``; returns the record."""
+    curve = learning_curve(log_dir, before)
+    record = curve_record(curve, summary)
     png = None
     for folder in folders:
         folder = Path(folder)
         atomic_write_json(folder / "curve.json", record)
         if png is None:
-            png = plot_curve(log_dir, folder / "curve.png", title)
+            png = plot_curve(curve, folder / "curve.png", title)
         else:
             atomic_write_bytes(folder / "curve.png", png.read_bytes())
     return record

@@ -10,14 +10,15 @@ from seqrl.collection.atari_learn_config import AtariLearnConfig
 from seqrl.collection.atari_log import LogWriter
 
 
-def make_true_envs(cfg: AtariLearnConfig):
-    """The N environment copies, with the DT paper's evaluation settings; seeded at their first reset."""
+def make_true_envs(cfg: AtariLearnConfig, seed: int | None = None):
+    """The N environment copies, with the DT paper's evaluation settings; copy i seeded with
+    ``seed + i`` (``cfg.seed`` by default) at its first reset."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from seqrl.envs.atari import make_atari_env
 
     envs = DummyVecEnv([lambda: make_atari_env(cfg.game) for _ in range(cfg.num_envs)])
-    envs.seed(cfg.seed)  # copy i gets seed + i
+    envs.seed(cfg.seed if seed is None else seed)
     return envs
 
 

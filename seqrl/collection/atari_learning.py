@@ -16,6 +16,8 @@ folder holds::
                        numpy and Python RNGs, the environments' RNGs, times, sha256 of both files)
     snapshots/         policy_XXXXXXXXXX.safetensors: the policy every ``snapshot_every`` steps
     curve.json, curve.png
+    stage.json         in a run continued from a stage (``seqrl.collection.atari_stages``): the
+    stage.safetensors  stage it started from, and a copy of it (its policy and episode history)
 
 A shard and a checkpoint are written together, every ``shard_rollouts`` rollouts, between PPO's
 update and the next rollout: the shard first, then the checkpoint naming how many shards it
@@ -37,25 +39,32 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.atari_curve import write_records
+from seqrl.collection.atari_curve import run_history, write_records
 from seqrl.collection.atari_env_state import capture_atari_env, restore_atari_env
 from seqrl.collection.atari_learn_config import AtariLearnConfig
 from seqrl.collection.atari_learner_env import learner_view, make_true_envs
 from seqrl.collection.atari_log import LogWriter, truncate_log
+from seqrl.collection.atari_stages import (STAGE_COPY, STAGE_NOTE, empty_history, note_start, read_stage, run_start,
+                                           write_stage)
 from seqrl.utils.io import atomic_write_json, file_sha256, json_ready, read_json, save_safetensors
 from seqrl.utils.runs import LOCK_NAME, RunFolderError, check_run_dir, run_lock
 
-RUN_NAMES = frozenset({LOCK_NAME, "config.json", "log", "checkpoint", "snapshots", "curve.json", "curve.png"})
+RUN_NAMES = frozenset({LOCK_NAME, "config.json", "log", "checkpoint", "snapshots", "curve.json", "curve.png",
+                       STAGE_NOTE, STAGE_COPY})
 CHECKPOINT_FILES = ("learner.safetensors", "envs.safetensors")
 
 
 class AtariLearningRun:
-    """A resumable, logged PPO run in ``run_dir``; ``record_dir`` (optional) also gets its curve files."""
+    """A resumable, logged PPO run in ``run_dir``; ``record_dir`` (optional) also gets its curve
+    files. ``continue_from``: a stage file the run starts from instead of from scratch (ignored
+    once the folder has started from it; a folder started otherwise refuses it)."""
 
-    def __init__(self, cfg: AtariLearnConfig, run_dir: str | os.PathLike, record_dir: str | os.PathLike | None = None):
+    def __init__(self, cfg: AtariLearnConfig, run_dir: str | os.PathLike, record_dir: str | os.PathLike | None = None,
+                 continue_from: str | os.PathLike | None = None):
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.record_dir = None if record_dir is None else Path(record_dir)
+        self.continue_from = None if continue_from is None else Path(continue_from)
         self.log_dir = self.run_dir / "log"
 
     # -- the run ------------------------------------------------------------------------------
@@ -70,6 +79,7 @@ class AtariLearningRun:
         with run_lock(self.run_dir):
             check_run_dir(self.run_dir, RUN_NAMES, True, ("config.json",))  # again, now that it is ours
             self._check_config()
+            self._start_from_stage()
             return self._train(progress, log, threads, stop_after_shards)
 
     def _train(self, progress: bool, log: Callable[[str], None], threads: int,
@@ -81,27 +91,39 @@ class AtariLearningRun:
         cfg = self.cfg
         ckpt = self.latest_checkpoint()
         state = None if ckpt is None else self._read_state(ckpt)
+        start = run_start(self.run_dir)
+        self._before = empty_history() if start is None else start.history
+        first_step = self._first_step = 0 if start is None else start.step
         truncate_log(self.log_dir, 0 if state is None else state["log"]["shards"])
         self.log_dir.mkdir(parents=True, exist_ok=True)
         header = {"game": cfg.game, "seed": cfg.seed, "num_envs": cfg.num_envs, "frame_shape": [84, 84],
-                  "learner": "stable-baselines3 PPO", "config": cfg.to_dict()}
+                  "learner": "stable-baselines3 PPO", "config": cfg.to_dict(), "first_learner_step": first_step,
+                  "continued_from": None if start is None else start.start_note()}
         writer = LogWriter(self.log_dir, cfg.num_envs, header, None if state is None else state["log"])
-        envs = make_true_envs(cfg)
+        segment_seed = cfg.seed + first_step  # a continued run's games are not the first segment's again
+        envs = make_true_envs(cfg, segment_seed)
         view = learner_view(envs, writer, cfg)
-        model = PPO("CnnPolicy", view, **cfg.ppo_kwargs())
-        self._times = (0.0, 0.0) if state is None else (state["cpu_seconds"], state["wall_seconds"])
+        model = PPO("CnnPolicy", view, **{**cfg.ppo_kwargs(), "seed": segment_seed})
+        self._times = (state["cpu_seconds"], state["wall_seconds"]) if state is not None else (
+            (0.0, 0.0) if start is None else (start.cpu_seconds, start.wall_seconds))
         self._started = (time.process_time(), time.time())
-        self._snapshot_mark = -1 if state is None else state["snapshot_mark"]
+        self._snapshot_mark = state["snapshot_mark"] if state is not None else first_step // cfg.snapshot_every
         if state is not None:
             self._restore(ckpt, state, model, envs, view)
             log(f"resumed {self.run_dir} at step {model.num_timesteps:,} ({writer.shards} shards, {writer.rows:,} rows)")
+        elif start is not None:
+            load_policy_weights(model.policy, start.policy)
+            model.num_timesteps, model._n_updates = start.step, start.n_updates
+            log(f"continued {self.run_dir} from stage {start.step:,} ({len(self._before['step']):,} episodes before it; "
+                f"Adam's moments start again)")
         else:
             log(f"started {self.run_dir}: {cfg.game}, seed {cfg.seed}, {cfg.total_steps:,} steps")
         if model.num_timesteps < cfg.total_steps:
             callback = _boundary_callback(self, writer, envs, view, progress, log, stop_after_shards)
-            model.learn(cfg.total_steps - model.num_timesteps, callback=callback, reset_num_timesteps=state is None)
+            model.learn(cfg.total_steps - model.num_timesteps, callback=callback,
+                        reset_num_timesteps=state is None and start is None)
         envs.close()
-        step = writer.rows - writer.pending_rows  # a stopped run has taken one step past its checkpoint
+        step = first_step + writer.rows - writer.pending_rows  # a stopped run has taken one step past its checkpoint
         record = self._write_records(writer, step)
         verb = "finished" if step >= cfg.total_steps else "stopped (resumable)"
         log(f"{verb} {self.run_dir}: {step:,} steps, {record['episodes']:,} episodes, "
@@ -203,7 +225,46 @@ class AtariLearningRun:
         version, internal, gauss = state["rng"]["python"]
         random.setstate((version, tuple(internal), gauss))
 
+    def write_stage(self, out_dir: str | os.PathLike) -> Path:
+        """The run's latest checkpoint as a stage file in ``out_dir`` (a running run's folder is
+        refused: it is locked)."""
+        from safetensors.torch import load_file
+
+        with run_lock(self.run_dir):
+            ckpt = self.latest_checkpoint()
+            if ckpt is None:
+                raise RunFolderError(f"{self.run_dir}: no checkpoint yet to make a stage of")
+            state = self._read_state(ckpt)
+            tensors = load_file(str(ckpt / "learner.safetensors"))
+            start = run_start(self.run_dir)
+            history = run_history(self.log_dir, None if start is None else start.history, state["log"]["shards"])
+            return write_stage(out_dir, {k[len("policy."):]: v for k, v in tensors.items() if k.startswith("policy.")},
+                               history, game=self.cfg.game, seed=self.cfg.seed, step=int(state["num_timesteps"]),
+                               n_updates=int(state["n_updates"]), cpu_seconds=state["cpu_seconds"],
+                               wall_seconds=state["wall_seconds"], config=self.cfg.to_dict())
+
     # -- records ------------------------------------------------------------------------------
+    def _start_from_stage(self) -> None:
+        """With ``continue_from``: a new folder records the stage; one that has started must have
+        started from that very stage."""
+        from seqrl.config import ConfigError
+
+        if self.continue_from is None:
+            return
+        stage = read_stage(self.continue_from)
+        if stage.config != self.cfg.to_dict():
+            raise ConfigError(f"--continue-from {self.continue_from}: a stage of a run with other settings "
+                              f"(GAME {stage.game}, --seed {stage.seed}, --steps {stage.config.get('total_steps')})")
+        started = run_start(self.run_dir)
+        if started is not None and started.sha256 != stage.sha256:
+            raise ConfigError(f"--continue-from {self.continue_from}: {self.run_dir} continues another stage "
+                              f"(step {started.step:,}); use a new --run-dir")
+        if started is None and self.latest_checkpoint() is not None:
+            raise ConfigError(f"--continue-from {self.continue_from}: {self.run_dir} holds a run of its own; "
+                              f"use a new --run-dir")
+        if started is None:
+            note_start(self.run_dir, stage)
+
     def _check_config(self) -> None:
         from seqrl.config import ConfigError
 
@@ -224,11 +285,12 @@ class AtariLearningRun:
     def _write_records(self, writer: LogWriter, step: int) -> dict[str, Any]:
         cpu, wall = self._elapsed()
         summary = {"game": self.cfg.game, "seed": self.cfg.seed, "learner": "stable-baselines3 PPO (rl-zoo3 Atari settings)",
-                   "config": self.cfg.to_dict(), "steps": step, "log_rows": step, "log_shards": writer.shards,
+                   "config": self.cfg.to_dict(), "steps": step, "log_rows": step - self._first_step,
+                   "log_shards": writer.shards, "continued_from": writer.header["continued_from"],
                    "cpu_hours": round(cpu / 3600, 3), "wall_hours": round(wall / 3600, 3),
                    "steps_per_cpu_second": round(step / cpu, 1) if cpu else None}
         folders = [self.run_dir] + ([self.record_dir] if self.record_dir is not None else [])
-        return write_records(self.log_dir, folders, summary, f"{self.cfg.game} PPO seed {self.cfg.seed}")
+        return write_records(self.log_dir, self._before, folders, summary, f"{self.cfg.game} PPO seed {self.cfg.seed}")
 
 
 # PPO's actor and critic share one features extractor, which its state dict lists three times
@@ -287,7 +349,7 @@ def _boundary_callback(run: AtariLearningRun, writer: LogWriter, envs, view, pro
             rate = (step - self.since[1]) / max(now - self.since[0], 1e-9)
             recent = np.mean(writer.recent_returns) if writer.recent_returns else float("nan")
             line = (f"{run.cfg.game} step {step:,}/{run.cfg.total_steps:,} | {rate:.0f} steps/s | episodes "
-                    f"{writer.next_episode - run.cfg.num_envs:,} | return (last {len(writer.recent_returns)}) "
+                    f"{writer.next_episode - run.cfg.num_envs + len(run._before['step']):,} | return (last {len(writer.recent_returns)}) "
                     f"{recent:.1f} | shard {writer.shards}")
             log(line)
             self.since = (now, step)

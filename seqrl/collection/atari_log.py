@@ -7,7 +7,8 @@ A log folder (``RUN_DIR/log/``) holds append-only shards and their manifest::
     shard_000000.npz     np.savez_compressed arrays, one shard per checkpoint of the run
 
 Rows go as the run stepped: vector step after vector step, and within one the environment copies
-0 .. N-1, so global row ``r`` is copy ``r % N`` at learner step ``r - r % N``. Per row (R of them):
+0 .. N-1, so global row ``r`` is copy ``r % N`` at learner step ``F + r - r % N`` (``F``, the manifest's
+``first_learner_step``, is 0 unless the run continued a stage: ``seqrl.collection.atari_stages``). Per row (R of them):
 
     frame         (R, 84, 84) uint8  newest frame of the stack the action was chosen on
     action        (R,) uint8
@@ -70,6 +71,7 @@ class LogWriter:
         self.folder = Path(folder)
         self.num_envs = num_envs
         self.header = header
+        self.first_step = int(header.get("first_learner_step", 0))  # a run continued from a stage starts there
         self._pending: list[dict[str, np.ndarray]] = []
         self._ended: list[dict[str, Any]] = []
         if state is None:
@@ -108,7 +110,7 @@ class LogWriter:
             "frame": np.array(frames, dtype=np.uint8), "action": np.asarray(actions).astype(np.uint8),
             "reward": rewards.astype(np.float32), "terminated": terminated, "truncated": truncated,
             "life_lost": np.asarray(life_lost, dtype=bool), "env": np.arange(n, dtype=np.uint8),
-            "learner_step": np.full(n, self.rows - self.rows % n, dtype=np.int64),
+            "learner_step": np.full(n, self.first_step + self.rows - self.rows % n, dtype=np.int64),
             "episode": self.episode.copy(), "episode_step": self.episode_step.astype(np.int32),
         })
         self.episode_return += rewards
@@ -202,21 +204,23 @@ def read_shard(folder: str | Path, index: int, fields: tuple[str, ...] | None = 
         return {f: shard[f] for f in (shard.files if fields is None else fields)}
 
 
-def episode_table(folder: str | Path) -> dict[str, np.ndarray]:
-    """Every finished episode of the log, in the order they ended: the ``ep_*`` arrays of all shards
-    (without the frames), plus ``ep_end_step``: the learner step of the episode's last transition."""
+def episode_table(folder: str | Path, shards: int | None = None) -> dict[str, np.ndarray]:
+    """Every finished episode of the log (of its first ``shards`` shards), in the order they ended:
+    the ``ep_*`` arrays (without the frames), plus ``ep_end_step``: the learner step of the
+    episode's last transition."""
     manifest = read_manifest(folder)
-    parts = [read_shard(folder, entry["index"], EPISODE_FIELDS) for entry in manifest["shards"]]
-    table = {f: np.concatenate([p[f] for p in parts]) if parts else np.zeros(0) for f in EPISODE_FIELDS}
+    parts = [read_shard(folder, entry["index"], EPISODE_FIELDS) for entry in manifest["shards"][:shards]]
+    table = {f: np.concatenate([p[f] for p in parts]) if parts else np.zeros(0, np.int64) for f in EPISODE_FIELDS}
     n = manifest["num_envs"]
-    table["ep_end_step"] = table["ep_last_row"] - table["ep_last_row"] % n
+    table["ep_end_step"] = manifest.get("first_learner_step", 0) + table["ep_last_row"] - table["ep_last_row"] % n
     return table
 
 
 def check_log(folder: str | Path, verify_sha256: bool = True) -> dict[str, int]:
     """Check the log shard by shard against its own invariants; a LogError names the first broken one.
 
-    Rows are contiguous from 0 (row r: copy r % N, learner step r - r % N); in each copy, every step
+    Rows are contiguous from 0 (row r: copy r % N, learner step F + r - r % N, where F is the
+    manifest's ``first_learner_step``, 0 unless the run continued a stage); in each copy, every step
     follows the previous one of its episode, and an episode starts (at step 0, with the next id in
     start order) exactly after an episode end; each ended episode's record (length, return, rows,
     end) agrees with its steps. Returns the counts: rows, shards, episodes ended, episodes running
@@ -224,7 +228,7 @@ def check_log(folder: str | Path, verify_sha256: bool = True) -> dict[str, int]:
     """
     folder = Path(folder)
     manifest = read_manifest(folder)
-    n = int(manifest["num_envs"])
+    n, first_step = int(manifest["num_envs"]), int(manifest.get("first_learner_step", 0))
     last_id, last_step, ended_last, returns = [-1] * n, [-1] * n, [True] * n, [0.0] * n
     row = ended = next_id = 0
     for position, entry in enumerate(manifest["shards"]):
@@ -237,8 +241,8 @@ def check_log(folder: str | Path, verify_sha256: bool = True) -> dict[str, int]:
         rows = np.arange(row, row + entry["rows"])
         if len(shard["action"]) != entry["rows"] or entry["rows"] % n:
             raise LogError(f"{where}: {len(shard['action'])} rows, the manifest says {entry['rows']} (a multiple of {n})")
-        if not (np.array_equal(shard["env"], rows % n) and np.array_equal(shard["learner_step"], rows - rows % n)):
-            raise LogError(f"{where}: rows are not in step order (copy r % {n}, learner step r - r % {n})")
+        if not (np.array_equal(shard["env"], rows % n) and np.array_equal(shard["learner_step"], first_step + rows - rows % n)):
+            raise LogError(f"{where}: rows are not in step order (copy r % {n}, learner step {first_step} + r - r % {n})")
         if np.any(shard["terminated"] & shard["truncated"]):
             raise LogError(f"{where}: a step both terminated and truncated")
         done = (shard["terminated"] | shard["truncated"]).tolist()
