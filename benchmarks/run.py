@@ -9,7 +9,7 @@
     python -m benchmarks.run --only campaign-throughput  # two runs side by side or one at a time (minutes)
     python -m benchmarks.run --report-only            # rewrite BENCHMARKS.md from the stored results
 
-Each benchmark's figures are kept in ``benchmarks/results/<name>.json``; BENCHMARKS.md is made
+Each benchmark's figures are kept in ``research/results/benchmarks/<name>.json``; BENCHMARKS.md is made
 from all of them, so a run of one benchmark leaves the others' figures in place. Every section
 says when, where and at what size its figures were measured.
 """
@@ -158,7 +158,7 @@ def render(results: list[Result]) -> str:
     parts = [
         "# seqrl benchmarks",
         "",
-        "Made by `python -m benchmarks.run` from `benchmarks/results/*.json`; do not edit by hand "
+        "Made by `python -m benchmarks.run` from `research/results/benchmarks/*.json`; do not edit by hand "
         "(the text between the tables comes from `benchmarks/report_notes.md`).",
         "",
         "## Summary",
@@ -231,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", action="append", choices=NAMES, metavar="NAME",
                         help=f"run this benchmark only (repeatable): {', '.join(NAMES)}")
     parser.add_argument("--threads", type=int, default=os.cpu_count(), help="torch threads (default: every core)")
-    parser.add_argument("--results-dir", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--results-dir", type=Path, default=ROOT / "research" / "results" / "benchmarks")
     parser.add_argument("--output", type=Path, default=ROOT / "BENCHMARKS.md", help="the report to rewrite")
     parser.add_argument("--preliminary", metavar="WHY", help="label these figures preliminary, saying why")
     parser.add_argument("--report-only", action="store_true", help="run nothing: rewrite the report from the stored results")

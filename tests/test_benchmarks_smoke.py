@@ -232,7 +232,7 @@ def test_reference_dt_hides_padding_and_the_future():
 
 
 def test_docs_blocks_quote_the_committed_benchmark_results():
-    results = run.load_results(run.ROOT / "benchmarks" / "results")
+    results = run.load_results(run.ROOT / "research" / "results" / "benchmarks")
     for doc in run.DOCS_WITH_BLOCKS:
         text = doc.read_text()
         assert run.refresh_blocks(text, results) == text, f"{doc}: run `python -m benchmarks.run --report-only`"
