@@ -237,7 +237,7 @@ def _train_short(size: str, tmp: str):
 def real_batched(model, info, s, vector_env: str, precision: str = "fp32", every_copy: bool = False):
     """seqrl's evaluator on the real workload; ``every_copy``: one Gymnasium vector env of every
     episode, all stepped to the end (the evaluator before it refilled the slots of finished episodes)."""
-    from seqrl.api import make_agent
+    from seqrl.setup import make_agent
     from seqrl.envs.make import env_factory, make_vector_env
     from seqrl.evaluation.rollout import run_episodes
 
@@ -258,7 +258,7 @@ def real_batched(model, info, s, vector_env: str, precision: str = "fp32", every
 def real_alone(model, info, s, precision: str):
     """seqrl's evaluator on each of the first ``serial`` episodes of each target played alone:
     (returns, lengths), in the order of ``real_batched``'s first episodes of each target."""
-    from seqrl.api import make_agent
+    from seqrl.setup import make_agent
     from seqrl.envs.make import env_factory
     from seqrl.evaluation.rollout import run_episodes
 

@@ -46,6 +46,7 @@ def seqrl_protocol(dataset, size: str, s: dict, precision: str, threads: int, ru
     from seqrl import api
     from seqrl.config import load_config
     from seqrl.evaluation.rollout import evaluate
+    from seqrl.setup import make_agent
     from seqrl.training.trainer import Trainer
 
     overrides = [f"train.precision={precision}", f"train.steps={s['steps']}", f"train.num_threads={threads}",
@@ -58,7 +59,7 @@ def seqrl_protocol(dataset, size: str, s: dict, precision: str, threads: int, ru
     trainer = Trainer(setup.model, config.train, run_dir=run_dir, model_info=setup.model_info, progress=False)
 
     def run_eval(tr):
-        agent = api.make_agent(tr.model, setup.model_info, tr.device, precision=precision)
+        agent = make_agent(tr.model, setup.model_info, tr.device, precision=precision)
         return evaluate(agent, ENV_ID, TARGETS, s["per_target"], s["max_len"], SEED, env_kwargs=FULL_LENGTH_EPISODES).to_dict()
 
     trainer.fit(setup.sampler, evaluate=run_eval)

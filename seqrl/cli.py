@@ -476,7 +476,7 @@ def _command_keys(command: argparse.ArgumentParser) -> list[str]:
     if not any(action.dest == "overrides" for action in command._actions):
         return []
     if command.prog.endswith(("finetune", "sweep", " run")):  # ODT keys too (a sweep of specs: research.campaign run)
-        from seqrl.online.finetune import FinetuneConfig
+        from seqrl.config import FinetuneConfig
 
         return config_keys(FinetuneConfig())
     keys = config_keys(ExperimentConfig())

@@ -7,6 +7,7 @@ checks; an unknown key or a wrong type is a ``ConfigError`` naming the file and 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 import types
@@ -510,3 +511,102 @@ def config_data(path: str | Path | None, overrides: list[str] | None) -> tuple[d
         data = deep_merge(data, parse_overrides(overrides))
         where = f"{where} (with overrides)"
     return data, where
+
+
+# ----------------------------------------------------------------------------------------------
+# Online finetuning (seqrl finetune): the online section and its experiment config
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    """The ``online`` section. The run's length is ``pretrain_updates + rounds * updates_per_round``
+    updates (``train.steps`` is replaced by it); evaluation targets are ``eval.target_returns``."""
+
+    init_from: str | None = None  # a model folder (or run folder) to start from, whose architecture
+    # replaces the model section; None: a fresh model as the model section says
+    pretrain_updates: int = 0  # offline updates with the ODT objective first (ODT code: 5000)
+    rounds: int = 1500  # ODT code: 1500
+    updates_per_round: int = 300  # ODT code: 300
+    episodes_per_round: int = 1  # rollouts per round, batched in one vector env (ODT code: 1)
+    exploration_return: float | None = None  # g_online; None: twice the largest evaluation target
+    eval_every: int = 10  # rounds (ODT code: 10); 0: before the first round and after the last only
+    buffer_size: int = 1000  # trajectories (ODT code: 1000)
+    init_temperature: float = 0.1  # ODT code: 0.1
+    target_entropy: float | None = None  # beta; None: -dim(A) as in ODT, 0.5 log|A| for discrete actions
+    temperature_lr: float = 1e-4  # the temperature's own Adam (ODT code: 1e-4)
+    entropy_samples: int = 1  # Monte-Carlo samples of the squashed Gaussian's entropy (a categorical's is exact)
+    exploration_seed: int = 2_000_000  # online episode j resets with exploration_seed + j
+    eval_both_actions: bool = True  # also evaluate with the other action choice (mean <-> sampled)
+    start_from: str | None = None  # the end-of-pretraining checkpoint of another run to continue (see finetune)
+    add_rollouts: bool = True  # false: rollouts are logged but not added to the buffer (a control arm)
+    checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
+
+    def __post_init__(self):
+        check_finite_fields(self, "online")
+        check_seed("online.exploration_seed", self.exploration_seed)
+        for key in ("pretrain_updates", "rounds", "eval_every"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"online.{key} must be >= 0, got {getattr(self, key)}")
+        for key in ("updates_per_round", "episodes_per_round", "buffer_size", "entropy_samples", "checkpoint_every"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"online.{key} must be >= 1, got {getattr(self, key)}")
+        if self.init_temperature <= 0 or self.temperature_lr <= 0:
+            raise ConfigError("online.init_temperature and online.temperature_lr must be > 0")
+
+
+STOCHASTIC_HEADS = ("tanh_gaussian", "categorical")
+
+
+@dataclass(frozen=True)
+class FinetuneConfig(ExperimentConfig):
+    """An offline experiment config plus the ``online`` section."""
+
+    name: str = "odt"
+    model: DTConfig = field(default_factory=lambda: DTConfig(action_head="tanh_gaussian"))
+    online: OnlineConfig = field(default_factory=OnlineConfig)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.online.init_from is None and self.model.action_head not in STOCHASTIC_HEADS:
+            raise ConfigError(f"model.action_head must be 'tanh_gaussian' or 'categorical' (discrete actions) for online "
+                              f"finetuning, got '{self.model.action_head}'")
+        if self.train.init_from is not None:
+            raise ConfigError("train.init_from is seqrl train's; seqrl finetune starts from online.init_from (--from)")
+        if self.train.ema_decay is not None:  # exploration and the buffer would follow other weights than evaluation
+            raise ConfigError("train.ema_decay: a moving average of the weights is for offline training only (seqrl train)")
+
+
+def load_finetune_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                         init_from: str | Path | None = None) -> FinetuneConfig:
+    """Like ``seqrl.config.load_config``, plus ``init_from``: when it is given and the config names
+    no dataset, the dataset is the one the checkpoint was trained on."""
+    data, where = config_data(path, overrides)
+    if init_from is not None:
+        data = deep_merge(data, {"online": {"init_from": str(init_from)}})
+    if isinstance(data.get("model"), dict):
+        # a model section replaces FinetuneConfig's default model, whose head is ODT's
+        data["model"] = {"action_head": "tanh_gaussian", **data["model"]}
+    online = data.get("online")
+    source = online.get("init_from") if isinstance(online, dict) else None
+    if source and "dataset" not in (data.get("data") or {}):
+        dataset = model_meta(source).get("dataset")
+        if dataset:
+            data = deep_merge(data, {"data": {"dataset": dataset}})
+    return from_dict(FinetuneConfig, data, where)
+
+
+def model_folder(path: str | Path) -> Path:
+    """The model folder a path names: a run folder's ``model/`` or the folder itself."""
+    path = Path(path)
+    return path / "model" if (path / "model" / "model.json").exists() else path
+
+
+def model_meta(path: str | Path) -> dict[str, Any]:
+    """The ``model.json`` of the model folder ``path`` names (a ConfigError names it when it is missing or broken)."""
+    meta_path = model_folder(path) / "model.json"
+    if not meta_path.exists():
+        raise ConfigError(f"{meta_path}: missing (online.init_from needs a seqrl model folder)")
+    try:
+        return json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{meta_path}: not valid JSON ({exc})") from None

@@ -131,7 +131,7 @@ def test_a_sweep_run_finished_before_a_setting_was_added_is_still_done(tmp_path,
 
 def test_an_old_shipped_config_name_loads_its_renamed_config_with_a_note(capsys):
     from seqrl.config import RENAMED_CONFIGS, resolve_config
-    from seqrl.online.finetune import load_finetune_config
+    from seqrl.config import load_finetune_config
 
     for new in RENAMED_CONFIGS.values():
         assert resolve_config(new).is_file(), new

@@ -806,7 +806,7 @@ def odt_evaluations(folder: Path, arm: str = ODT_ARM) -> list[tuple[dict[str, An
 
 def offline_online_section(context: SpecResults, odt_dir: Path) -> list[str]:
     """Offline DT (context length K = OFFLINE_K) against ODT before and after finetuning, per medium dataset."""
-    from seqrl.online.finetune import load_finetune_config
+    from seqrl.config import load_finetune_config
 
     out = ["### Offline vs online (Survey report, Tables 12-13)", "",
            f"Offline DT: the context-length study's K = {OFFLINE_K} runs (batch 8, 50k updates). ODT: "

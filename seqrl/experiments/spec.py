@@ -67,7 +67,8 @@ def kind(name: str) -> Kind:
 
         return Kind(ExperimentConfig, train)
     if name == "odt":
-        from seqrl.online.finetune import FinetuneConfig, finetune
+        from seqrl.config import FinetuneConfig
+        from seqrl.online.finetune import finetune
 
         return Kind(FinetuneConfig, finetune)
     raise ConfigError(f"'kind' must be one of {', '.join(KINDS)}, got {name!r}")

@@ -39,8 +39,7 @@ figures under ``target_<R>/``, as offline evaluation rows); ``online_rounds.png`
 from __future__ import annotations
 
 import dataclasses
-import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from collections.abc import Callable
 from typing import Any
@@ -49,121 +48,24 @@ import numpy as np
 import torch
 
 from seqrl import setup as run_setup
-from seqrl.config import (ConfigError, ExperimentConfig, check_finite_fields, check_seed, config_data, deep_merge,
-                          from_dict)
+from seqrl.config import STOCHASTIC_HEADS, ConfigError, FinetuneConfig, model_folder
 from seqrl.data.dataset import TrajectoryDataset
 from seqrl.data.sampling import WindowSampler
 from seqrl.envs.make import env_factory, make_vector_env
 from seqrl.evaluation.agent import DTAgent
 from seqrl.evaluation.rollout import EvalResult, load_eval_result, run_episodes
-from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+from seqrl.models.decision_transformer import DecisionTransformer
 from seqrl.training.odt_objective import make_odt_objective
+from seqrl.online.plots import plot_return_vs_samples, plot_rounds
 from seqrl.online.replay import TrajectoryReplay, relabel
 from seqrl.training import checkpoint as ckpt
 from seqrl.training.trainer import Trainer, batch_to_tensors, check_device
 from seqrl.utils.io import atomic_write_text
-from seqrl.utils.plotting import figure, save
-from seqrl.utils.logger import read_jsonl
 from seqrl.utils.runs import run_lock
 
 
-# ----------------------------------------------------------------------------------------------
-# Configuration
-
-
-@dataclass(frozen=True)
-class OnlineConfig:
-    """The ``online`` section. The run's length is ``pretrain_updates + rounds * updates_per_round``
-    updates (``train.steps`` is replaced by it); evaluation targets are ``eval.target_returns``."""
-
-    init_from: str | None = None  # a model folder (or run folder) to start from, whose architecture
-    # replaces the model section; None: a fresh model as the model section says
-    pretrain_updates: int = 0  # offline updates with the ODT objective first (ODT code: 5000)
-    rounds: int = 1500  # ODT code: 1500
-    updates_per_round: int = 300  # ODT code: 300
-    episodes_per_round: int = 1  # rollouts per round, batched in one vector env (ODT code: 1)
-    exploration_return: float | None = None  # g_online; None: twice the largest evaluation target
-    eval_every: int = 10  # rounds (ODT code: 10); 0: before the first round and after the last only
-    buffer_size: int = 1000  # trajectories (ODT code: 1000)
-    init_temperature: float = 0.1  # ODT code: 0.1
-    target_entropy: float | None = None  # beta; None: -dim(A) as in ODT, 0.5 log|A| for discrete actions
-    temperature_lr: float = 1e-4  # the temperature's own Adam (ODT code: 1e-4)
-    entropy_samples: int = 1  # Monte-Carlo samples of the squashed Gaussian's entropy (a categorical's is exact)
-    exploration_seed: int = 2_000_000  # online episode j resets with exploration_seed + j
-    eval_both_actions: bool = True  # also evaluate with the other action choice (mean <-> sampled)
-    start_from: str | None = None  # the end-of-pretraining checkpoint of another run to continue (see finetune)
-    add_rollouts: bool = True  # false: rollouts are logged but not added to the buffer (a control arm)
-    checkpoint_every: int = 10  # rounds; the last round and a stop always checkpoint
-
-    def __post_init__(self):
-        check_finite_fields(self, "online")
-        check_seed("online.exploration_seed", self.exploration_seed)
-        for key in ("pretrain_updates", "rounds", "eval_every"):
-            if getattr(self, key) < 0:
-                raise ConfigError(f"online.{key} must be >= 0, got {getattr(self, key)}")
-        for key in ("updates_per_round", "episodes_per_round", "buffer_size", "entropy_samples", "checkpoint_every"):
-            if getattr(self, key) < 1:
-                raise ConfigError(f"online.{key} must be >= 1, got {getattr(self, key)}")
-        if self.init_temperature <= 0 or self.temperature_lr <= 0:
-            raise ConfigError("online.init_temperature and online.temperature_lr must be > 0")
-
-
-STOCHASTIC_HEADS = ("tanh_gaussian", "categorical")
 ACTION_MODES = {True: "mean", False: "sampled"}  # eval.deterministic -> the name in logs and folders
 STATS_WINDOWS = 256  # buffer windows the per-round policy statistics average over
-
-
-@dataclass(frozen=True)
-class FinetuneConfig(ExperimentConfig):
-    """An offline experiment config plus the ``online`` section."""
-
-    name: str = "odt"
-    model: DTConfig = field(default_factory=lambda: DTConfig(action_head="tanh_gaussian"))
-    online: OnlineConfig = field(default_factory=OnlineConfig)
-
-    def __post_init__(self):
-        super().__post_init__()
-        if self.online.init_from is None and self.model.action_head not in STOCHASTIC_HEADS:
-            raise ConfigError(f"model.action_head must be 'tanh_gaussian' or 'categorical' (discrete actions) for online "
-                              f"finetuning, got '{self.model.action_head}'")
-        if self.train.init_from is not None:
-            raise ConfigError("train.init_from is seqrl train's; seqrl finetune starts from online.init_from (--from)")
-        if self.train.ema_decay is not None:  # exploration and the buffer would follow other weights than evaluation
-            raise ConfigError("train.ema_decay: a moving average of the weights is for offline training only (seqrl train)")
-
-
-def load_finetune_config(path: str | Path | None = None, overrides: list[str] | None = None,
-                         init_from: str | Path | None = None) -> FinetuneConfig:
-    """Like ``seqrl.config.load_config``, plus ``init_from``: when it is given and the config names
-    no dataset, the dataset is the one the checkpoint was trained on."""
-    data, where = config_data(path, overrides)
-    if init_from is not None:
-        data = deep_merge(data, {"online": {"init_from": str(init_from)}})
-    if isinstance(data.get("model"), dict):
-        # a model section replaces FinetuneConfig's default model, whose head is ODT's
-        data["model"] = {"action_head": "tanh_gaussian", **data["model"]}
-    online = data.get("online")
-    source = online.get("init_from") if isinstance(online, dict) else None
-    if source and "dataset" not in (data.get("data") or {}):
-        dataset = _checkpoint_meta(source).get("dataset")
-        if dataset:
-            data = deep_merge(data, {"data": {"dataset": dataset}})
-    return from_dict(FinetuneConfig, data, where)
-
-
-def _model_folder(path: str | Path) -> Path:
-    path = Path(path)
-    return path / "model" if (path / "model" / "model.json").exists() else path
-
-
-def _checkpoint_meta(path: str | Path) -> dict[str, Any]:
-    meta_path = _model_folder(path) / "model.json"
-    if not meta_path.exists():
-        raise ckpt.CheckpointError(f"{meta_path}: missing (online.init_from needs a seqrl model folder)")
-    try:
-        return json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ckpt.CheckpointError(f"{meta_path}: not valid JSON ({exc})") from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -197,7 +99,7 @@ def prepare(config: FinetuneConfig, latest_checkpoint: Path | None = None,
     dataset = dataset if dataset is not None else run_setup.load_dataset(config.data.dataset)
     if latest_checkpoint is None and config.online.init_from is None:
         return run_setup.build(config, dataset)
-    source = latest_checkpoint or _model_folder(config.online.init_from)
+    source = latest_checkpoint or model_folder(config.online.init_from)
     model, meta = ckpt.load_model(source)
     info = {k: v for k, v in meta.items() if k not in ("format_version", "seqrl_version", "model")}
     env_id = config.eval.env_id or info.get("env_id") or run_setup.infer_env_id(dataset, None)
@@ -503,78 +405,3 @@ class _OnlineRun:
         atomic_write_text(self.run_dir / "eval_table.md", "\n".join(sections))
         plot = self.run_dir / "return_vs_samples.png"
         return FinetuneResult(self.run_dir, evaluations, initial, final, plot if plot.exists() else None)
-
-
-# ----------------------------------------------------------------------------------------------
-# The plot
-
-
-def plot_return_vs_samples(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
-    """Evaluation return (mean ± std per target; dashed: the other action choice) and exploration
-    return against online environment steps, from a run's ``metrics.jsonl``; None when nothing
-    was evaluated yet."""
-    rows = read_jsonl(metrics_path)
-    evals = [r for r in rows if r["kind"] == "eval" and "online_env_steps" in r]
-    if not evals:
-        return None
-    fig, (ax,) = figure(1, panel_size=(7, 3.5))
-    for label, style, points, mean, std in eval_curves(rows, "online_env_steps"):
-        x = np.array([r["online_env_steps"] for r in points])
-        ax.plot(x, mean, style, marker="o", label=label)
-        ax.fill_between(x, mean - std, mean + std, alpha=0.15)
-    online = [r for r in rows if r["kind"] == "online"]
-    if online:
-        ax.plot([r["online_env_steps"] for r in online], [r["return_mean"] for r in online], ".", alpha=0.4, color="gray",
-                label="exploration rollouts")
-    ax.set_xlabel("online environment steps")
-    ax.set_ylabel("return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return save(fig, out_path, dpi=110)
-
-
-def plot_rounds(metrics_path: str | Path, out_path: str | Path, title: str = "") -> Path | None:
-    """Per online round: returns (exploration, evaluation with both action choices, the buffer's
-    quartiles), the temperature, and the policy's entropy against its target; None before round 1."""
-    rows = read_jsonl(metrics_path)
-    online = [r for r in rows if r["kind"] == "online" and "temperature" in r]
-    if not online:
-        return None
-    fig, axes = figure(3, ncols=1, panel_size=(7, 2.7))
-    x = [r["round"] for r in online]
-    ax = axes[0]
-    ax.plot(x, [r["return_mean"] for r in online], ".", color="gray", alpha=0.5, label="exploration")
-    ax.fill_between(x, [r["buffer_return_p25"] for r in online], [r["buffer_return_p75"] for r in online], alpha=0.2,
-                    color="tab:green", label="buffer returns, quartiles")
-    ax.plot(x, [r["buffer_return_median"] for r in online], color="tab:green", lw=1)
-    for label, _, points, mean, std in eval_curves(rows, "round"):
-        ax.errorbar([r["round"] for r in points], mean, std, marker="o", capsize=3, label=label)
-    ax.set_ylabel("return")
-    ax.set_title(title)
-    ax.legend(fontsize=7)
-    axes[1].semilogy(x, [r["temperature"] for r in online])
-    axes[1].set_ylabel("temperature")
-    axes[2].plot(x, [r["policy_entropy"] for r in online], label="policy entropy (buffer batch)")
-    axes[2].axhline(online[-1]["target_entropy"], color="k", ls=":", label="target entropy")
-    axes[2].set_ylabel("entropy")
-    axes[2].set_xlabel("online round")
-    axes[2].legend(fontsize=7)
-    for a in axes:
-        a.grid(alpha=0.3)
-    return save(fig, out_path, dpi=110)
-
-
-EVAL_KINDS = {"eval": "-", "eval_sampled": "--", "eval_mean": "--"}  # evaluation row kinds, their line styles
-
-
-def eval_curves(rows: list[dict[str, Any]], x_key: str):
-    """(label, line style, rows, return means, return stds) per evaluation kind and target, from
-    the evaluation rows that have ``x_key`` and their ``target_<R>/return_mean`` and ``/return_std``."""
-    for kind, style in EVAL_KINDS.items():
-        evals = [r for r in rows if r["kind"] == kind and x_key in r]
-        for prefix in dict.fromkeys(k.rsplit("/", 1)[0] for r in evals for k in r if k.endswith("/return_mean")):
-            points = [r for r in evals if f"{prefix}/return_mean" in r]
-            label = f"evaluation ({points[0].get('actions', 'mean')}), target {prefix.removeprefix('target_')}"
-            yield (label, style, points, np.array([r[f"{prefix}/return_mean"] for r in points]),
-                   np.array([r[f"{prefix}/return_std"] for r in points]))

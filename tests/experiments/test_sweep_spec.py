@@ -207,7 +207,8 @@ def test_dataset_level_study_covers_every_env_and_level():
 def test_each_kind_names_its_config_class_and_training_function():
     from seqrl.config import ExperimentConfig
     from seqrl.offline import train
-    from seqrl.online.finetune import FinetuneConfig, finetune
+    from seqrl.config import FinetuneConfig
+    from seqrl.online.finetune import finetune
 
     assert (spec_module.kind("dt").config_class, spec_module.kind("dt").run) == (ExperimentConfig, train)
     assert (spec_module.kind("odt").config_class, spec_module.kind("odt").run) == (FinetuneConfig, finetune)

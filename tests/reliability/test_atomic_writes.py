@@ -192,7 +192,7 @@ def test_a_writer_killed_mid_minari_write_leaves_nothing_usable(hopper_hdf5, min
 
 
 def test_eval_result_save_interrupted_keeps_the_previous_file(out, monkeypatch):
-    from seqrl.api import load_eval_result
+    from seqrl.evaluation.rollout import load_eval_result
     from seqrl.evaluation.rollout import EvalResult
 
     summary = {"target_return": 3600.0, "episodes": 1, "return_mean": 10.0, "return_std": 0.0, "length_mean": 5.0,

@@ -159,7 +159,7 @@ def test_the_batch_estimate_refuses_only_what_cannot_fit():
     """The DT paper's gym and Atari settings fit a laptop (under 256 MiB and 4 GiB); 10^8 windows fit nowhere."""
     import dataclasses
 
-    from seqrl.api import batch_memory_bytes
+    from seqrl.setup import batch_memory_bytes
     from seqrl.config import ExperimentConfig, TrainConfig
     from seqrl.models.decision_transformer import DTConfig
 

@@ -234,7 +234,7 @@ def test_the_carried_over_options_need_init_from(hopper_hdf5, override):
 
 def test_a_sweep_sets_init_from_and_finetune_refuses_it():
     from seqrl.experiments.spec import expand, load_spec
-    from seqrl.online.finetune import load_finetune_config
+    from seqrl.config import load_finetune_config
 
     [plan] = expand(load_spec({"name": "s", "kind": "dt", "seeds": [0],
                                "settings": [{"name": "a", "train.init_from": "runs/src", "train.freeze_body_steps": 9}]}))
