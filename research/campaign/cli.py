@@ -69,6 +69,8 @@ def cmd_campaign_report(args) -> int:
         stale = []
         if Path(args.doc) in stale_pages:
             stale.append(f"{args.doc}: the campaign block differs from what {args.results} gives")
+        stale += [f"{page}: the study page differs from what {args.results} gives" for page in stale_pages
+                  if page not in (Path(args.doc), Path(args.readme))]
         if not dataset_report.check_report(records, args.datasets_doc):
             stale.append(f"{args.datasets_doc}: the statistics block differs from what {records} gives")
         if Path(args.readme) in stale_pages:
@@ -76,11 +78,11 @@ def cmd_campaign_report(args) -> int:
         for line in stale:
             print(f"research.campaign: {line} (run python -m research.campaign report)", file=sys.stderr)
         if not stale:
-            print(f"{args.doc}, {args.datasets_doc} and {args.readme}: the generated blocks match {args.results}")
+            print(f"{args.doc}, its study pages, {args.datasets_doc} and {args.readme}: the generated blocks match {args.results}")
         return 1 if stale else 0
     plots = report.write_report(*paths, readme=args.readme)
     dataset_report.write_report(records, args.datasets_doc)
-    print(f"wrote the campaign block of {args.doc}, {len(plots)} plots in {args.images}, the statistics of "
+    print(f"wrote the campaign block of {args.doc} and its study pages, {len(plots)} plots in {args.images}, the statistics of "
           f"{args.datasets_doc} and the results at a glance of {args.readme}")
     return 0
 

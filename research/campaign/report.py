@@ -58,8 +58,10 @@ WINDOW_SAMPLING = "window_sampling"  # its rows get the main table's beside them
 ODT_RESULTS = Path("research/results/odt-ablation")
 ODT_ARM = "lamb_untimed"
 OFFLINE_K = 20
-# The report's numbers (D4RL v2 data): return mean ± std over 100 episodes, at the ODT config's target
-REPORT_002 = {
+# The "Survey on Reinforcement Learning via Sequence Modeling using Decision Transformer" report's
+# Tables 12-13 (D4RL v2 data): offline DT, ODT pretrained, ODT finetuned; return mean ± std over
+# 100 episodes at the ODT config's target
+SURVEY_TABLES_12_13 = {
     "hopper": ("1866.7 ± 220.0", "1903.0 ± 179.1", "1998.0 ± 289.0"),
     "walker2d": ("2832.9 ± 1433.7", "2630.4 ± 480.0", "3335.6 ± 216.9"),
     "halfcheetah": ("4839.1 ± 652.1", "4184.6 ± 1383.9", "5026.9 ± 212.9"),
@@ -726,11 +728,15 @@ def _seeds_cell(runs: list[RunResult], target: float) -> str:
     return "" if len(means) < 2 else f"{_pm(np.array(means))} ({len(means)} seeds)"
 
 
+def settings_title(s: SpecResults) -> str:
+    return s.spec.name.replace("_", " ").capitalize()
+
+
 def settings_section(s: SpecResults, curves_image: str | None = None, baseline: SpecResults | None = None) -> list[str]:
     """One row per setting and target: the seeds' final evaluations; the plot of their learning
     curves where the runs evaluated during training. With ``baseline`` (the main table), each row
     also gets that study's score on the same dataset, target and seeds."""
-    out = [f"### {s.spec.name.replace('_', ' ').capitalize()} (`{s.path.name}`)", ""]
+    out = [f"### {settings_title(s)} (`{s.path.name}`)", ""]
     out += [s.spec.description, ""] if s.spec.description else []
     runs = s.finished()
     if not runs:
@@ -808,7 +814,7 @@ def offline_online_section(context: SpecResults, odt_dir: Path) -> list[str]:
     """Offline DT (context length K = OFFLINE_K) against ODT before and after finetuning, per medium dataset."""
     from seqrl.config import load_finetune_config
 
-    out = ["### Offline vs online (Survey report, Tables 12-13)", "",
+    out = [f"### {OFFLINE_ONLINE_TITLE}", "",
            f"Offline DT: the context-length study's K = {OFFLINE_K} runs (batch 8, 50k updates). ODT: "
            f"`odt/<env>-medium-dt-architecture` as shipped (LAMB, evaluation context 5, no timestep embedding), 25k "
            f"pretraining updates then 100 online rounds, from `research/odt_finetune_ablation.sh` (arm `{ODT_ARM}`; "
@@ -817,7 +823,7 @@ def offline_online_section(context: SpecResults, odt_dir: Path) -> list[str]:
            "| dataset | phase | target | seeds | return: mean ± std across seeds | return std over episodes "
            "(mean over seeds) | all episodes: mean ± std | Survey report (D4RL v2) |",
            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for task, published in REPORT_002.items():
+    for task, published in SURVEY_TABLES_12_13.items():
         target = float(load_finetune_config(f"odt/{task}-medium-dt-architecture").eval.target_returns[0])
         offline = [final(r) for r in context.finished() if r.plan.config["data"]["dataset"] == f"{task}-medium-v5"
                    and r.plan.config["model"]["context_length"] == OFFLINE_K]
@@ -846,11 +852,12 @@ def _episodes(runs: list[RunResult]) -> str:
 
 
 def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RESULTS,
-           records: dict[str, dict[str, Any]] | None = None) -> str:
-    """The markdown between the markers; ``images``: the link to the plots' folder from the page
+           records: dict[str, dict[str, Any]] | None = None) -> tuple[str, dict[str, str]]:
+    """The index's block (the main table, the list of studies, the status) and each study's page,
+    by file name: the markdown of each; ``images``: the link to the plots' folder from the pages
     (each plot shown with its data; None: no plots); ``odt_dir``: the collected ODT runs the
-    offline-vs-online table reads; ``records``: the dataset records
-    (``research.campaign.datasets``), by dataset name."""
+    offline-vs-online table reads; ``records``: the dataset records (``research.campaign.datasets``),
+    by dataset name."""
     def link(name: str) -> str | None:
         return None if images is None else f"{images}/{name}"
 
@@ -858,23 +865,82 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
     ordered = sorted(specs, key=lambda s: s.spec.name != MAIN)  # the main table first, the studies in campaign order
     out = ["## Results campaign", "",
            "DT on the datasets seqrl makes (Gymnasium MuJoCo v5), run by `python -m research.campaign run` "
-           "(specs: `research/campaign/specs/`); every number below is computed by `python -m research.campaign report` from "
-           "the files in `research/results/campaign/` (each run's config, metrics and every evaluation episode). "
-           "`seqrl report research/results/campaign/<study> --output-dir DIR` aggregates the same files into the "
-           "generic report of a sweep (docs/experiments.md, \"Reports\"): every setting, seed and episode.", ""]
+           "(specs: `research/campaign/specs/`); every number below and on the study pages is computed by "
+           "`python -m research.campaign report` from the files in `research/results/campaign/` (each run's config, "
+           "metrics and every evaluation episode). `seqrl report research/results/campaign/<study> --output-dir DIR` "
+           "aggregates the same files into the generic report of a sweep (docs/experiments.md, \"Reports\"): every "
+           "setting, seed and episode.", ""]
+    pages: dict[str, str] = {}
+    studies: list[tuple[str, str, SpecResults | None, str]] = []  # page, title, spec, what it asks
     for s in ordered:
-        if s.spec.name == CALIBRATION:
-            out += calibration_section(s, link(CALIBRATION_PLOT), specs)
-        elif s.spec.name == MAIN:
+        if s.spec.name == MAIN:
             out += main_table_section(s, by_name.get(MAIN_SEEDS), records or {}, link(curves_plot(MAIN)), link(LOSS_PLOT))
-        elif s.spec.name != MAIN_SEEDS or MAIN not in by_name:
-            baseline = _baseline_of(s, by_name)
-            out += settings_section(s, link(curves_plot(s.spec.name)), baseline)
+            continue
+        if s.spec.name == MAIN_SEEDS and MAIN in by_name:
+            continue
+        if s.spec.name == CALIBRATION:
+            section = calibration_section(s, link(CALIBRATION_PLOT), specs)
+        else:
+            section = settings_section(s, link(curves_plot(s.spec.name)), _baseline_of(s, by_name))
         if s.spec.name == CONTEXT:
-            out += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
-            out += offline_online_section(s, Path(odt_dir))
+            section += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
+        name = study_page_name(s)
+        pages[name] = study_page(section, s.spec.description, f"--only {s.path.stem}")
+        studies.append((name, section_title(section), s, s.spec.description))
+        if s.spec.name == CONTEXT:
+            section = offline_online_section(s, Path(odt_dir))
+            pages[OFFLINE_ONLINE_PAGE] = study_page(section[:1] + section[3:], section[2],
+                                                    f"--only {s.path.stem}` and `research/odt_finetune_ablation.sh")
+            studies.append((OFFLINE_ONLINE_PAGE, section_title(section), None, "Offline DT against ODT before and "
+                            "after online finetuning on the three medium datasets."))
+    out += studies_section(studies)
     out += status_section(specs)
-    return "\n".join(out).rstrip() + "\n"
+    return "\n".join(out).rstrip() + "\n", pages
+
+
+OFFLINE_ONLINE_PAGE = "offline-vs-online.md"
+OFFLINE_ONLINE_TITLE = "Offline vs online (Survey report, Tables 12-13)"
+PAGE_NOTE = "<!-- made by `python -m research.campaign report` from research/results/campaign/: do not edit by hand -->"
+
+
+def study_page_name(s: SpecResults) -> str:
+    """The file name of a study's page: ``02_context_length.yaml`` -> ``context-length.md``."""
+    return s.spec.name.replace("_", "-") + ".md"
+
+
+def section_title(section: list[str]) -> str:
+    """A section's heading without its level and its spec file: 'Context length'."""
+    return section[0].lstrip("# ").split(" (`")[0]
+
+
+def study_page(section: list[str], what: str | None, only: str) -> str:
+    """A study's page: its title, what was run, how to reproduce it, then what it shows (the section
+    after its heading and ``what``, when the section repeats it)."""
+    body = _lstrip_blank(section[1:])
+    if what and body and body[0] == what:
+        body = _lstrip_blank(body[1:])
+    out = [f"# {section_title(section)}", "", PAGE_NOTE, ""]
+    out += [what, ""] if what else []
+    out += [f"Reproduce: `python -m research.campaign run {only}`, then `python -m research.campaign collect` and "
+            "`python -m research.campaign report` (research/README.md). [All results](README.md).", ""]
+    return "\n".join(out + [line.replace("### ", "## ", 1) if line.startswith("### ") else line for line in body]
+                     ).rstrip() + "\n"
+
+
+def _lstrip_blank(lines: list[str]) -> list[str]:
+    while lines and not lines[0]:
+        lines = lines[1:]
+    return lines
+
+
+def studies_section(studies: list[tuple[str, str, SpecResults | None, str]]) -> list[str]:
+    out = ["### Studies", "", "Each on its own page: what was run, how to reproduce it, what it shows.", "",
+           "| study | spec | finished runs | what it asks |", "| --- | --- | ---: | --- |"]
+    for page, title, s, what in studies:
+        spec = "" if s is None else f"`{s.path.name}`"
+        done = "" if s is None else f"{len(s.finished())} of {len(s.runs)}"
+        out.append(f"| [{title}]({page}) | {spec} | {done} | {what or ''} |")
+    return out + [""]
 
 
 README = Path("README.md")
@@ -904,9 +970,25 @@ def glance_block(specs: list[SpecResults]) -> str:
             f"mean over {config['eval']['episodes']} episodes at the environment's higher target return. In "
             "parentheses, the DT paper's score on D4RL's v2 datasets (Chen et al. 2021, Table 2; other data, "
             "100k updates), for orientation only. [docs/results/](docs/results/README.md) has every target, v4, "
-            "the learning curves, the studies and what differs from the published numbers; "
+            "the learning curves and what differs from the published numbers; "
             "`python -m research.campaign report` writes this table from `research/results/campaign/`."]
+    links = [f"[{title}](docs/results/{page})" for page, title in study_pages(specs)]
+    if links:
+        out += ["", "The studies, a page each: " + ", ".join(links) + "."]
     return "\n".join(out) + "\n"
+
+
+def study_pages(specs: list[SpecResults]) -> list[tuple[str, str]]:
+    """(page, title) of each study page, in campaign order."""
+    names = {s.spec.name for s in specs}
+    out = []
+    for s in specs:
+        if s.spec.name == MAIN or (s.spec.name == MAIN_SEEDS and MAIN in names):
+            continue
+        out.append((study_page_name(s), "Budget calibration" if s.spec.name == CALIBRATION else settings_title(s)))
+        if s.spec.name == CONTEXT:
+            out.append((OFFLINE_ONLINE_PAGE, OFFLINE_ONLINE_TITLE))
+    return out
 
 
 def _glance_cell(run: RunResult | None) -> str:
@@ -935,31 +1017,42 @@ def image_link(doc: Path, images: Path) -> str:
 
 
 def make_block(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES,
-               odt_dir=ODT_RESULTS) -> tuple[str, list[SpecResults]]:
+               odt_dir=ODT_RESULTS) -> tuple[str, list[SpecResults], dict[str, str]]:
+    """The index's block, the campaign's results and the study pages (by file name, beside ``doc``)."""
     specs = load_campaign(specs_dir, results_dir)
     records = load_records(Path(results_dir) / DATASETS_DIR)
-    return render(specs, image_link(Path(doc), Path(images)), odt_dir, records), specs
+    block, pages = render(specs, image_link(Path(doc), Path(images)), odt_dir, records)
+    return block, specs, pages
 
 
-def _pages(specs_dir, results_dir, doc, images, odt_dir, readme) -> tuple[dict[Path, tuple[str, str, str]], list[SpecResults]]:
-    """Each page's generated block and its markers, from one read of the committed files."""
-    block, specs = make_block(specs_dir, results_dir, doc, images, odt_dir)
-    pages = {Path(doc): (block, BEGIN, END)}
+def _pages(specs_dir, results_dir, doc, images, odt_dir, readme) -> tuple[dict[Path, tuple[str, str | None, str | None]],
+                                                                          list[SpecResults]]:
+    """Each page's generated text and its markers (None, None: the whole page is generated), from
+    one read of the committed files."""
+    block, specs, studies = make_block(specs_dir, results_dir, doc, images, odt_dir)
+    pages: dict[Path, tuple[str, str | None, str | None]] = {Path(doc): (block, BEGIN, END)}
+    pages.update({Path(doc).parent / name: (text, None, None) for name, text in studies.items()})
     if readme is not None:
         pages[Path(readme)] = (glance_block(specs), GLANCE_BEGIN, GLANCE_END)
     return pages, specs
 
 
+def _page_text(page: Path, generated: str, begin: str | None, end: str | None) -> str:
+    if begin is None:
+        return generated
+    return replace_block(page.read_text(), generated, begin, end, str(page))
+
+
 def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS,
                  readme: str | Path | None = None) -> list[Path]:
-    """Rewrite the campaign block of ``doc`` (and the results at a glance of ``readme``, if given)
-    and draw the plots into ``images``; returns the plots."""
+    """Rewrite the campaign block of ``doc``, the study pages beside it (and the results at a glance
+    of ``readme``, if given), and draw the plots into ``images``; returns the plots."""
     pages, specs = _pages(specs_dir, results_dir, doc, images, odt_dir, readme)
-    # both pages are made before either is written: a page without its markers stops both
-    texts = {page: replace_block(page.read_text(), block, begin, end, str(page))
-             for page, (block, begin, end) in pages.items()}
+    # every page is made before any is written: a page without its markers stops them all
+    texts = {page: _page_text(page, *made) for page, made in pages.items()}
     for page, text in texts.items():
-        atomic_write_text(page, text)
+        if not page.exists() or page.read_text() != text:
+            atomic_write_text(page, text)
     by_name = {s.spec.name: s for s in specs}
     plots = []
     for s in specs:
@@ -979,14 +1072,21 @@ def write_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=I
 
 def stale_pages(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS,
                 readme: str | Path | None = None) -> list[Path]:
-    """The pages (``doc``, and ``readme`` if given) whose generated block is not what the committed files give."""
+    """The pages (``doc``, the study pages, and ``readme`` if given) whose generated text is not
+    what the committed files give."""
     pages, _ = _pages(specs_dir, results_dir, doc, images, odt_dir, readme)
-    return [page for page, (block, begin, end) in pages.items()
-            if current_block(page.read_text(), begin, end, str(page)) != block]
+    stale = []
+    for page, (generated, begin, end) in pages.items():
+        if begin is None:
+            if not page.exists() or page.read_text() != generated:
+                stale.append(page)
+        elif current_block(page.read_text(), begin, end, str(page)) != generated:
+            stale.append(page)
+    return stale
 
 
 def check_report(specs_dir=SPECS_DIR, results_dir=RESULTS_DIR, doc=DOC, images=IMAGES, odt_dir=ODT_RESULTS) -> bool:
-    """Whether ``doc``'s campaign block is what the committed files give."""
+    """Whether ``doc``'s campaign block and the study pages are what the committed files give."""
     return not stale_pages(specs_dir, results_dir, doc, images, odt_dir)
 
 

@@ -386,6 +386,18 @@ def test_report_of_collected_results(collected, tmp_path):
     text = doc.read_text()
     assert text.startswith("# Results\n\nIntro.\n\n") and text.endswith(f"{report.END}\n\n## Other results\n\nKept.\n")
     assert "old text" not in text
+    # the index lists the studies, each on a page of its own beside it
+    assert "| [Budget calibration](calibration.md) | `00_calibration.yaml` | 1 of 1 |  |" in text
+    assert "| [Tokenization](tokenization.md) | `04_tokenization.yaml` | 0 of 4 | Token orders. |" in text
+    calibration = (doc.parent / "calibration.md").read_text()
+    assert calibration.startswith(f"# Budget calibration\n\n{report.PAGE_NOTE}\n\n")
+    assert "Reproduce: `python -m research.campaign run --only 00_calibration`" in calibration
+    tokenization = (doc.parent / "tokenization.md").read_text()
+    assert tokenization == (f"# Tokenization\n\n{report.PAGE_NOTE}\n\nToken orders.\n\nReproduce: `python -m "
+                            "research.campaign run --only 04_tokenization`, then `python -m research.campaign collect` and "
+                            "`python -m research.campaign report` (research/README.md). [All results](README.md).\n\n"
+                            "No finished runs committed yet.\n")
+    assert not (doc.parent / "main-table-seeds.md").exists() and not (doc.parent / "main-table.md").exists()
     # status, from the specs and the committed files
     assert "- `01_main_table.yaml` (main_table, 2 runs): 2 done, 0 pending" in text
     assert ("- `04_tokenization.yaml` (tokenization, 4 runs): 0 done, 1 in progress, 3 pending\n"
@@ -413,16 +425,16 @@ def test_report_of_collected_results(collected, tmp_path):
     assert "- Ant:" not in text and "- Walker2d:" not in text
     # the calibration: every step, the plot
     first = np.array([normalized_score("Hopper-v5", r) for r in (500.0, 700.0)])
-    assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in text
-    assert "![Calibration: normalized score vs. training step](images/campaign/calibration.png)" in text
+    assert f"| 10 | {first.mean():.1f} ± {first.std() / np.sqrt(2):.1f} |" in calibration
+    assert "![Calibration: normalized score vs. training step](images/campaign/calibration.png)" in calibration
     # plateaus (normalizing is affine, so the returns decide): target 3600's means 600, 1000, 1400, 1200,
     # 1600 reach theirs at 30 (the later 1200 and 1600: mean 1400, std 200), target 1800's 400, 800, 800,
     # 700, 900 at 20 (the later 800, 700, 900: mean 800); the main table's 20 steps are below 30
     level = normalized_score("Hopper-v5", 1400.0)
     noise = normalized_score("Hopper-v5", 1400.0) - normalized_score("Hopper-v5", 1200.0)
-    assert f"- hopper-medium, target 3600: 30 (later level {level:.1f} ± {noise:.1f})" in text
-    assert "- hopper-medium, target 1800: 20 (" in text
-    assert "Latest plateau: step 30." in text and "`01_main_table.yaml` 20 (below the latest plateau)" in text
+    assert f"- hopper-medium, target 3600: 30 (later level {level:.1f} ± {noise:.1f})" in calibration
+    assert "- hopper-medium, target 1800: 20 (" in calibration
+    assert "Latest plateau: step 30." in calibration and "`01_main_table.yaml` 20 (below the latest plateau)" in calibration
     assert plots == [images / "calibration.png", images / "main_table_curves.png", images / "main_table_loss.png"]
     assert all(plot.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for plot in plots)
     # the main table's learning curves: hopper-medium's two evaluations (ant-medium has one: no curve)
@@ -434,9 +446,8 @@ def test_report_of_collected_results(collected, tmp_path):
            f"| hopper-medium | 3600 | {se(CURVE_START)} | {se(RETURNS['hopper-medium/seed=0'])} |\n\n" in text
     assert "![Main table: normalized score vs. training step](images/campaign/main_table_curves.png)" in text
     assert "![Main table: training loss vs. training step](images/campaign/main_table_loss.png)" in text
-    # a spec without a finished run says so; seeds spec has no section of its own
-    assert "### Tokenization (`04_tokenization.yaml`)\n\nToken orders.\n\nNo finished runs committed yet." in text
-    assert "### Main table seeds" not in text
+    # the seeds spec has no section of its own
+    assert "Main table seeds" not in text
     assert report.check_report(specs_dir, dest, doc, images)
     # the README's results at a glance: seed 0 at the higher target, a row per environment
     glance = report.glance_block(report.load_campaign(specs_dir, dest))
@@ -460,6 +471,11 @@ def test_check_fails_on_a_hand_edit_and_on_new_results(collected, tmp_path):
     assert not report.check_report(specs_dir, dest, doc, images)
     report.write_report(specs_dir, dest, doc, images)
     assert report.check_report(specs_dir, dest, doc, images)
+    page = tmp_path / "tokenization.md"
+    page.write_text(page.read_text() + "A note by hand.\n")
+    assert not report.check_report(specs_dir, dest, doc, images)
+    report.write_report(specs_dir, dest, doc, images)
+    assert main(check) == 0
     (dest / "tokenization" / campaign.PROGRESS).unlink()  # e.g. the run finished and was collected
     assert main(check) == 1
 
@@ -469,7 +485,7 @@ def test_a_result_of_another_config_is_flagged(collected, tmp_path):
     spec = yaml.safe_load((specs_dir / "01_main_table.yaml").read_text())
     spec["base"]["train"]["steps"] = 40  # the calibration decided another budget
     (specs_dir / "01_main_table.yaml").write_text(yaml.safe_dump(spec))
-    block, _ = report.make_block(specs_dir, dest, tmp_path / "results.md", tmp_path / "images")
+    block, _, _ = report.make_block(specs_dir, dest, tmp_path / "results.md", tmp_path / "images")
     assert ("- `01_main_table.yaml` (main_table, 2 runs): 0 done, 2 finished with another config than the spec's now "
             "(hopper-medium/seed=0, ant-medium/seed=0), 0 pending") in block
 
@@ -635,13 +651,15 @@ def test_offline_vs_online_table_from_the_context_runs_and_the_collected_odt_run
             (odt / f"lamb_untimed_seed{seed}" / "eval" / f"{name}.json").write_text(
                 json.dumps(evaluation("Hopper-v5", {3600: returns}, 0)))
     (odt / "lamb_seed0" / "eval").mkdir(parents=True)  # another arm: not read
-    block, _ = report.make_block(specs_dir, root, tmp_path / "results.md", tmp_path / "images", tmp_path / "odt")
+    block, _, pages = report.make_block(specs_dir, root, tmp_path / "results.md", tmp_path / "images", tmp_path / "odt")
+    page = pages["offline-vs-online.md"]
+    assert "| [Offline vs online (Survey report, Tables 12-13)](offline-vs-online.md) |" in block
     # offline: one seed, 1000 and 3000; pretrained: seed means 200, 500 (episode stds 100, 0), all four
     # 100, 300, 500, 500: 350 ± 166; finetuned: means 400, 700 (stds 0, 100), all 400, 400, 600, 800: 550 ± 166
-    assert "| hopper-medium | offline DT | 3600 | 1 | 2000 | 1000 | 2000 ± 1000 | 1866.7 ± 220.0 |" in block
-    assert "| hopper-medium | ODT pretrained | 3600 | 2 | 350 ± 150 | 50 | 350 ± 166 | 1903.0 ± 179.1 |" in block
-    assert "| hopper-medium | ODT finetuned | 3600 | 2 | 550 ± 150 | 50 | 550 ± 166 | 1998.0 ± 289.0 |" in block
-    assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in block
+    assert "| hopper-medium | offline DT | 3600 | 1 | 2000 | 1000 | 2000 ± 1000 | 1866.7 ± 220.0 |" in page
+    assert "| hopper-medium | ODT pretrained | 3600 | 2 | 350 ± 150 | 50 | 350 ± 166 | 1903.0 ± 179.1 |" in page
+    assert "| hopper-medium | ODT finetuned | 3600 | 2 | 550 ± 150 | 50 | 550 ± 166 | 1998.0 ± 289.0 |" in page
+    assert "| walker2d-medium | ODT finetuned | 5000 | 0 | pending |  |  | 3335.6 ± 216.9 |" in page
 
 
 def test_the_training_loss_curve_is_a_running_mean_of_the_logged_batches():
