@@ -657,7 +657,8 @@ def cmd_atari_learn(args) -> int:
         raise ConfigError(f"--threads {args.threads}: must be >= 1")
     run_dir = output_folder(args.run_dir, "--run-dir")
     record_dir = output_folder(args.record_dir, "--record-dir")
-    cfg = AtariLearnConfig(game=args.game, seed=args.seed, total_steps=args.steps, shard_rollouts=args.shard_rollouts)
+    cfg = AtariLearnConfig(game=args.game, seed=args.seed, total_steps=args.steps, shard_rollouts=args.shard_rollouts,
+                           precision=args.precision)
     AtariLearningRun(cfg, run_dir, record_dir, args.continue_from).train(progress=not args.no_progress, log=say, threads=args.threads)
     return 0
 
@@ -693,6 +694,8 @@ def add_atari_parser(sub) -> None:
     p.add_argument("--record-dir", help="also write curve.json and curve.png here (e.g. training/atari/breakout_seed0)")
     p.add_argument("--continue-from", metavar="STAGE", help="start a new --run-dir from this stage file (seqrl atari "
                    "stage) instead of from scratch")
+    p.add_argument("--precision", default="auto", help="the CNN's precision: fp32, bf16 or auto (bf16 where the CPU "
+                   "computes it natively; default)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_atari_learn)

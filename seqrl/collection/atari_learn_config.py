@@ -43,6 +43,10 @@ class AtariLearnConfig:
     shard_rollouts: int = 16  # a log shard and a checkpoint every 16 rollouts (16384 steps with zoo's settings)
     snapshot_every: int = 500_000  # policy weights kept every this many steps, for datasets from stages of learning
     record_every_shards: int = 10  # curve.json and curve.png rewritten every this many shards, and at the end
+    # the Nature CNN's precision: "bf16" autocasts it (the policy and value heads stay fp32, so PPO's
+    # probability ratios are not rounded), "auto" where the CPU computes bf16 natively
+    # (seqrl.models.precision), else fp32; 1.8x the learner's steps/s on a Zen 5 core (BENCHMARKS.md)
+    precision: str = "auto"
 
     def __post_init__(self):
         from seqrl.config import ConfigError
@@ -60,6 +64,8 @@ class AtariLearnConfig:
         for name in ("num_envs", "n_steps", "n_epochs", "batch_size", "snapshot_every", "record_every_shards"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.precision not in ("fp32", "bf16", "auto"):
+            raise ConfigError(f"--precision {self.precision}: not one of fp32, bf16, auto")
         if self.num_envs > 255:
             raise ConfigError(f"num_envs must be at most 255 (the log stores the copy as uint8), got {self.num_envs}")
 

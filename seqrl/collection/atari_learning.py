@@ -46,6 +46,7 @@ from seqrl.collection.atari_learner_env import learner_view, make_true_envs
 from seqrl.collection.atari_log import LogWriter, truncate_log
 from seqrl.collection.atari_stages import (STAGE_COPY, STAGE_NOTE, empty_history, note_start, read_stage, run_start,
                                            write_stage)
+from seqrl.models.precision import resolve_train_precision
 from seqrl.utils.io import atomic_write_json, file_sha256, json_ready, read_json, save_safetensors
 from seqrl.utils.runs import LOCK_NAME, RunFolderError, check_run_dir, run_lock
 
@@ -104,6 +105,9 @@ class AtariLearningRun:
         envs = make_true_envs(cfg, segment_seed)
         view = learner_view(envs, writer, cfg)
         model = PPO("CnnPolicy", view, **{**cfg.ppo_kwargs(), "seed": segment_seed})
+        self.precision = resolve_train_precision(cfg.precision, torch.device("cpu"))
+        if self.precision == "bf16":
+            autocast_features(model.policy)
         self._times = (state["cpu_seconds"], state["wall_seconds"]) if state is not None else (
             (0.0, 0.0) if start is None else (start.cpu_seconds, start.wall_seconds))
         self._started = (time.process_time(), time.time())
@@ -117,7 +121,7 @@ class AtariLearningRun:
             log(f"continued {self.run_dir} from stage {start.step:,} ({len(self._before['step']):,} episodes before it; "
                 f"Adam's moments start again)")
         else:
-            log(f"started {self.run_dir}: {cfg.game}, seed {cfg.seed}, {cfg.total_steps:,} steps")
+            log(f"started {self.run_dir}: {cfg.game}, seed {cfg.seed}, {cfg.total_steps:,} steps, the CNN in {self.precision}")
         if model.num_timesteps < cfg.total_steps:
             callback = _boundary_callback(self, writer, envs, view, progress, log, stop_after_shards)
             model.learn(cfg.total_steps - model.num_timesteps, callback=callback,
@@ -252,7 +256,7 @@ class AtariLearningRun:
         if self.continue_from is None:
             return
         stage = read_stage(self.continue_from)
-        if stage.config != self.cfg.to_dict():
+        if AtariLearnConfig.from_dict(stage.config) != self.cfg:
             raise ConfigError(f"--continue-from {self.continue_from}: a stage of a run with other settings "
                               f"(GAME {stage.game}, --seed {stage.seed}, --steps {stage.config.get('total_steps')})")
         started = run_start(self.run_dir)
@@ -275,7 +279,7 @@ class AtariLearningRun:
         saved = AtariLearnConfig.from_dict(read_json(path, ConfigError))
         if saved != self.cfg:
             raise ConfigError(f"{path}: the run was started with other settings (GAME {saved.game}, --seed {saved.seed}, "
-                              f"--steps {saved.total_steps}, --shard-rollouts {saved.shard_rollouts}); resume it with "
+                              f"--steps {saved.total_steps}, --shard-rollouts {saved.shard_rollouts}, --precision {saved.precision}); resume it with "
                               f"those, or use another --run-dir")
 
     def _save_snapshot(self, model, step: int) -> None:
@@ -287,6 +291,7 @@ class AtariLearningRun:
         summary = {"game": self.cfg.game, "seed": self.cfg.seed, "learner": "stable-baselines3 PPO (rl-zoo3 Atari settings)",
                    "config": self.cfg.to_dict(), "steps": step, "log_rows": step - self._first_step,
                    "log_shards": writer.shards, "continued_from": writer.header["continued_from"],
+                   "precision": self.precision,
                    "cpu_hours": round(cpu / 3600, 3), "wall_hours": round(wall / 3600, 3),
                    "steps_per_cpu_second": round(step / cpu, 1) if cpu else None}
         folders = [self.run_dir] + ([self.record_dir] if self.record_dir is not None else [])
@@ -300,6 +305,22 @@ SHARED_COPIES = ("pi_features_extractor.", "vf_features_extractor.")
 def policy_weights(policy) -> dict[str, Any]:
     """The policy's tensors, each once (the shared features extractor under ``features_extractor.``)."""
     return {k: v.detach().clone() for k, v in policy.state_dict().items() if not k.startswith(SHARED_COPIES)}
+
+
+def autocast_features(policy) -> None:
+    """Run the policy's features extractor (the Nature CNN, shared by actor and critic) in bf16
+    autocast and hand its features on in fp32, so that the action and value heads, and with them
+    PPO's probability ratios, are computed in fp32 as in rollouts."""
+    import torch
+
+    extractor = policy.features_extractor
+    forward = extractor.forward
+
+    def forward_bf16(observations):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return forward(observations).float()
+
+    extractor.forward = forward_bf16
 
 
 def load_policy_weights(policy, weights: dict[str, Any]) -> None:

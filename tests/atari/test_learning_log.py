@@ -309,6 +309,7 @@ def test_atari_learn_runs_logs_and_resumes_a_finished_run_on_the_command_line(tm
     (["pong", "--seed", "-1"], "--seed -1"),
     (["pong", "--shard-rollouts", "0"], "--shard-rollouts 0"),
     (["pong", "--threads", "0"], "--threads 0"),
+    (["pong", "--precision", "fp16"], "--precision fp16: not one of fp32, bf16, auto"),
     (["pong", "--record-dir", "FILE"], "--record-dir"),
 ])
 def test_bad_input_gives_one_line_error_naming_the_option(tmp_path, args, message):
@@ -344,3 +345,24 @@ def test_the_launcher_starts_the_run_in_the_background_with_its_pid_file_and_log
         time.sleep(0.05)
     assert (f"-m seqrl.cli atari learn pong --run-dir {tmp_path}/pong_seed0 --seed 0 --steps 10000000 --record-dir "
             f"{repo}/training/atari/pong_seed0 --threads 1 --no-progress") in (tmp_path / "pong_seed0.log").read_text()
+
+
+def test_bf16_runs_the_cnn_in_autocast_and_hands_fp32_features_to_the_heads():
+    import torch
+    from stable_baselines3 import PPO
+
+    from seqrl.collection.atari_learner_env import make_true_envs
+    from seqrl.collection.atari_learning import autocast_features
+
+    cfg = AtariLearnConfig("breakout", total_steps=TINY_STEPS, **TINY)
+    policy = PPO("CnnPolicy", make_true_envs(cfg), seed=0).policy
+    obs = torch.randint(0, 256, (3, 4, 84, 84)).float()
+    fp32 = policy.extract_features(obs)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        expected = policy.features_extractor(obs / 255.0)  # SB3 scales images to [0, 1] first
+    autocast_features(policy)
+    features = policy.extract_features(obs)
+    assert features.dtype == torch.float32 and torch.equal(features, expected.float())
+    assert not torch.equal(features, fp32) and torch.allclose(features, fp32, rtol=0.05, atol=0.05)
+    values, log_prob, _ = policy.evaluate_actions(obs, torch.tensor([0, 1, 2]))
+    assert values.dtype == torch.float32 and log_prob.dtype == torch.float32  # the heads in fp32
