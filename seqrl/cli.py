@@ -241,13 +241,14 @@ def cmd_data_make(args) -> int:
         if args.hdf5:
             raise DatasetError("--hdf5: Atari datasets are written to Minari only (single frames, stacked at sampling time)")
         path = atari.make_dataset(args.name, seed=args.seed, transitions=args.transitions, num_envs=args.num_envs,
-                                  epsilon=args.epsilon, overwrite=args.overwrite, progress=not args.no_progress)
+                                  epsilon=args.epsilon, overwrite=args.overwrite, progress=not args.no_progress,
+                                  source=args.source)
         print(f"wrote {path}")
         return 0
     path = datasets.make_dataset(
         args.name,
         seed=args.seed,
-        transitions=args.transitions,
+        **({} if args.transitions is None else {"transitions": args.transitions}),
         num_envs=args.num_envs,
         hdf5_path=args.hdf5,
         overwrite=args.overwrite,
@@ -594,10 +595,14 @@ def add_data_parser(sub) -> None:
     p.add_argument("name", help="e.g. hopper-medium-v5 (see `seqrl data list`), or an Atari <game>-<level>-v5: "
                    "breakout-dqn-replay-v5, -ppo-replay-, -random-, -epsilon-greedy- (pass --transitions)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--transitions", type=int, default=1_000_000)
+    p.add_argument("--transitions", type=int, help="default: 1M (MuJoCo), 500k (Atari mixed), 100k (Atari expert), "
+                   "50k (other Atari levels)")
     p.add_argument("--num-envs", type=int, default=32)
     p.add_argument("--hdf5", help="also write a D4RL-layout HDF5 file here")
-    p.add_argument("--epsilon", type=float, default=0.1, help="random-action probability of Atari epsilon-greedy datasets")
+    p.add_argument("--epsilon", type=float, help="random-action probability of Atari epsilon-greedy (default 0.1) and "
+                   "expert (0.01) datasets")
+    p.add_argument("--source", help="Atari mixed and expert: the learning run's folder (its log) or a folder of its "
+                   "stages (default: training/atari/<game>_seed0/stages of a checkout)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--if-missing", action="store_true",
                    help="do nothing (and succeed) when the store already has the dataset: for scripts that resume")

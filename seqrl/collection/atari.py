@@ -10,6 +10,11 @@ Levels (dataset names ``<game>-<level>-v5``, Minari ids ``seqrl/<game>-v5/<level
 * ``random``: uniformly random actions.
 * ``epsilon-greedy``: the trained agent of the game's ``dqn-replay`` (else ``ppo-replay``) dataset,
   acting greedily except for a random action with probability ``epsilon``.
+* ``mixed``: 500k transitions from every stage of a long logged learning run (``seqrl atari
+  learn``), as the DT paper's 1% of DQN Replay: drawn from the run's log, or remade from its
+  committed stages where the log is gone (``seqrl.collection.atari_mixed``).
+* ``expert``: that run's last stage, greedy but for a random action with probability 0.01, at
+  least 100 episodes.
 
 Every dataset stores single frames (``seqrl.data.frame_dataset.FrameDataset``), never the 4-frame stacks.
 The environment is ``seqrl.envs.atari.make_atari_env`` with the DT paper's evaluation settings
@@ -33,7 +38,8 @@ from seqrl.data.frame_minari import write_frame_minari
 from seqrl.data.dataset import DatasetError
 from seqrl.data.frames import CompressedFrames
 
-LEVELS = ("dqn-replay", "ppo-replay", "random", "epsilon-greedy")
+LEVELS = ("dqn-replay", "ppo-replay", "random", "epsilon-greedy", "mixed", "expert")
+RUN_LEVELS = {"mixed": 500_000, "expert": 100_000}  # the levels of a long learning run, and their default sizes
 LEARNERS = {"dqn-replay": "dqn", "ppo-replay": "ppo"}
 
 # Stable-Baselines3 settings, after rl-baselines3-zoo's Atari hyperparameters (hyperparams/dqn.yml,
@@ -127,6 +133,10 @@ class FrameRecorder:
                 self.finished.append((episode, bool(terminated[i]), bool(truncated[i] and not terminated[i]), final))
                 self.running[i] = _Episode()
         self.steps += len(self.running)
+
+    def drop_running(self) -> None:
+        """Forget the episodes still running (their environments are about to be reset)."""
+        self.running = [_Episode() for _ in self.running]
 
     def episode_returns(self) -> np.ndarray:
         return np.array([sum(e.rewards) for e, *_ in self.finished])
@@ -358,21 +368,28 @@ def make_dataset(
     name: str,
     *,
     seed: int = 0,
-    transitions: int = 50_000,
+    transitions: int | None = None,
     num_envs: int = 8,
-    epsilon: float = 0.1,
+    epsilon: float | None = None,
     agent_dir: str | Path | None = None,
     terminal_on_life_loss: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    source: str | Path | None = None,
 ) -> Path:
-    """Make the named Atari dataset and write it into the local Minari store; returns its folder."""
+    """Make the named Atari dataset and write it into the local Minari store; returns its folder.
+
+    ``transitions``: 500k for ``mixed``, 100k for ``expert``, 50k for the rest by default;
+    ``epsilon``: 0.1 for ``epsilon-greedy``, 0.01 for ``expert``. ``source`` (``mixed``, ``expert``):
+    the learning run's folder (its log), or a folder of its stages; by default the stages a
+    checkout keeps in ``training/atari/<game>_seed0/stages``."""
     from seqrl.data.minari_store import minari_store_root
     from seqrl.envs.atari import game_info, make_atari_env
 
     spec = parse_name(name)
     if spec is None:
         raise DatasetError(f"{name}: not an Atari dataset name (<game>-<level>-v5)")
+    transitions = RUN_LEVELS.get(spec.level, 50_000) if transitions is None else transitions
     if transitions < 1:
         raise DatasetError(f"transitions must be >= 1, got {transitions}")
     target = minari_store_root() / spec.dataset_id
@@ -385,7 +402,11 @@ def make_dataset(
         agent = (policy, summary)
     elif spec.level == "random":
         dataset = record_policy(spec.game, None, transitions, 1.0, seed, num_envs, env_kwargs, progress, name)
+    elif spec.level in RUN_LEVELS:
+        dataset = _from_learning_run(spec, name, Path(source) if source else None, transitions, seed, num_envs,
+                                     epsilon, env_kwargs, progress)
     else:
+        epsilon = 0.1 if epsilon is None else epsilon
         folder = Path(agent_dir) if agent_dir else _find_agent(spec.game)
         policy, _ = load_agent(folder)
         dataset = record_policy(spec.game, policy, transitions, epsilon, seed, num_envs, env_kwargs, progress, name)
@@ -399,6 +420,27 @@ def make_dataset(
     if agent is not None:
         save_agent(path / "agent", agent[0], LEARNERS[spec.level], spec.game, env_kwargs, agent[1])
     return path
+
+
+def _from_learning_run(spec: AtariDatasetSpec, name: str, source: Path | None, transitions: int, seed: int,
+                       num_envs: int, epsilon: float | None, env_kwargs: dict[str, Any], progress: bool) -> FrameDataset:
+    from seqrl.collection import atari_mixed
+
+    source = source or Path("training") / "atari" / f"{spec.game}_seed0" / "stages"
+    if (source / "log" / "manifest.json").exists():
+        if spec.level == "mixed":
+            return atari_mixed.mixed_from_log(source, transitions, seed, name)
+        source = source / "stages"
+    if not list(source.glob("stage_*.safetensors")):
+        raise DatasetError(
+            f"{name}: made from a long learning run, and {source} holds neither its log nor its stages: pass "
+            f"--source RUN_DIR (a `seqrl atari learn {spec.game} --run-dir RUN_DIR` run, hours of CPU) or --source "
+            f"STAGES_DIR (the stages a seqrl checkout commits in training/atari/{spec.game}_seed0/stages)")
+    if spec.level == "mixed":
+        return atari_mixed.mixed_from_stages(spec.game, source, transitions, seed, num_envs, env_kwargs, progress, name)
+    last = sorted(source.glob("stage_*.safetensors"))[-1]
+    return atari_mixed.expert_from_stage(last, transitions, seed, 0.01 if epsilon is None else epsilon,
+                                         num_envs=num_envs, env_kwargs=env_kwargs, progress=progress, name=name)
 
 
 def _find_agent(game: str) -> Path:
