@@ -36,8 +36,8 @@ ONE_THREAD = {
 
 
 def run_seqrl(learning_starts: int, window: int) -> list[float]:
-    from seqrl.collection.sac import SACConfig, SACRun
-    from seqrl.collection.sac_plots import read_metrics
+    from seqrl.behaviour.sac import SACConfig, SACRun
+    from seqrl.behaviour.sac_plots import read_metrics
 
     total = learning_starts + 3 * window
     never = 10 * total

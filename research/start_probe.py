@@ -76,8 +76,8 @@ def first_actions(policy, minari_id: str, split: float, every: int = 20) -> list
 
 
 def run(args) -> int:
-    from seqrl.collection.policies import load_behaviour_policy
-    from seqrl.collection.shipped import shipped_policy_dir
+    from seqrl.behaviour.policies import load_behaviour_policy
+    from seqrl.behaviour.shipped import shipped_policy_dir
     from seqrl.policy import load_policy
 
     policy = load_policy(args.run_dir)

@@ -11,7 +11,7 @@
 # the run loses the steps since its last checkpoint, a few minutes, and no logged transition).
 # Its small records (curve.json, curve.png) are also rewritten in training/atari/GAME_seed0/ of
 # this checkout as it goes, to be committed. A run folder without a checkpoint (a machine that lost
-# it) continues from the latest committed stage there (seqrl.collection.atari_stages), if there is one.
+# it) continues from the latest committed stage there (seqrl.behaviour.atari_stages), if there is one.
 # ATARI_RECORDS (default training/atari of this checkout) replaces where the records and stages go. STEPS (default 10000000, rl-zoo3's budget) is the
 # run's length (a resumed run must keep the one it started with); NICE (default 19) the niceness
 # of the job and of its scheduler autogroup (scripts/background.sh; DEVELOPMENT.md, "Sharing the

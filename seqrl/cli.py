@@ -335,7 +335,7 @@ def cmd_sac_train(args) -> int:
     if args.threads:
         # XLA reads its thread settings at import time
         os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
-    from seqrl.collection.sac import SACConfig, SACRun
+    from seqrl.behaviour.sac import SACConfig, SACRun
     from seqrl.config import ConfigError
 
     overrides = {"env_id": args.env_id, "seed": args.seed}
@@ -350,14 +350,14 @@ def cmd_sac_train(args) -> int:
 
 
 def cmd_sac_pack(args) -> int:
-    from seqrl.collection.sac_pack import pack_run
+    from seqrl.behaviour.sac_pack import pack_run
 
     print(f"packed {pack_run(args.run_dir, args.out)}")
     return 0
 
 
 def cmd_sac_ship(args) -> int:
-    from seqrl.collection.ship import ShipError, package_policy_dir, ship_policies
+    from seqrl.behaviour.ship import ShipError, package_policy_dir, ship_policies
 
     if args.out is None and not args.into_package:  # (argparse refuses both)
         raise ShipError("pass --out DIR, or --into-package to replace the policies shipped in seqrl/policies/<env>/")
@@ -654,8 +654,8 @@ def add_sac_parser(sub) -> None:
 
 
 def cmd_atari_learn(args) -> int:
-    from seqrl.collection.atari_learn_config import AtariLearnConfig
-    from seqrl.collection.atari_learning import AtariLearningRun
+    from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+    from seqrl.behaviour.atari_learning import AtariLearningRun
     from seqrl.config import ConfigError
 
     if args.threads < 1:
@@ -669,8 +669,8 @@ def cmd_atari_learn(args) -> int:
 
 
 def cmd_atari_stage(args) -> int:
-    from seqrl.collection.atari_learn_config import AtariLearnConfig
-    from seqrl.collection.atari_learning import AtariLearningRun
+    from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+    from seqrl.behaviour.atari_learning import AtariLearningRun
     from seqrl.config import ConfigError
     from seqrl.utils.io import read_json
 

@@ -19,7 +19,7 @@ LAYERS = [
     ("data", "envs", "models"),
     ("evaluation",),  # batched acting and rollouts; their defaults are EvalConfig's (seqrl/evaluation/__init__.py)
     ("config",),
-    ("training", "collection", "interop", "policy"),
+    ("training", "behaviour", "collection", "interop", "policy"),
     ("setup",),
     ("offline", "online"),
     ("experiments",),

@@ -54,7 +54,7 @@ def test_every_module_imports_without_the_extras(tmp_path):
         seqrl.cli.build_parser()
         print(json.dumps({"modules": names, "loaded": sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)}))
     """, tmp_path)
-    assert "seqrl.data.frames" in result["modules"] and "seqrl.collection.sac" in result["modules"]
+    assert "seqrl.data.frames" in result["modules"] and "seqrl.behaviour.sac" in result["modules"]
     assert result["loaded"] == []
 
 

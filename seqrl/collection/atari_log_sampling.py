@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seqrl.collection.atari_log import episode_table, read_manifest, read_shard
+from seqrl.behaviour.atari_log import episode_table, read_manifest, read_shard
 from seqrl.data.frame_dataset import FrameDataset
 from seqrl.data.frames import CompressedFrames
 

@@ -3,7 +3,7 @@
 
 The mixed dataset comes from the run's log when the machine still has it (``mixed_from_log``:
 whole trajectories drawn stage by stage, ``seqrl.collection.atari_log_sampling``). A machine
-without the log remakes it from the run's stages (``seqrl.collection.atari_stages``), committed
+without the log remakes it from the run's stages (``seqrl.behaviour.atari_stages``), committed
 at the end of each working day: ``mixed_from_stages`` plays each stage's policy as the learner
 played it (actions sampled from its softmax) for a share of the transitions equal to the share
 of the run it stands for, the untrained start played by uniformly random actions. Point k of
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.atari import FrameRecorder, _bar
-from seqrl.collection.atari_stages import Stage, read_stage
+from seqrl.collection.atari_recording import FrameRecorder, progress_bar
+from seqrl.behaviour.atari_stages import Stage, read_stage
 from seqrl.data.dataset import DatasetError
 from seqrl.data.frame_dataset import FrameDataset
 
@@ -61,7 +61,7 @@ def stage_actor(stage: Stage, deterministic: bool):
     import torch
     from stable_baselines3.common.policies import ActorCriticCnnPolicy
 
-    from seqrl.collection.atari_learning import load_policy_weights
+    from seqrl.behaviour.atari_learning import load_policy_weights
     from seqrl.envs.atari import make_atari_env
 
     env = make_atari_env(stage.game)
@@ -121,7 +121,7 @@ def mixed_from_stages(game: str, stages_dir: str | Path, transitions: int, seed:
     envs = make_vector_env(atari_env_factory(game, **(env_kwargs or {})), num_envs)
     recorder = FrameRecorder(num_envs)
     rng = np.random.default_rng(seed)
-    bar = _bar(transitions, f"{game} mixed, from {len(stages)} stages") if progress else None
+    bar = progress_bar(transitions, f"{game} mixed, from {len(stages)} stages") if progress else None
     played = []
     for k, share in enumerate(shares):
         stage = stages[k - 1] if k else None
@@ -146,7 +146,7 @@ def mixed_from_stages(game: str, stages_dir: str | Path, transitions: int, seed:
 
 def mixed_from_log(run_dir: str | Path, transitions: int, seed: int = 0, name: str | None = None) -> FrameDataset:
     """The mixed dataset drawn from the run's log: whole trajectories, stage by stage."""
-    from seqrl.collection.atari_log import episode_table, read_manifest
+    from seqrl.behaviour.atari_log import episode_table, read_manifest
     from seqrl.collection.atari_log_sampling import draw_trajectories, read_episodes
     from seqrl.envs.atari import atari_env_id
 
@@ -171,7 +171,7 @@ def expert_from_stage(stage_path: str | Path, transitions: int, seed: int = 0, e
     stage = read_stage(stage_path)
     envs = make_vector_env(atari_env_factory(stage.game, **(env_kwargs or {})), num_envs)
     recorder = FrameRecorder(num_envs)
-    bar = _bar(transitions, f"{stage.game} expert") if progress else None
+    bar = progress_bar(transitions, f"{stage.game} expert") if progress else None
     summary = play_whole_episodes(recorder, envs, stage_actor(stage, deterministic=True), transitions,
                                   np.random.default_rng(seed), epsilon, seed, min_episodes, bar)
     if bar is not None:

@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from seqrl.collection import atari
-from seqrl.collection.shipped import shipped_manifest, shipped_policy_dir
+from seqrl.behaviour.shipped import shipped_manifest, shipped_policy_dir
 from seqrl.data.dataset import DatasetError, TrajectoryDataset
 from seqrl.data.formats import write_d4rl_hdf5, write_minari
 from seqrl.data.minari_store import SHORT_NAME, making_lock, minari_store_root, resolve_minari_id, short_name
@@ -104,7 +104,7 @@ def collect(
 
 
 def _collect_all(env_id, segments, policy_dir, seed, num_envs, max_episode_steps, progress) -> TrajectoryDataset:
-    from seqrl.collection.policies import load_behaviour_policy
+    from seqrl.behaviour.policies import load_behaviour_policy
 
     parts = []
     bar = None

@@ -5,7 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from seqrl.collection.atari import FrameRecorder, record_policy
+from seqrl.collection.atari import record_policy
+from seqrl.collection.atari_recording import FrameRecorder
 from seqrl.data.atari import FrameDataset, bytes_per_step, write_frame_minari
 from seqrl.data.dataset import DatasetError
 from seqrl.data.formats import load_dataset

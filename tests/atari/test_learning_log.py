@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seqrl.collection.atari_env_state import capture_atari_env, restore_atari_env
-from seqrl.collection.atari_learn_config import AtariLearnConfig
-from seqrl.collection.atari_log import (LogError, LogWriter, check_log, episode_table, read_manifest, read_shard,
+from seqrl.behaviour.atari_env_state import capture_atari_env, restore_atari_env
+from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+from seqrl.behaviour.atari_log import (LogError, LogWriter, check_log, episode_table, read_manifest, read_shard,
                                         shard_name, truncate_log)
 from seqrl.envs.atari import make_atari_env
 from seqrl.utils.io import file_sha256
@@ -169,7 +169,7 @@ def test_the_check_finds_a_repeated_or_lost_transition(tmp_path, damage, message
 
 def test_the_learner_sees_clipped_rewards_and_lost_lives_as_ends_and_the_log_the_true_game(tmp_path):
     folder = tmp_path / "log"
-    from seqrl.collection.atari_learner_env import learner_view, make_true_envs
+    from seqrl.behaviour.atari_learner_env import learner_view, make_true_envs
 
     cfg = AtariLearnConfig("qbert", seed=5, total_steps=1024, **TINY)
     writer = LogWriter(folder, 2, {"game": "qbert", "seed": 5, "num_envs": 2, "frame_shape": [84, 84]})
@@ -213,8 +213,8 @@ def test_the_learner_sees_clipped_rewards_and_lost_lives_as_ends_and_the_log_the
 
 RUN = """
 import sys
-from seqrl.collection.atari_learn_config import AtariLearnConfig
-from seqrl.collection.atari_learning import AtariLearningRun
+from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+from seqrl.behaviour.atari_learning import AtariLearningRun
 AtariLearningRun(AtariLearnConfig("breakout", seed=1, total_steps={steps}, **{tiny}), sys.argv[1]).train(progress=False)
 """
 
@@ -273,8 +273,8 @@ def test_a_run_killed_twice_resumes_to_the_uninterrupted_run_with_no_transition_
     from safetensors.torch import load_file
     from stable_baselines3 import PPO
 
-    from seqrl.collection.atari_learner_env import make_true_envs
-    from seqrl.collection.atari_learning import load_policy_weights, policy_weights
+    from seqrl.behaviour.atari_learner_env import make_true_envs
+    from seqrl.behaviour.atari_learning import load_policy_weights, policy_weights
 
     final = load_file(str(killed / "snapshots" / f"policy_{TINY_STEPS:010d}.safetensors"))
     policy = PPO("CnnPolicy", make_true_envs(AtariLearnConfig("breakout", total_steps=TINY_STEPS, **TINY))).policy
@@ -351,8 +351,8 @@ def test_bf16_runs_the_cnn_in_autocast_and_hands_fp32_features_to_the_heads():
     import torch
     from stable_baselines3 import PPO
 
-    from seqrl.collection.atari_learner_env import make_true_envs
-    from seqrl.collection.atari_learning import autocast_features
+    from seqrl.behaviour.atari_learner_env import make_true_envs
+    from seqrl.behaviour.atari_learning import autocast_features
 
     cfg = AtariLearnConfig("breakout", total_steps=TINY_STEPS, **TINY)
     policy = PPO("CnnPolicy", make_true_envs(cfg), seed=0).policy

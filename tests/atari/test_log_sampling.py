@@ -3,7 +3,7 @@
 
 import numpy as np
 
-from seqrl.collection.atari_log import LogWriter, episode_table, read_manifest, read_shard
+from seqrl.behaviour.atari_log import LogWriter, episode_table, read_manifest, read_shard
 from seqrl.collection.atari_log_sampling import draw_trajectories, read_episodes
 
 

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from seqrl.collection.atari_mixed import expert_from_stage, mixed_from_log, mixed_from_stages, stage_shares
-from seqrl.collection.atari_stages import read_stage
+from seqrl.behaviour.atari_stages import read_stage
 from seqrl.data.dataset import DatasetError
 
 pytest.importorskip("stable_baselines3")
 
-from tests.atari.test_stages import CFG, learning_run  # noqa: E402
+from tests.atari.test_stages import learning_run  # noqa: E402
 
 
 @pytest.fixture(scope="module")

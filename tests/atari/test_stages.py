@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seqrl.collection.atari_learn_config import AtariLearnConfig
-from seqrl.collection.atari_log import check_log, episode_table, read_manifest, read_shard
-from seqrl.collection.atari_stages import StageError, join_histories, read_stage, write_stage
+from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+from seqrl.behaviour.atari_log import check_log, episode_table, read_manifest, read_shard
+from seqrl.behaviour.atari_stages import StageError, join_histories, read_stage, write_stage
 from seqrl.config import ConfigError
 
 pytest.importorskip("stable_baselines3")
@@ -25,7 +25,7 @@ CFG = AtariLearnConfig("breakout", seed=1, total_steps=STEPS, **TINY)
 
 
 def learning_run(run_dir, cfg=CFG, **kwargs):
-    from seqrl.collection.atari_learning import AtariLearningRun
+    from seqrl.behaviour.atari_learning import AtariLearningRun
 
     return AtariLearningRun(cfg, run_dir, **kwargs)
 

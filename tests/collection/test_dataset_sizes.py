@@ -1,7 +1,7 @@
 """A dataset made at another size than its level's standard says so wherever it is loaded."""
 
 from seqrl.collection.datasets import size_note, standard_transitions
-from seqrl.collection.shipped import shipped_manifest
+from seqrl.behaviour.shipped import shipped_manifest
 from tests.conftest import TINY_MODEL
 from tests.test_cli import seqrl
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from seqrl.collection.datasets import make_dataset, parse_name, read_provenance, recipe
-from seqrl.collection.policies import ActorMLP, load_behaviour_policy
+from seqrl.behaviour.policies import ActorMLP, load_behaviour_policy
 from seqrl.data.dataset import DatasetError
 from seqrl.data.formats import load_dataset
 

@@ -173,7 +173,7 @@ def test_the_batch_estimate_refuses_only_what_cannot_fit():
 
 
 def test_a_malformed_sac_checkpoint_pointer_is_named(capsys, tmp_path, monkeypatch):
-    from seqrl.collection.sac import SACConfig
+    from seqrl.behaviour.sac import SACConfig
 
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     run_dir = tmp_path / "sac"

@@ -315,7 +315,7 @@ def test_a_run_resumes_with_another_precision_thread_count_or_device_but_not_ano
     ({"env_id": "Hopper-v5", "sed": 0}, "config.json: not a SAC config (unknown SAC config key(s): sed)"),
 ])
 def test_sac_resume_with_another_config_is_refused(capsys, tmp_path, monkeypatch, saved, message):
-    from seqrl.collection.sac import SACConfig
+    from seqrl.behaviour.sac import SACConfig
 
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     run_dir = tmp_path / "sac"
@@ -337,7 +337,7 @@ def test_resume_without_a_run_folder_is_refused(capsys, tmp_path, monkeypatch, c
 
 def test_sac_run_with_another_config_is_refused_through_the_api_too(tmp_path, monkeypatch):
     """Before: a ValueError traceback from SACRun (only the CLI checked first)."""
-    from seqrl.collection.sac import SACConfig, SACRun
+    from seqrl.behaviour.sac import SACConfig, SACRun
     from seqrl.config import ConfigError
 
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")

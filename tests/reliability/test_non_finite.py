@@ -150,7 +150,7 @@ def test_corrupt_trainer_state_is_refused_on_resume(capsys, run_copy):
 
 
 def test_a_corrupt_sac_checkpoint_is_refused(capsys, tmp_path, monkeypatch):
-    from seqrl.collection.sac import SACConfig
+    from seqrl.behaviour.sac import SACConfig
 
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     run_dir = tmp_path / "sac"

@@ -27,8 +27,8 @@ def test_data_make_does_not_replace_an_hdf5_file_without_overwrite(capsys, tmp_p
 @pytest.fixture
 def weak_sac_run(tmp_path):
     """A SAC run folder whose snapshots are untrained actors (returns far below Hopper's medium level)."""
-    from seqrl.collection.sac import SACConfig
-    from seqrl.collection.sac_learner import save_actor
+    from seqrl.behaviour.sac import SACConfig
+    from seqrl.behaviour.sac_learner import save_actor
 
     run_dir = tmp_path / "sac"
     (run_dir / "snapshots").mkdir(parents=True)
@@ -47,7 +47,7 @@ def weak_sac_run(tmp_path):
 
 
 def test_sac_ship_writes_into_the_package_only_when_told(capsys, weak_sac_run):
-    from seqrl.collection.shipped import shipped_policy_dir
+    from seqrl.behaviour.shipped import shipped_policy_dir
 
     package = shipped_policy_dir("Hopper-v5")
     before = digest(package)

@@ -17,7 +17,7 @@ from tests.reliability.test_kill_resume import kill_when_logged
 # a tiny run: updates start at 500, a checkpoint every 500 steps, evaluations at 1000 and 2000
 SCRIPT = """
 import sys
-from seqrl.collection.sac import SACConfig, SACRun
+from seqrl.behaviour.sac import SACConfig, SACRun
 cfg = SACConfig(env_id="Hopper-v5", seed=3, total_steps=2000, learning_starts=500, batch_size=32, buffer_size=2000,
                 hidden_sizes=(32, 32), eval_every=1000, eval_episodes=1, snapshot_every=1000, checkpoint_every=500,
                 log_every=100, max_episode_steps=200)

@@ -132,7 +132,7 @@ def test_a_pickle_posing_as_model_weights_is_refused_unrun(tmp_path):
 
 
 def test_a_replay_buffer_file_holding_objects_is_refused_unrun(tmp_path):
-    from seqrl.collection.sac_replay import ReplayBuffer
+    from seqrl.behaviour.sac_replay import ReplayBuffer
 
     path, marker = tmp_path / "replay.npz", tmp_path / "code-ran"
     arrays = {name: np.zeros((2, 3), np.float32) for name in ("observations", "next_observations", "actions")}

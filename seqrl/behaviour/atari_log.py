@@ -8,7 +8,7 @@ A log folder (``RUN_DIR/log/``) holds append-only shards and their manifest::
 
 Rows go as the run stepped: vector step after vector step, and within one the environment copies
 0 .. N-1, so global row ``r`` is copy ``r % N`` at learner step ``F + r - r % N`` (``F``, the manifest's
-``first_learner_step``, is 0 unless the run continued a stage: ``seqrl.collection.atari_stages``). Per row (R of them):
+``first_learner_step``, is 0 unless the run continued a stage: ``seqrl.behaviour.atari_stages``). Per row (R of them):
 
     frame         (R, 84, 84) uint8  newest frame of the stack the action was chosen on
     action        (R,) uint8

@@ -9,14 +9,14 @@ sees of them ``atari_learner_env``'s; the log ``atari_log``'s; the curve ``atari
 folder holds::
 
     config.json        the AtariLearnConfig
-    log/               every transition, in shards (seqrl.collection.atari_log)
+    log/               every transition, in shards (seqrl.behaviour.atari_log)
     checkpoint/        latest.json -> step_XXXXXXXXXX/: learner.safetensors (policy, Adam moments,
                        torch RNG), envs.safetensors (each copy's emulator state, screens and frame
                        stack; the last observations), state.json (counters, the log writer's state,
                        numpy and Python RNGs, the environments' RNGs, times, sha256 of both files)
     snapshots/         policy_XXXXXXXXXX.safetensors: the policy every ``snapshot_every`` steps
     curve.json, curve.png
-    stage.json         in a run continued from a stage (``seqrl.collection.atari_stages``): the
+    stage.json         in a run continued from a stage (``seqrl.behaviour.atari_stages``): the
     stage.safetensors  stage it started from, and a copy of it (its policy and episode history)
 
 A shard and a checkpoint are written together, every ``shard_rollouts`` rollouts, between PPO's
@@ -39,12 +39,12 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.atari_curve import run_history, write_records
-from seqrl.collection.atari_env_state import capture_atari_env, restore_atari_env
-from seqrl.collection.atari_learn_config import AtariLearnConfig
-from seqrl.collection.atari_learner_env import learner_view, make_true_envs
-from seqrl.collection.atari_log import LogWriter, truncate_log
-from seqrl.collection.atari_stages import (STAGE_COPY, STAGE_NOTE, empty_history, note_start, read_stage, run_start,
+from seqrl.behaviour.atari_curve import run_history, write_records
+from seqrl.behaviour.atari_env_state import capture_atari_env, restore_atari_env
+from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+from seqrl.behaviour.atari_learner_env import learner_view, make_true_envs
+from seqrl.behaviour.atari_log import LogWriter, truncate_log
+from seqrl.behaviour.atari_stages import (STAGE_COPY, STAGE_NOTE, empty_history, note_start, read_stage, run_start,
                                            write_stage)
 from seqrl.models.precision import resolve_train_precision
 from seqrl.utils.io import atomic_write_json, file_sha256, json_ready, read_json, save_safetensors

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from seqrl.collection.atari_learn_config import AtariLearnConfig
-from seqrl.collection.atari_log import LogWriter
+from seqrl.behaviour.atari_learn_config import AtariLearnConfig
+from seqrl.behaviour.atari_log import LogWriter
 
 
 def make_true_envs(cfg: AtariLearnConfig, seed: int | None = None):

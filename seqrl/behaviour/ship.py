@@ -17,10 +17,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from seqrl.collection.policies import compress_actor_file, load_behaviour_policy
-from seqrl.collection.shipped import shipped_policy_dir
-from seqrl.collection.sac_config import SACConfig
-from seqrl.collection.sac_plots import plot_training_curve, read_metrics
+from seqrl.behaviour.policies import compress_actor_file, load_behaviour_policy
+from seqrl.behaviour.shipped import shipped_policy_dir
+from seqrl.behaviour.sac_config import SACConfig
+from seqrl.behaviour.sac_plots import plot_training_curve, read_metrics
 from seqrl.config import ConfigError
 from seqrl.envs import scores
 from seqrl.utils.io import atomic_write_json, replace_dir
@@ -140,7 +140,7 @@ def ship_policies(run_dir: str | Path, out_dir: str | Path, episodes: int = 20,
 
     manifest = {
         "env_id": cfg.env_id,
-        "algorithm": "SAC (seqrl.collection.sac)",
+        "algorithm": "SAC (seqrl.behaviour.sac)",
         "sac_config": cfg.to_dict(),
         "seed": cfg.seed,
         "trained_steps": max(step_of.values()),

@@ -3,8 +3,8 @@
 import matplotlib.image
 import numpy as np
 
-from seqrl.collection.sac_config import SACConfig
-from seqrl.collection.sac_plots import plot_training_curve
+from seqrl.behaviour.sac_config import SACConfig
+from seqrl.behaviour.sac_plots import plot_training_curve
 
 COLORS = {"curve": (31, 119, 180), "medium": (255, 127, 14), "expert": (44, 160, 44)}  # tab:blue, orange, green
 

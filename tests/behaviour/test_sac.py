@@ -10,7 +10,7 @@ import pytest
 SCRIPT = """
 import os, sys
 os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-from seqrl.collection.sac import SACConfig, SACRun
+from seqrl.behaviour.sac import SACConfig, SACRun
 cfg = SACConfig(env_id="InvertedPendulum-v5", total_steps=int(sys.argv[2]), learning_starts=200, batch_size=64,
                 hidden_sizes=(32, 32), eval_every=300, eval_episodes=2, snapshot_every=300,
                 checkpoint_every=300, log_every=100, max_episode_steps=200)
@@ -23,9 +23,9 @@ def run(run_dir, total):
 
 
 def test_pack_keeps_the_record_not_the_learner(tmp_path):
-    from seqrl.collection.sac import SACConfig, SACRun
-    from seqrl.collection.sac_pack import pack_run
-    from seqrl.collection.sac_plots import read_metrics
+    from seqrl.behaviour.sac import SACConfig, SACRun
+    from seqrl.behaviour.sac_pack import pack_run
+    from seqrl.behaviour.sac_plots import read_metrics
     from seqrl.config import ConfigError
 
     run(tmp_path / "run", 600)

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.atari_log import RECENT_EPISODES, episode_table
-from seqrl.collection.atari_stages import empty_history, join_histories
+from seqrl.behaviour.atari_log import RECENT_EPISODES, episode_table
+from seqrl.behaviour.atari_stages import empty_history, join_histories
 from seqrl.utils.io import atomic_write_bytes, atomic_write_json, save_png
 
 CURVE_POINTS = 400

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.sac_config import SACConfig
+from seqrl.behaviour.sac_config import SACConfig
 from seqrl.utils.io import save_safetensors
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0

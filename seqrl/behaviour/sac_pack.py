@@ -24,7 +24,7 @@ def pack_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
     the policies of the steps it reached. A ``checkpoint/`` left in ``out_dir`` by an older pack
     is removed; ``pack.json`` marks the folder as a pack, which ``SACRun`` refuses to resume.
     """
-    from seqrl.collection.policies import compress_actor_file
+    from seqrl.behaviour.policies import compress_actor_file
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     if not (run_dir / "config.json").exists():

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.sac_config import SACConfig
+from seqrl.behaviour.sac_config import SACConfig
 from seqrl.utils.plotting import figure, save
 
 

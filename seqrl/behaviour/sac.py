@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from seqrl.collection.sac_config import SACConfig
-from seqrl.collection.sac_env_state import capture_env, find_time_limit, restore_env
-from seqrl.collection.sac_learner import (LOG_STD_MAX, LOG_STD_MIN, flatten_params, make_functions, save_actor,
+from seqrl.behaviour.sac_config import SACConfig
+from seqrl.behaviour.sac_env_state import capture_env, find_time_limit, restore_env
+from seqrl.behaviour.sac_learner import (LOG_STD_MAX, LOG_STD_MIN, flatten_params, make_functions, save_actor,
                                           unflatten_params)
-from seqrl.collection.sac_pack import PACK_MARKER
-from seqrl.collection.sac_plots import plot_training_curve, read_metrics
-from seqrl.collection.sac_replay import ReplayBuffer
+from seqrl.behaviour.sac_pack import PACK_MARKER
+from seqrl.behaviour.sac_plots import plot_training_curve, read_metrics
+from seqrl.behaviour.sac_replay import ReplayBuffer
 from seqrl.utils.io import atomic_write_json, atomic_write_text, file_sha256, save_safetensors
 from seqrl.utils.runs import SAC_RUN_NAMES, RunFolderError, check_run_dir, run_lock
 

@@ -1,6 +1,6 @@
 """Where the package's behaviour policies are, and their manifests (torch-free, so that
 ``seqrl data list`` answers without importing torch; the policies themselves:
-``seqrl.collection.policies``)."""
+``seqrl.behaviour.policies``)."""
 
 from __future__ import annotations
 
