@@ -2,6 +2,7 @@
 and DQN with rl-baselines3-zoo's Atari settings, on ``make_atari_env`` (the DT evaluation settings).
 
     scripts/share.sh python benchmarks/atari_learner_rate.py ppo --steps 8192
+    scripts/share.sh python benchmarks/atari_learner_rate.py ppo --steps 8192 --precision bf16   # seqrl atari learn's CNN in bf16
     scripts/share.sh python benchmarks/atari_learner_rate.py dqn --steps 4000
     scripts/share.sh python benchmarks/atari_learner_rate.py env --steps 4000   # the 8 environments alone
 
@@ -35,6 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("learner", choices=["ppo", "dqn", "env"])
     parser.add_argument("--steps", type=int, default=8192)
     parser.add_argument("--game", default="breakout")
+    parser.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                        help="PPO's Nature CNN in bf16 autocast, heads in fp32, as `seqrl atari learn --precision bf16`")
     args = parser.parse_args(argv)
 
     import torch
@@ -58,6 +61,10 @@ def main(argv: list[str] | None = None) -> int:
             model = PPO("CnnPolicy", envs, n_steps=128, n_epochs=4, batch_size=256, learning_rate=2.5e-4,
                         clip_range=0.1, ent_coef=0.01, vf_coef=0.5, seed=0, verbose=0)
             warm_up = 1024
+            if args.precision == "bf16":
+                from seqrl.behaviour.atari_learning import autocast_features
+
+                autocast_features(model.policy)
         else:
             model = DQN("CnnPolicy", envs, buffer_size=100_000, learning_rate=1e-4, batch_size=32, learning_starts=1000,
                         target_update_interval=1000, train_freq=4, gradient_steps=1, exploration_fraction=0.1,
@@ -68,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu, wall = cpu_seconds(), time.time()
         model.learn(args.steps, reset_num_timesteps=False)
     cpu, wall = cpu_seconds() - cpu, time.time() - wall
-    print(f"{args.learner} {args.game}: {args.steps / cpu:.0f} steps per CPU-second, {args.steps / wall:.0f} per "
+    print(f"{args.learner} {args.game} ({args.precision}): {args.steps / cpu:.0f} steps per CPU-second, {args.steps / wall:.0f} per "
           f"wall-second ({args.steps} steps)")
     return 0
 
