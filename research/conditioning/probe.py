@@ -18,9 +18,10 @@ statistics (seqrl's model.json; CORL's from the HDF5 export, std + 1e-6), return
 
     python research/conditioning/probe.py seqrl RUN_DIR/checkpoints --dataset hopper-medium-v5 --seed 0
     python research/conditioning/probe.py corl /work/conditioning/kept/hopper-medium-v5/seed=0 --dataset hopper-medium-v5 --seed 0
+    python research/conditioning/probe.py table [--check]   # the block in docs/results/conditioning.md, from the records
 
-Each writes research/results/conditioning/probe/<dataset>/<program>-seed=<N>.json (merged with the
-steps already there).
+Each writes research/results/conditioning/probe/<dataset>/<name>-seed=<N>.json (``--name``, default
+the program; merged with the steps already there).
 """
 
 from __future__ import annotations
@@ -128,13 +129,46 @@ def checkpoints(folder: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
+DOC = ROOT / "docs" / "results" / "conditioning.md"
+BEGIN = "<!-- conditioning-probe:begin (made by `python research/conditioning/probe.py table`: do not edit by hand) -->"
+END = "<!-- conditioning-probe:end -->"
+MEASURES = (("window_sensitivity", "window sensitivity"), ("start_sensitivity", "start sensitivity"),
+            ("imitation_error", "imitation error"))
+
+
+def render(records_dir: Path = RECORDS) -> str:
+    """Per dataset, a table per measure: a row per record (arm and seed), a column per checkpoint step."""
+    out = []
+    for folder in sorted(p for p in records_dir.glob("*") if p.is_dir()):
+        records = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
+        if not records:
+            continue
+        steps = sorted({int(s) for r in records for s in r["steps"]})
+        out += [f"### {folder.name}", ""]
+        for key, title in MEASURES:
+            out += [f"{title.capitalize()}:", "", "| arm | seed | " + " | ".join(str(s) for s in steps) + " |",
+                    "| --- | ---: |" + " ---: |" * len(steps)]
+            for r in records:
+                cells = [f"{r['steps'][str(s)][key]:.3f}" if str(s) in r["steps"] else "" for s in steps]
+                out.append(f"| {r.get('arm', r['program'])} | {r['seed']} | " + " | ".join(cells) + " |")
+            out.append("")
+    return "\n".join(out) + "\n" if out else "No probe records committed yet.\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv[:1] == ["table"]:
+        from research.campaign.docblocks import write_or_check
+
+        return write_or_check(DOC, render(), BEGIN, END, "--check" in argv, "python research/conditioning/probe.py table")
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("program", choices=("seqrl", "corl"))
     parser.add_argument("folder", type=Path, help="the run's folder of step_* checkpoints")
     parser.add_argument("--dataset", required=True)
     parser.add_argument("--seed", type=int, required=True, help="the run's seed (names the record)")
     parser.add_argument("--out", type=Path, default=RECORDS)
+    parser.add_argument("--name", help="the record's name before -seed=N (default: the program; e.g. seqrl-gelu-bf16 for an arm)")
     args = parser.parse_args(argv)
     import torch
 
@@ -143,9 +177,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     dataset = load_dataset(args.dataset)
     windows = draw_windows(dataset)
-    path = args.out / args.dataset / f"{args.program}-seed={args.seed}.json"
-    record = json.loads(path.read_text()) if path.exists() else {"program": args.program, "dataset": args.dataset,
-                                                                 "seed": args.seed, "steps": {}}
+    path = args.out / args.dataset / f"{args.name or args.program}-seed={args.seed}.json"
+    record = json.loads(path.read_text()) if path.exists() else {"program": args.program, "arm": args.name or args.program,
+                                                                 "dataset": args.dataset, "seed": args.seed, "steps": {}}
     if args.program == "corl":
         obs = dataset.observations.astype(np.float64)
         mean, std = obs.mean(0, keepdims=True).astype(np.float32), (obs.std(0, keepdims=True) + 1e-6).astype(np.float32)

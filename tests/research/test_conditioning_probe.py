@@ -35,3 +35,21 @@ def test_an_actor_that_ignores_the_return_has_no_sensitivity_and_one_that_reads_
     reader = probe.probe(lambda s, a, g, t: np.repeat(g[:, -1:] / 1000, a.shape[-1], 1), w)
     assert np.isclose(reader["window_sensitivity"], probe.RAISE / 1000)
     assert np.isclose(reader["start_sensitivity"], (probe.TARGETS[0] - probe.TARGETS[1]) / 1000)
+
+
+def test_the_table_has_a_row_per_arm_and_seed_and_a_column_per_step(tmp_path):
+    import json
+
+    (tmp_path / "hopper-medium-v5").mkdir()
+    measures = {"window_sensitivity": 0.0123, "start_sensitivity": 0.5, "imitation_error": 0.25}
+    for arm, steps in (("corl", (2000,)), ("seqrl-fp32", (1000, 2000))):
+        (tmp_path / "hopper-medium-v5" / f"{arm}-seed=3.json").write_text(json.dumps(
+            {"program": arm.split("-")[0], "arm": arm, "seed": 3, "steps": {str(s): measures for s in steps}}))
+    text = probe.render(tmp_path)
+    assert "| arm | seed | 1000 | 2000 |" in text
+    assert "| corl | 3 |  | 0.012 |" in text and "| seqrl-fp32 | 3 | 0.012 | 0.012 |" in text
+    assert text.count("| seqrl-fp32 | 3 |") == 3  # one table per measure
+
+
+def test_the_committed_probe_block_matches_the_records():
+    assert probe.main(["table", "--check"]) == 0, "run python research/conditioning/probe.py table"
