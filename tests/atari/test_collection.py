@@ -68,8 +68,10 @@ def test_names():
     assert parse_name("breakout-dqn-replay-v5").dataset_id == "seqrl/breakout-v5/dqn-replay-v0"
     assert parse_name("qbert-random-v5").env_id == "ALE/Qbert-v5"
     assert parse_name("hopper-medium-v5") is None
-    with pytest.raises(DatasetError, match="level in dqn-replay, ppo-replay, random, epsilon-greedy"):
-        parse_name("breakout-expert-v5")
+    assert parse_name("breakout-mixed-v5").dataset_id == "seqrl/breakout-v5/mixed-v0"
+    assert parse_name("pong-expert-v5").level == "expert"
+    with pytest.raises(DatasetError, match="level in dqn-replay, ppo-replay, random, epsilon-greedy, mixed, expert"):
+        parse_name("breakout-medium-v5")
     with pytest.raises(DatasetError, match="make breakout-dqn-replay-v5 first"):
         make_dataset("breakout-epsilon-greedy-v5", transitions=8, progress=False)
 
