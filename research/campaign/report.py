@@ -308,7 +308,7 @@ def _so_far(run: RunResult) -> str:
 
 
 def calibration_section(s: SpecResults, image: str | None, specs: list[SpecResults]) -> list[str]:
-    out = [f"### Budget calibration (`{s.path.name}`)", ""]
+    out = [f"### {study_title(s)} (`{s.path.name}`)", ""]
     runs = s.finished()
     if not runs:
         return out + ["No evaluations committed yet.", ""]
@@ -728,15 +728,16 @@ def _seeds_cell(runs: list[RunResult], target: float) -> str:
     return "" if len(means) < 2 else f"{_pm(np.array(means))} ({len(means)} seeds)"
 
 
-def settings_title(s: SpecResults) -> str:
-    return s.spec.name.replace("_", " ").capitalize()
+def study_title(s: SpecResults) -> str:
+    """A study's heading, on its page and in the lists that link it."""
+    return "Budget calibration" if s.spec.name == CALIBRATION else s.spec.name.replace("_", " ").capitalize()
 
 
 def settings_section(s: SpecResults, curves_image: str | None = None, baseline: SpecResults | None = None) -> list[str]:
     """One row per setting and target: the seeds' final evaluations; the plot of their learning
     curves where the runs evaluated during training. With ``baseline`` (the main table), each row
     also gets that study's score on the same dataset, target and seeds."""
-    out = [f"### {settings_title(s)} (`{s.path.name}`)", ""]
+    out = [f"### {study_title(s)} (`{s.path.name}`)", ""]
     out += [s.spec.description, ""] if s.spec.description else []
     runs = s.finished()
     if not runs:
@@ -886,12 +887,12 @@ def render(specs: list[SpecResults], images: str | None, odt_dir: Path = ODT_RES
             section += context_by_k_lines(s, link(CONTEXT_BY_K_PLOT))
         name = study_page_name(s)
         pages[name] = study_page(section, s.spec.description, f"--only {s.path.stem}")
-        studies.append((name, section_title(section), s, s.spec.description))
+        studies.append((name, study_title(s), s, s.spec.description))
         if s.spec.name == CONTEXT:
             section = offline_online_section(s, Path(odt_dir))
             pages[OFFLINE_ONLINE_PAGE] = study_page(section[:1] + section[3:], section[2],
                                                     f"--only {s.path.stem}` and `research/odt_finetune_ablation.sh")
-            studies.append((OFFLINE_ONLINE_PAGE, section_title(section), None, "Offline DT against ODT before and "
+            studies.append((OFFLINE_ONLINE_PAGE, OFFLINE_ONLINE_TITLE, None, "Offline DT against ODT before and "
                             "after online finetuning on the three medium datasets."))
     out += studies_section(studies)
     out += status_section(specs)
@@ -985,7 +986,7 @@ def study_pages(specs: list[SpecResults]) -> list[tuple[str, str]]:
     for s in specs:
         if s.spec.name == MAIN or (s.spec.name == MAIN_SEEDS and MAIN in names):
             continue
-        out.append((study_page_name(s), "Budget calibration" if s.spec.name == CALIBRATION else settings_title(s)))
+        out.append((study_page_name(s), study_title(s)))
         if s.spec.name == CONTEXT:
             out.append((OFFLINE_ONLINE_PAGE, OFFLINE_ONLINE_TITLE))
     return out
