@@ -66,9 +66,14 @@ class DataConfig:
     # "start": a training window starts at a uniformly drawn step (the DT code's); "end": it ends there,
     # which trains an episode's first actions K times as often (seqrl.data.sampling)
     window_sampling: str = SamplerConfig.window_sampling
+    # several datasets, of different environments, for one model (seqrl.multi_env): its body shared,
+    # each environment's state and action layers its own; set, they replace `dataset`
+    datasets: tuple[str, ...] = ()
+    mix: tuple[float, ...] = ()  # each of `datasets`' share of a batch, in order; empty: equal shares
 
     def __post_init__(self):
         check_finite_fields(self, "data")
+        self._check_datasets()
         if not 0.0 < self.discount <= 1.0:
             raise ConfigError(f"data.discount must be in (0, 1], got {self.discount}")
         if self.return_scale is not None and self.return_scale <= 0:
@@ -79,6 +84,17 @@ class DataConfig:
             raise ConfigError(f"data.timestep_limit must be >= 1, got {self.timestep_limit}")
         if self.window_sampling not in WINDOWS:
             raise ConfigError(f"data.window_sampling must be one of {', '.join(WINDOWS)}, got {self.window_sampling!r}")
+
+    def _check_datasets(self) -> None:
+        if len(self.datasets) == 1:
+            raise ConfigError(f"data.datasets needs two or more datasets, got one ({self.datasets[0]}): "
+                              f"set data.dataset for a run on one")
+        if len(set(self.datasets)) < len(self.datasets):
+            raise ConfigError(f"data.datasets names a dataset twice: {list(self.datasets)}")
+        if self.mix and len(self.mix) != len(self.datasets):
+            raise ConfigError(f"data.mix has {len(self.mix)} shares for the {len(self.datasets)} datasets of data.datasets")
+        if any(share <= 0 for share in self.mix):
+            raise ConfigError(f"data.mix: every share must be > 0, got {list(self.mix)}")
 
 
 OPTIMIZERS = ("adamw", "lamb")
@@ -283,6 +299,8 @@ ADDED_KEYS = {
     "train.init_from": None,
     "train.freeze_body_steps": 0,
     "train.carried_lr_scale": 1.0,
+    "data.datasets": (),
+    "data.mix": (),
 }
 
 

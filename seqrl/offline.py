@@ -25,7 +25,7 @@ from seqrl.evaluation.agent import saved_model_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
 from seqrl.models.decision_transformer import DTConfig
 from seqrl.setup import RunSetup, check_eval_context, make_agent
-from seqrl.training.checkpoint import load_model, save_model
+from seqrl.training.checkpoint import load_model
 from seqrl.training.trainer import Trainer, check_device, resolve_device
 from seqrl.utils.io import atomic_write_text
 from seqrl.utils.runs import run_lock
@@ -35,7 +35,8 @@ from seqrl.utils.runs import run_lock
 class TrainResult:
     run_dir: Path
     evaluations: list[dict[str, Any]]
-    final: EvalResult | None
+    final: EvalResult | None  # the last evaluation (None for a run on several datasets: ``finals``)
+    finals: dict[str, EvalResult] = dataclasses.field(default_factory=dict)  # each dataset's, for a run on several
 
 
 def train(
@@ -61,8 +62,15 @@ def train(
                                                              f"--resume reads this file)")
     check_device(config.train.device)
     config = run_setup.with_train_precision(config)
-    setup = run_setup.build(config, dataset, run_dir if resume else None)
-    run_setup.check_batch_memory(config, setup.model.config)
+    if config.data.datasets:
+        if dataset is not None:
+            raise ConfigError("dataset=: a run on data.datasets loads its datasets itself")
+        from seqrl import multi_env
+
+        setup = multi_env.build(config)
+    else:
+        setup = run_setup.build(config, dataset, run_dir if resume else None)
+    run_setup.check_batch_memory(config, setup.member_model_config)
     # once the run can start: not for a dataset or train.init_from model that fails to load
     run_setup.announce_run(run_dir, resume, log, setup.carry_over)
     with run_lock(run_dir):
@@ -72,30 +80,38 @@ def train(
 
 def _train(setup: RunSetup, run_dir: Path, resume: bool, progress: bool,
            log: Callable[[str], None] | None) -> TrainResult:
+    """``setup`` trained, evaluated and saved into ``run_dir``; ``setup`` may be a ``RunSetup`` or
+    a run on several datasets (``seqrl.multi_env.MultiEnvSetup``), whose members' evaluations go
+    to ``eval/NAME/`` and its log lines and metrics under their names."""
     config = setup.config
     atomic_write_text(run_dir / "config.yaml", config.to_yaml())
     trainer = Trainer(setup.model, config.train, objective=setup.objective, run_dir=run_dir,
                       model_info=setup.model_info, progress=progress, carry_over=setup.carry_over)
 
     def run_eval(tr: Trainer) -> dict[str, Any]:
-        agent = setup.agent(tr.policy_model, tr.device, config.eval.deterministic, setup.evaluation_precision())
-        result = setup.evaluate(agent, progress=progress, interim=tr.step < config.train.steps)
-        result.extra["step"] = tr.step
-        result.save(run_dir / "eval" / f"step_{tr.step:08d}.json")
-        tr.logger.log(tr.step, "eval", result.metrics())
-        if log is not None:
-            log(f"step {tr.step}: {result.status_line()}")
-        return result.to_dict()
+        results = setup.evaluations(tr.policy_model, tr.device, progress, interim=tr.step < config.train.steps)
+        row = {}
+        for name, result in results.items():
+            result.extra["step"] = tr.step
+            result.save(run_dir / "eval" / name / f"step_{tr.step:08d}.json")
+            row.update({f"{name}/{k}" if name else k: v for k, v in result.metrics().items()})
+            if log is not None:
+                log(f"step {tr.step}: {name + ': ' if name else ''}{result.status_line()}")
+        tr.logger.log(tr.step, "eval", row)
+        return results[""].to_dict() if "" in results else {name: r.to_dict() for name, r in results.items()}
 
     evaluations = trainer.fit(setup.sampler, evaluate=run_eval, resume=resume)
     trainer.logger.close()
-    save_model(run_dir / "model", trainer.policy_model, setup.model_info)
-    final = None
-    final_path = run_dir / "eval" / f"step_{trainer.step:08d}.json"
-    if final_path.exists():
-        final = load_eval_result(final_path)
-        atomic_write_text(run_dir / "eval_table.md", final.table() + "\n")
-    return TrainResult(run_dir, evaluations, final)
+    setup.save_models(run_dir, trainer.policy_model)
+    finals = {}
+    for name in setup.eval_names:
+        path = run_dir / "eval" / name / f"step_{trainer.step:08d}.json"
+        if path.exists():
+            finals[name] = load_eval_result(path)
+    if finals:
+        tables = [final.table() if not name else f"### {name}\n\n{final.table()}" for name, final in finals.items()]
+        atomic_write_text(run_dir / "eval_table.md", "\n\n".join(tables) + "\n")
+    return TrainResult(run_dir, evaluations, finals.get(""), {name: r for name, r in finals.items() if name})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -141,6 +157,7 @@ def evaluate_checkpoint(
     if (path / "model" / "model.json").exists():
         path = path / "model"
     model, info = load_model(path, resolve_device(device))
+    check_single_env(model, path, "seqrl eval")
     given = {"env_id": env_id, "target_returns": target_returns, "episodes": episodes, "seed": seed,
              "max_episode_steps": max_episode_steps, "vector_env": vector_env, "deterministic": deterministic,
              "precision": precision, "context_length": context_length}
@@ -209,6 +226,15 @@ def check_eval_options(episodes: int | None, max_episode_steps: int | None, seed
     except ConfigError as exc:
         key, rest = str(exc).split(" ", 1)
         raise ConfigError(f"--{key.removeprefix('eval.').replace('_', '-')} {rest}") from None
+
+
+def check_single_env(model, path: Path, what: str) -> None:
+    """A model of several environments (``seqrl.multi_env``) is used through one of its members."""
+    from seqrl.models.multi_env import MultiEnvDecisionTransformer
+
+    if isinstance(model, MultiEnvDecisionTransformer):
+        folders = ", ".join(str(path.parent / "models" / name) for name in model.names)
+        raise ConfigError(f"{path}: a model of several environments; {what} takes one of its members ({folders})")
 
 
 class EnvMismatchError(ConfigError):

@@ -31,7 +31,7 @@ from seqrl.evaluation.agent import DTAgent, evaluation_precision
 from seqrl.evaluation.rollout import EvalResult, evaluate, load_eval_result
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
 from seqrl.models.precision import resolve_train_precision
-from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint
+from seqrl.training.checkpoint import CheckpointError, latest_training_checkpoint, save_model
 from seqrl.training import transfer
 from seqrl.training.odt_objective import ODTObjective
 from seqrl.training.trainer import resolve_device
@@ -203,6 +203,20 @@ class RunSetup:
         return evaluation_precision(self.config.train.precision, self.config.eval.precision,
                                     resolve_device(self.config.train.device))
 
+    @property
+    def member_model_config(self) -> DTConfig:
+        return self.model.config
+
+    eval_names = ("",)  # the names evaluations are saved under (eval/NAME/); a run on several datasets has one each
+
+    def evaluations(self, model, device, progress: bool = False, interim: bool = False) -> dict[str, EvalResult]:
+        """``model`` evaluated, under the name ""."""
+        agent = self.agent(model, device, self.config.eval.deterministic, self.evaluation_precision())
+        return {"": self.evaluate(agent, progress=progress, interim=interim)}
+
+    def save_models(self, run_dir: Path, model) -> None:
+        save_model(run_dir / "model", model, self.model_info)
+
 
 def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None,
           resume_dir: Path | None = None) -> RunSetup:
@@ -368,7 +382,8 @@ def make_agent(model, info: dict[str, Any], device=None, deterministic: bool = T
 
 def default_run_dir(config: ExperimentConfig) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    dataset = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(config.data.dataset).stem)
+    specs = config.data.datasets or (config.data.dataset,)
+    dataset = "+".join(re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(spec).stem) for spec in specs)
     return Path(config.output_dir) / f"{config.name}_{dataset}_seed{config.train.seed}_{stamp}"
 
 

@@ -20,7 +20,7 @@ LAYERS = [
     ("evaluation",),  # batched acting and rollouts; their defaults are EvalConfig's (seqrl/evaluation/__init__.py)
     ("config",),
     ("training", "behaviour", "collection", "interop", "policy"),
-    ("setup",),
+    ("setup", "multi_env"),
     ("offline", "online"),
     ("experiments",),
     ("api", "cli", ""),  # "": the package itself (seqrl/__init__.py, whose exports are lazy)

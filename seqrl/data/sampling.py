@@ -173,3 +173,53 @@ class WindowSampler:
     def sample(self, batch_size: int | None = None) -> dict[str, np.ndarray]:
         indices, mask = self.sample_indices(batch_size)
         return self.gather(indices, mask)
+
+
+def batch_shares(batch_size: int, weights: list[float]) -> list[int]:
+    """How many of a batch's windows each of several datasets gives: in proportion to ``weights``,
+    rounded by largest remainder (ties to the earlier dataset). A dataset left without a window
+    is a ValueError.
+
+    >>> batch_shares(64, [1, 1, 1]), batch_shares(10, [3, 1]), batch_shares(5, [2, 1, 1])
+    ([22, 21, 21], [8, 2], [3, 1, 1])
+    """
+    total = float(sum(weights))
+    exact = [batch_size * w / total for w in weights]
+    shares = [int(e) for e in exact]
+    by_remainder = sorted(range(len(weights)), key=lambda i: (-(exact[i] - shares[i]), i))
+    for i in by_remainder[: batch_size - sum(shares)]:
+        shares[i] += 1
+    if min(shares) < 1:
+        raise ValueError(f"a batch of {batch_size} windows in shares {list(weights)} leaves dataset "
+                         f"{shares.index(0) + 1} without a window")
+    return shares
+
+
+class MixedSampler:
+    """Batches holding windows of several datasets (one ``WindowSampler`` each, by name) in fixed
+    shares (``batch_shares``), the datasets in order: ``returns_to_go``, ``timesteps``, ``mask`` and
+    ``rewards`` hold every window; ``states/NAME`` and ``actions/NAME`` dataset NAME's, whose sizes
+    differ from one environment to another."""
+
+    def __init__(self, samplers: dict[str, WindowSampler], weights: list[float]):
+        if len(weights) != len(samplers):
+            raise ValueError(f"{len(weights)} weights for {len(samplers)} datasets")
+        self.samplers = samplers
+        self.weights = list(weights)
+        self.config = next(iter(samplers.values())).config
+
+    def get_state(self) -> dict[str, Any]:
+        return {name: sampler.get_state() for name, sampler in self.samplers.items()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        for name, sampler in self.samplers.items():
+            sampler.set_state(state[name])
+
+    def sample(self, batch_size: int | None = None) -> dict[str, np.ndarray]:
+        shares = batch_shares(batch_size or self.config.batch_size, self.weights)
+        parts = {name: sampler.sample(n) for (name, sampler), n in zip(self.samplers.items(), shares)}
+        batch = {key: np.concatenate([part[key] for part in parts.values()])
+                 for key in ("returns_to_go", "timesteps", "mask", "rewards")}
+        for name, part in parts.items():
+            batch[f"states/{name}"], batch[f"actions/{name}"] = part["states"], part["actions"]
+        return batch

@@ -116,10 +116,16 @@ def missing_datasets(plans: list[RunPlan]) -> dict[str, list[str]]:
 
     missing: dict[str, list[str]] = {}
     for plan in plans:
-        dataset = (plan.config.get("data") or {}).get("dataset")
-        if dataset and not dataset_exists(dataset):
-            missing.setdefault(dataset, []).append(plan.name)
+        for dataset in config_datasets(plan.config):
+            if not dataset_exists(dataset):
+                missing.setdefault(dataset, []).append(plan.name)
     return missing
+
+
+def config_datasets(config: dict[str, Any]) -> list[str]:
+    """The datasets a run's config reads: ``data.datasets`` where it names several, else ``data.dataset``."""
+    data = config.get("data") or {}
+    return list(data.get("datasets") or ([data["dataset"]] if data.get("dataset") else []))
 
 
 def default_workers() -> int:
@@ -642,17 +648,18 @@ def evaluate_held(job: ExtraEvaluation) -> str | None:
 
 
 def make_dataset_of(config: dict[str, Any]) -> None:
-    """Make a run's dataset at its standard size when seqrl can make it and the store lacks it
+    """Make a run's datasets at their standard size when seqrl can make them and the store lacks them
     (while another process makes it, wait for that one: ``make_dataset``'s lock)."""
     from seqrl.collection.datasets import make_dataset, standard_transitions
     from seqrl.data.formats import dataset_exists
 
-    dataset = (config.get("data") or {}).get("dataset")
-    transitions = None if not dataset or dataset_exists(dataset) else standard_transitions(dataset)
-    if transitions is None:
-        return  # there, or not one seqrl makes (training then fails, naming it)
-    print(f"making {dataset} ({transitions} transitions) first, {_now()}", flush=True)
-    print(f"wrote {make_dataset(dataset, transitions=transitions, progress=False, if_missing=True)}, {_now()}", flush=True)
+    for dataset in config_datasets(config):
+        transitions = None if dataset_exists(dataset) else standard_transitions(dataset)
+        if transitions is None:
+            continue  # there, or not one seqrl makes (training then fails, naming it)
+        print(f"making {dataset} ({transitions} transitions) first, {_now()}", flush=True)
+        print(f"wrote {make_dataset(dataset, transitions=transitions, progress=False, if_missing=True)}, {_now()}",
+              flush=True)
 
 
 def _train(payload: dict[str, Any]):

@@ -115,8 +115,9 @@ class DecisionTransformer(nn.Module):
             x = x + self.position
         return x
 
-    def _embed(self, states, actions, returns_to_go, timesteps) -> torch.Tensor:
-        """``embed_tokens`` for all three modalities (one timestep lookup, one LayerNorm), flat."""
+    def embed_sequence(self, states, actions, returns_to_go, timesteps) -> torch.Tensor:
+        """The GPT's input (B, T, C) of a window: ``embed_tokens`` of all three modalities (one
+        timestep lookup, one LayerNorm), in token order."""
         time = self._time(timesteps)  # (B, K, C)
         values = {"R": returns_to_go, "S": states, "A": actions}
         tokens = torch.stack([self._token_inputs(m, values[m], time) for m in self.config.token_order], dim=2)
@@ -185,16 +186,25 @@ class DecisionTransformer(nn.Module):
         full forward's at those tokens.
         ``every_token=True`` runs every token through every block instead, as the DT code does.
         """
-        x = self._embed(states, actions, returns_to_go, timesteps)
+        x = self.embed_sequence(states, actions, returns_to_go, timesteps)
+        h, read = self.encode(x, timesteps.shape[1], mask, heads, every_token)
+        return self.read_heads(h, read, heads)
+
+    def encode(self, x: torch.Tensor, K: int, mask: torch.Tensor | None = None, heads: tuple[str, ...] = ("action",),
+               every_token: bool = False) -> tuple[torch.Tensor, dict]:
+        """The GPT's hidden states (B, P, C) at the tokens ``heads`` read, of the sequence ``x``
+        (B, T, C) of K timesteps that ``sequence`` made, and where each head's K tokens sit among them."""
         token_mask = self._token_mask(mask)
-        K = timesteps.shape[1]
         if every_token:
             query, read = None, self._positions(K, x.device)
         else:
             query, read, length = self._reads(K, tuple(heads), x.device)
             x = x[:, :length]
             token_mask = None if token_mask is None else token_mask[:, :length]
-        h = self.gpt(x, token_mask, query_positions=query)  # (B, P, C): the tokens read
+        return self.gpt(x, token_mask, query_positions=query), read  # (B, P, C): the tokens read
+
+    def read_heads(self, h: torch.Tensor, read: dict, heads: tuple[str, ...] = ("action",)) -> dict[str, torch.Tensor]:
+        """The predictions of ``heads`` from the hidden states ``encode`` gave."""
         out = {}
         if "action" in heads:
             out["action"] = self.action_head(h[:, read["action"]])
@@ -219,7 +229,7 @@ class DecisionTransformer(nn.Module):
         made by ``embed_tokens``, may stand in for the window's inputs (states, actions and
         returns-to-go then None; the tokens after the last action's query may hold anything).
         """
-        x = self._embed(states, actions, returns_to_go, timesteps) if tokens is None else self.sequence(tokens)
+        x = self.embed_sequence(states, actions, returns_to_go, timesteps) if tokens is None else self.sequence(tokens)
         token_mask = self._token_mask(mask)
         K = timesteps.shape[1] if tokens is None else tokens.shape[1]
         last = int(self._positions(K, x.device)["action"][-1])

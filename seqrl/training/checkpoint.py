@@ -26,6 +26,7 @@ import torch
 
 from seqrl._version import __version__
 from seqrl.models.decision_transformer import DecisionTransformer, DTConfig
+from seqrl.models.multi_env import MultiEnvConfig, MultiEnvDecisionTransformer
 from seqrl.utils.io import atomic_write_json, file_sha256, json_ready, read_json, replace_dir, save_safetensors
 
 FORMAT_VERSION = 1
@@ -95,17 +96,12 @@ def load_model(folder: str | os.PathLike, device: str | torch.device = "cpu") ->
     meta = read_json(meta_path, CheckpointError)
     if "model" not in meta:
         raise CheckpointError(f"{meta_path}: missing key 'model'")
-    from seqrl.config import ConfigError, from_dict
-
-    try:
-        config = from_dict(DTConfig, meta["model"], str(meta_path), "model.", warn_renamed=False)
-    except ConfigError as exc:
-        raise CheckpointError(str(exc)) from None
+    config = model_config(meta["model"], meta_path)
     try:
         tensors = load_file(str(weights_path))
     except (SafetensorError, OSError, ValueError) as exc:
         raise CheckpointError(f"{weights_path}: unreadable safetensors file ({exc})") from None
-    model = DecisionTransformer(config)
+    model = DecisionTransformer(config) if isinstance(config, DTConfig) else MultiEnvDecisionTransformer(config)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))
@@ -126,6 +122,28 @@ def load_model(folder: str | os.PathLike, device: str | torch.device = "cpu") ->
         if meta.get(key) is not None:
             meta[key] = np.asarray(meta[key], dtype=np.float32)
     return model.to(device), meta
+
+
+def model_config(data: Any, meta_path: Path) -> DTConfig | MultiEnvConfig:
+    """A model.json's ``model`` entry: one DTConfig, or a ``members`` mapping of them (a model of
+    several environments, ``seqrl.models.multi_env``)."""
+    from seqrl.config import ConfigError, from_dict
+
+    members = data.get("members") if isinstance(data, dict) else None
+    try:
+        if members is None:
+            return from_dict(DTConfig, data, str(meta_path), "model.", warn_renamed=False)
+        if not isinstance(members, dict):
+            raise CheckpointError(f"{meta_path}: 'model.members' must map environment names to model configs")
+        configs = {name: from_dict(DTConfig, value, str(meta_path), f"model.members.{name}.", warn_renamed=False)
+                   for name, value in members.items()}
+        return MultiEnvConfig(configs)
+    except ConfigError as exc:
+        raise CheckpointError(str(exc)) from None
+    except ValueError as exc:
+        if isinstance(exc, CheckpointError):
+            raise
+        raise CheckpointError(f"{meta_path}: {exc}") from None
 
 
 # ----------------------------------------------------------------------------------------------

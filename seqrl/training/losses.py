@@ -73,3 +73,25 @@ class DTObjective(Objective):
             loss = loss + self.return_loss_weight * return_loss
             metrics["return_loss"] = return_loss.detach()
         return loss, metrics
+
+
+class MultiEnvObjective(Objective):
+    """DT's action loss over a batch of several environments' windows (``MixedSampler``'s, for a
+    ``MultiEnvDecisionTransformer``): each real step's squared error averaged over its action
+    dimensions, then over every real step of the batch, so that an environment weighs by its
+    steps in the batch whatever its action size. Also logged per environment."""
+
+    def __call__(self, model, batch):
+        states = {name: batch[f"states/{name}"] for name in model.names}
+        actions = {name: batch[f"actions/{name}"] for name in model.names}
+        out = model(states, actions, batch["returns_to_go"], batch["timesteps"], batch["mask"])
+        masks = batch["mask"].split([states[name].shape[0] for name in model.names])
+        steps = [mask.sum() for mask in masks]
+        metrics, total = {}, 0.0
+        for name, mask, n in zip(model.names, masks, steps):
+            loss = masked_mean((out[name].float() - actions[name]) ** 2, mask)
+            metrics[f"action_loss/{name}"] = loss.detach()
+            total = total + loss * n
+        loss = total / torch.stack(steps).sum().clamp_min(1)
+        metrics["action_loss"] = loss.detach()
+        return loss, metrics

@@ -55,7 +55,7 @@ def batch_to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> dict
     out = {}
     for key, value in batch.items():
         t = torch.from_numpy(np.ascontiguousarray(value))
-        if key in ("timesteps",) or (key == "actions" and np.issubdtype(value.dtype, np.integer)):
+        if key == "timesteps" or (key.split("/")[0] == "actions" and np.issubdtype(value.dtype, np.integer)):
             t = t.long()
         elif key == "mask":
             t = t.bool()

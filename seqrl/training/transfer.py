@@ -22,6 +22,7 @@ import torch
 
 from seqrl.config import ConfigError
 from seqrl.models.decision_transformer import ENV_LAYERS, DecisionTransformer
+from seqrl.models.multi_env import MultiEnvDecisionTransformer
 from seqrl.training.checkpoint import CheckpointError, load_model
 from seqrl.utils.io import file_sha256, read_json
 
@@ -86,6 +87,9 @@ def init_from(model: DecisionTransformer, path: str | Path) -> CarryOver:
         source, _ = load_model(folder)
     except CheckpointError as exc:
         raise ConfigError(f"{OPTION} {path}: {exc}") from None
+    if isinstance(source, MultiEnvDecisionTransformer):
+        folders = ", ".join(str(folder.parent / "models" / name) for name in source.names)
+        raise ConfigError(f"{OPTION} {path}: a model of several environments; name one of its members ({folders})")
     carried, new, left_out = plan(model, source, folder)
     target = model.state_dict()
     with torch.no_grad():

@@ -90,7 +90,7 @@ def test_last_block_runs_only_where_heads_read(order, integration):
 def test_every_token_is_the_plain_full_forward():
     model = model_for("RSA", True, train=False)
     x = inputs(padded=True)
-    embedded = model._embed(x["states"], x["actions"], x["returns_to_go"], x["timesteps"])
+    embedded = model.embed_sequence(x["states"], x["actions"], x["returns_to_go"], x["timesteps"])
     h = model.gpt(embedded, model._token_mask(x["mask"]))  # (B, T, C): every token's hidden state
     pos = model._positions(5, "cpu")
     out = model(**x, heads=("action", "state"), every_token=True)
