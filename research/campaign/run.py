@@ -42,7 +42,7 @@ DEFAULT_ROOT = Path("sweeps/campaign")  # relative to the working directory, as 
 RESULTS_DIR = Path("research/results/campaign")
 DEFAULT_WORKERS = 2
 RESULT_FILES = ("config.yaml", "metrics.jsonl", "run.json", DONE)
-RESULT_GLOBS = ("eval/*.json", f"{EXTRA_EVAL_DIR}/*.json")
+RESULT_GLOBS = ("eval/*.json", "eval/*/*.json", f"{EXTRA_EVAL_DIR}/*.json")  # eval/NAME/: a run on several datasets
 PROGRESS = "progress.json"
 DATASETS_DIR = "datasets"  # the dataset records under RESULTS_DIR (research.campaign.datasets)
 

@@ -111,29 +111,51 @@ def own_check(name: str, own: Path, point: dict, targets: list[float]) -> str:
     return "same episodes" if same_episodes(theirs["episodes"], point["episodes"]) else "**differs**"
 
 
+FROM_STEP = 2000  # the summary's checkpoints: from here on (CORL's kept checkpoints start at 2000)
+LATE_STEP = 10000  # the remedies' spread: over the evaluations from here to the end
+
+
 def render(records: Path = RECORDS) -> str:
     lines = []
     for dataset_dir in sorted(p for p in records.iterdir() if p.is_dir()) if records.exists() else []:
-        for run in sorted(p for p in dataset_dir.iterdir() if p.is_dir()):
-            points = [summary(p) for p in sorted(run.glob("step_*.json"))]
-            if not points:
-                continue
-            targets = sorted(points[0]["targets"], reverse=True)
-            high = [p["targets"][targets[0]][0] for p in points]
-            steps_between = [abs(b - a) for a, b in zip(high, high[1:])]
-            lines += [f"### {dataset_dir.name}, {run.name}", "",
-                      f"Every 1000 steps, 20 episodes per target. Mean change of the high-target score from one "
-                      f"checkpoint to the next: {np.mean(steps_between):.1f} points (largest {max(steps_between):.1f}).",
-                      "", "| step | " + " | ".join(f"target {t:g}: score, falls" for t in targets) +
+        runs = {run.name: [summary(p) for p in sorted(run.glob("step_*.json"))]
+                for run in sorted(p for p in dataset_dir.iterdir() if p.is_dir())}
+        runs = {name: points for name, points in runs.items() if points}
+        if not runs:
+            continue
+        targets = sorted(next(iter(runs.values()))[0]["targets"], reverse=True)
+        lines += [f"### {dataset_dir.name}", "",
+                  f"Over each run's checkpoints from step {FROM_STEP} on: the mean normalized score at each target, "
+                  f"the mean conditioning gap (raw return), how far the high-target score moves from one "
+                  f"checkpoint to the next (mean and largest change), and its standard deviation over the "
+                  f"checkpoints from {LATE_STEP} on (the spread the remedies are measured by).", "",
+                  "| run | checkpoints | " + " | ".join(f"target {t:g}" for t in targets) +
+                  f" | gap | change: mean | change: largest | std from {LATE_STEP} |",
+                  "| --- | --- | " + " | ".join("---:" for _ in targets) + " | ---: | ---: | ---: | ---: |"]
+        for name, points in runs.items():
+            kept = [p for p in points if p["step"] >= FROM_STEP]
+            high = [p["targets"][targets[0]][0] for p in kept]
+            changes = [abs(b - a) for a, b in zip(high, high[1:])] or [0.0]
+            gaps = [p["targets"][targets[0]][1] - p["targets"][targets[-1]][1] for p in kept]
+            means = [np.mean([p["targets"][t][0] for p in kept]) for t in targets]
+            late = [p["targets"][targets[0]][0] for p in kept if p["step"] >= LATE_STEP]
+            spread = f"{np.std(late, ddof=1):.1f} ({len(late)})" if len(late) > 1 else "–"
+            lines.append(f"| {name} | {kept[0]['step']}-{kept[-1]['step']} ({len(kept)}) | " +
+                         " | ".join(f"{m:.1f}" for m in means) +
+                         f" | {np.mean(gaps):.0f} | {np.mean(changes):.1f} | {max(changes):.1f} | {spread} |")
+        lines.append("")
+        for name, points in runs.items():
+            lines += [f"<details><summary>{dataset_dir.name}, {name}: every checkpoint</summary>", "",
+                      "| step | " + " | ".join(f"target {t:g}: score, falls" for t in targets) +
                       " | gap (return) | the run's own evaluation |",
                       "| ---: | " + " | ".join("---" for _ in targets) + " | ---: | --- |"]
             for p in points:
                 cells = [f"{p['targets'][t][0]:.1f}, {p['targets'][t][2]}/{p['targets'][t][3]}" for t in targets]
                 gap = p["targets"][targets[0]][1] - p["targets"][targets[-1]][1]
-                own = training_eval(dataset_dir.name, run.name, p["step"])
-                check = "" if own is None else own_check(run.name, own, p, targets)
+                own = training_eval(dataset_dir.name, name, p["step"])
+                check = "" if own is None else own_check(name, own, p, targets)
                 lines.append(f"| {p['step']} | " + " | ".join(cells) + f" | {gap:.0f} | {check} |")
-            lines.append("")
+            lines += ["", "</details>", ""]
     return "\n".join(lines).rstrip() + "\n" if lines else "No records yet.\n"
 
 

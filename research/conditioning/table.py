@@ -36,6 +36,7 @@ END = "<!-- conditioning:end -->"
 DATASETS = {"hopper-medium-v5": ("conditioning_hopper", "hopper-medium"),
             "walker2d-medium-v5": ("conditioning_walker2d", "walker2d-medium")}
 FROM_STEP = 5000  # the acceptance's evaluations: from this step on
+ARMS = ("fp32", "bf16", "gelu-bf16")  # seqrl's settings in the specs: <setting>-<arm>
 
 
 @dataclass(frozen=True)
@@ -76,9 +77,10 @@ def finished_runs(folder: Path) -> list[tuple[int, Path]]:
 
 
 def load(dataset: str, campaign: Path = CAMPAIGN, corl: Path = CORL) -> list[Evaluation]:
-    """Every evaluation of the dataset's finished runs: seqrl in fp32 and bf16, CORL (fp32)."""
+    """Every evaluation of the dataset's finished runs: seqrl in fp32 and bf16 and the GELU arm
+    (``model.activation=gelu``, CORL's activation, in bf16), CORL (fp32)."""
     spec, setting = DATASETS[dataset]
-    sources = [(f"seqrl {p}", campaign / spec / f"{setting}-{p}") for p in ("fp32", "bf16")] + [("CORL", corl / dataset)]
+    sources = [(f"seqrl {p}", campaign / spec / f"{setting}-{p}") for p in ARMS] + [("CORL", corl / dataset)]
     out = []
     for program, folder in sources:
         for seed, run in finished_runs(folder):
@@ -99,7 +101,8 @@ def summary_rows(evals: list[Evaluation], reference: str = "CORL", candidate: st
     """Per step: each program's mean ± SE over seeds (score at the high target, conditioning gap),
     and whether the candidate holds the reference's level (mean >= reference - 2 SE of the difference)."""
     steps = sorted({e.step for e in evals})
-    programs = [p for p in (candidate, "seqrl bf16", reference) if any(e.program == p for e in evals)]
+    programs = [p for p in (candidate, *(f"seqrl {a}" for a in ARMS), reference) if any(e.program == p for e in evals)]
+    programs = list(dict.fromkeys(programs))
     rows = ["| step | " + " | ".join(f"{p}: score (seeds) | {p}: gap" for p in programs) + " | score held | gap held |",
             "| ---: |" + " ---: | ---: |" * len(programs) + " --- | --- |"]
     for step in steps:

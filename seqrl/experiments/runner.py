@@ -503,6 +503,7 @@ def payload_for(sweep_dir: Path, plan: RunPlan, threads: int, options: dict[str,
         "name": plan.name,
         "kind": plan.kind,
         "run_dir": str(run_folder(sweep_dir, plan).resolve()),
+        "sweep_dir": str(Path(sweep_dir).resolve()),
         "config": plan.config,
         "config_sha256": plan.config_sha256,
         "threads": threads,
@@ -667,8 +668,22 @@ def _train(payload: dict[str, Any]):
 
     torch.set_num_threads(max(1, int(payload["threads"])))
     train = kind(payload["kind"]).run
-    config = config_from_dict(payload["kind"], payload["config"])
+    config = config_from_dict(payload["kind"], with_sweep_dir(payload["config"], payload.get("sweep_dir")))
     return train(config, run_dir=payload["run_dir"], resume=True, progress=False)
+
+
+def with_sweep_dir(config: dict[str, Any], sweep_dir: str | None) -> dict[str, Any]:
+    """A run's config with "{sweep_dir}" in ``train.init_from`` replaced by the sweep's folder.
+
+    >>> with_sweep_dir({"train": {"init_from": "{sweep_dir}/../a/seed=0"}}, "/s/b")["train"]
+    {'init_from': '/s/b/../a/seed=0'}
+    """
+    source = (config.get("train") or {}).get("init_from")
+    if not isinstance(source, str) or "{sweep_dir}" not in source:
+        return config
+    if sweep_dir is None:
+        raise ConfigError(f"train.init_from {source}: '{{sweep_dir}}' means the folder of a sweep; this run has none")
+    return {**config, "train": {**config["train"], "init_from": source.replace("{sweep_dir}", sweep_dir)}}
 
 
 def _write_failure(run_dir: Path, name: str, error: str, trace: str = "") -> None:

@@ -17,7 +17,9 @@ A spec names a base config, the settings to compare, the seeds and the evaluatio
     also_evaluate: [{env_version: 4}]       # each finished run's model again in Hopper-v4 etc. (eval_envs/)
 
 A run's config is the base, then ``overrides``, ``evaluation``, the setting's keys, the seed
-(``train.seed``) and last any overrides given on the command line. Every run's config is checked
+(``train.seed``) and last any overrides given on the command line; "{seed}" in a string value is
+the run's seed, and "{sweep_dir}" in ``train.init_from`` the sweep's folder (resolved where the run
+trains: the plan, and so the run's config digest, keeps the placeholder). Every run's config is checked
 with ``seqrl.config`` before anything runs, so a typo fails at once, naming the spec and the key.
 """
 
@@ -364,12 +366,28 @@ def expand(spec: SweepSpec) -> list[RunPlan]:
         for seed in spec.seeds:
             data = deep_merge(common, nest(setting.overrides))
             data = deep_merge(data, {"train": {"seed": seed}})
-            data = deep_merge(data, spec.cli_overrides)
+            data = with_seed(deep_merge(data, spec.cli_overrides), seed)
             name = f"{setting.name}/seed={seed}"
             kind = setting.kind or spec.kind
             config = validate(kind, deep_merge(KIND_DEFAULTS[kind], data), f"{spec.where}: run '{name}'")
             plans.append(RunPlan(name, setting.name, seed, kind, dict(setting.overrides), config))
     return plans
+
+
+def with_seed(value: Any, seed: int) -> Any:
+    """``value`` with "{seed}" in its strings replaced by the run's seed (a setting that starts
+    from another run of the same seed: ``train.init_from: "{sweep_dir}/../pretrain/runs/hopper/seed={seed}"``).
+
+    >>> with_seed({"train": {"init_from": "runs/a/seed={seed}", "steps": 3}}, 2)
+    {'train': {'init_from': 'runs/a/seed=2', 'steps': 3}}
+    """
+    if isinstance(value, str):
+        return value.replace("{seed}", str(seed))
+    if isinstance(value, dict):
+        return {k: with_seed(v, seed) for k, v in value.items()}
+    if isinstance(value, list):
+        return [with_seed(v, seed) for v in value]
+    return value
 
 
 def validate(kind_name: str, data: dict[str, Any], where: str) -> dict[str, Any]:

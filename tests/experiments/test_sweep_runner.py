@@ -452,3 +452,19 @@ def test_a_job_with_another_thread_count_shares_the_folder_of_the_same_study(tmp
     with sweep_lock(tmp_path, one):
         with sweep_lock(tmp_path, two):
             pass
+
+
+def test_a_setting_starts_from_another_settings_run_of_the_same_seed(tmp_path, hopper_file):
+    settings = [{"name": "pretrain", "train.steps": 4},
+                {"name": "finetune", "train.init_from": "{sweep_dir}/runs/pretrain/seed={seed}"}]
+    spec = tiny_spec(hopper_file, settings=settings, seeds=[0, 1], evaluation={"every": 0, "episodes": 1})
+    plans = {plan.name: plan for plan in expand(load_spec(spec))}
+    assert plans["finetune/seed=1"].config["train"]["init_from"] == "{sweep_dir}/runs/pretrain/seed=1"  # portable
+    result = run_sweep(spec, tmp_path / "sweep", workers=1, log=None)
+    assert all(o.status == "done" for o in result.outcomes), [o.error for o in result.outcomes]
+    for seed in (0, 1):
+        meta = json.loads((tmp_path / "sweep" / "runs" / "finetune" / f"seed={seed}" / "model" / "model.json").read_text())
+        source = (tmp_path / "sweep" / "runs" / "pretrain" / f"seed={seed}" / "model").resolve()
+        assert meta["initialised_from"]["model"] == str(source)
+    again = run_sweep(spec, tmp_path / "sweep", workers=1, log=None)
+    assert all(o.status == "skipped" for o in again.outcomes)
