@@ -63,6 +63,9 @@ class DataConfig:
     # timesteps are clipped to timestep_limit - 1 (and the model's timestep table holds them)
     timestep_limit: int = SamplerConfig.timestep_limit
     top_fraction: float = 1.0  # keep only the best fraction of episodes by return (%BC); 1.0 keeps all
+    # keep this fraction of the dataset's episodes, drawn at random, the same ones in every run (less
+    # data, as a transfer study's small target set); 1.0 keeps all
+    episode_fraction: float = 1.0
     # "start": a training window starts at a uniformly drawn step (the DT code's); "end": it ends there,
     # which trains an episode's first actions K times as often (seqrl.data.sampling)
     window_sampling: str = SamplerConfig.window_sampling
@@ -80,6 +83,8 @@ class DataConfig:
             raise ConfigError(f"data.return_scale must be > 0, got {self.return_scale}")
         if not 0.0 < self.top_fraction <= 1.0:
             raise ConfigError(f"data.top_fraction must be in (0, 1], got {self.top_fraction}")
+        if not 0.0 < self.episode_fraction <= 1.0:
+            raise ConfigError(f"data.episode_fraction must be in (0, 1], got {self.episode_fraction}")
         if self.timestep_limit < 1:
             raise ConfigError(f"data.timestep_limit must be >= 1, got {self.timestep_limit}")
         if self.window_sampling not in WINDOWS:
@@ -300,6 +305,7 @@ ADDED_KEYS = {
     "train.freeze_body_steps": 0,
     "train.carried_lr_scale": 1.0,
     "data.datasets": (),
+    "data.episode_fraction": 1.0,
     "data.mix": (),
 }
 

@@ -41,6 +41,7 @@ from seqrl.utils.runs import DT_RUN_NAMES, check_run_dir
 __all__ = [
     "RunSetup", "build", "assemble", "load_dataset", "infer_env_id", "check_config_env_id", "check_env_matches",
     "dataset_env_kwargs", "observation_source", "return_scale_for", "target_returns_for", "keep_top_episodes",
+    "keep_random_episodes",
     "check_eval_context", "run_model_config", "carry_over_into", "make_sampler", "objective_for", "measure_train_rate",
     "make_agent",
     "default_run_dir", "chosen_run_dir", "check_run_folder", "announce_run", "resume_step", "batch_memory_bytes", "machine_memory_bytes",
@@ -151,6 +152,16 @@ def target_returns_for(config: ExperimentConfig, env_id: str, dataset: Trajector
     raise ConfigError(f"no default target return for {env_id}: set eval.target_returns")
 
 
+def keep_random_episodes(dataset: TrajectoryDataset, fraction: float) -> TrajectoryDataset:
+    """``round(fraction * episodes)`` (at least one) of the dataset's episodes, drawn at random
+    with a fixed seed, so that every run of a study trains on the same ones, in their order."""
+    if fraction >= 1.0:
+        return dataset
+    n_keep = max(1, int(round(fraction * dataset.num_episodes)))
+    kept = np.sort(np.random.default_rng(0).choice(dataset.num_episodes, n_keep, replace=False))
+    return dataset.select_episodes(kept)
+
+
 def keep_top_episodes(dataset: TrajectoryDataset, fraction: float) -> TrajectoryDataset:
     if fraction >= 1.0:
         return dataset
@@ -225,6 +236,7 @@ def build(config: ExperimentConfig, dataset: TrajectoryDataset | None = None,
     folder of a run being resumed, whose checkpoint then says what it carried over."""
     if dataset is None:
         dataset = load_dataset(config.data.dataset)
+    dataset = keep_random_episodes(dataset, config.data.episode_fraction)
     env_id = infer_env_id(dataset, config.eval.env_id)
     check_config_env_id(env_id)
     act_dim = check_env_matches(env_id, dataset)

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from seqrl.behaviour.policies import compress_actor_file, load_behaviour_policy
-from seqrl.behaviour.shipped import package_policy_dir
+from seqrl.behaviour import shipped
 from seqrl.behaviour.sac_config import SACConfig
 from seqrl.behaviour.sac_plots import plot_training_curve, read_metrics
 from seqrl.config import ConfigError
@@ -69,7 +69,7 @@ class ShipError(ConfigError):
 
 def package_policy_dir(run_dir: str | Path) -> Path:
     """Where ``seqrl sac ship --into-package`` writes a run's policies: ``seqrl/policies/<env>/``."""
-    return package_policy_dir(SACConfig.from_dict(json.loads((Path(run_dir) / "config.json").read_text())).env_id)
+    return shipped.own_policy_dir(SACConfig.from_dict(json.loads((Path(run_dir) / "config.json").read_text())).env_id)
 
 
 def check_levels(manifest: dict[str, Any]) -> None:

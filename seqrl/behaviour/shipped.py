@@ -16,7 +16,7 @@ from typing import Any
 PLAYS_POLICIES_OF = {"hopper-v4": "hopper-v5", "halfcheetah-v4": "halfcheetah-v5", "walker2d-v4": "walker2d-v5"}
 
 
-def package_policy_dir(env_id: str) -> Path:
+def own_policy_dir(env_id: str) -> Path:
     """``seqrl/policies/<env-id lowercased>/`` inside the installed package: where the policies
     trained in ``env_id`` are shipped."""
     return Path(str(resources.files("seqrl"))) / "policies" / env_id.lower()
@@ -26,7 +26,7 @@ def shipped_policy_dir(env_id: str) -> Path:
     """``seqrl/policies/<env-id lowercased>/`` inside the installed package (for an environment of
     ``PLAYS_POLICIES_OF``, the folder of the one whose policies it plays)."""
     name = env_id.lower()
-    return package_policy_dir(PLAYS_POLICIES_OF.get(name, name))
+    return own_policy_dir(PLAYS_POLICIES_OF.get(name, name))
 
 
 def shipped_manifest(env_id: str) -> dict[str, Any] | None:

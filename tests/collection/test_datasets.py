@@ -165,13 +165,13 @@ def test_a_second_maker_waits_for_the_first_and_leaves_its_dataset_alone(policy_
 
 
 def test_v4_datasets_of_every_level_play_the_v5_policies_where_the_spaces_agree(minari_store):
-    from seqrl.behaviour.shipped import package_policy_dir, shipped_policy_dir
+    from seqrl.behaviour.shipped import own_policy_dir, shipped_policy_dir
     from seqrl.collection.datasets import makeable
 
     names = makeable()
     for task in ("hopper", "halfcheetah", "walker2d"):
         assert f"{task}-medium-v4" in names and f"{task}-medium-replay-v4" in names
-        assert shipped_policy_dir(f"{task.capitalize()}-v4") == package_policy_dir(f"{task}-v5")
+        assert shipped_policy_dir(f"{task.capitalize()}-v4") == own_policy_dir(f"{task}-v5")
     assert "ant-random-v4" in names and "ant-medium-v4" not in names  # Ant-v4 observes 27 values, Ant-v5 105
     path = make_dataset("hopper-medium-v4", transitions=200, num_envs=2, progress=False)
     dataset = load_dataset("hopper-medium-v4")

@@ -133,3 +133,20 @@ def test_sampler_draws_window_ends_when_configured():
     assert holds_long_first["start"] == pytest.approx(0.1, abs=0.01)
     with pytest.raises(ValueError, match="window_sampling"):
         SamplerConfig(context_length=3, window_sampling="middle")
+
+
+def test_episode_fraction_keeps_the_same_random_episodes_in_every_run(hopper_hdf5):
+    from seqrl import setup as run_setup
+    from seqrl.config import load_config
+    from tests.conftest import TINY_MODEL
+
+    whole = run_setup.build(load_config(None, [f"data.dataset={hopper_hdf5}", *TINY_MODEL])).dataset
+    cut = [run_setup.build(load_config(None, [f"data.dataset={hopper_hdf5}", *TINY_MODEL, "data.episode_fraction=0.25",
+                                              f"train.seed={seed}"])).dataset for seed in (0, 1)]
+    assert cut[0].num_episodes == cut[1].num_episodes == max(1, round(0.25 * whole.num_episodes))
+    np.testing.assert_array_equal(cut[0].observations, cut[1].observations)  # not the run's seed: the same episodes
+    # whole episodes of the dataset, in its order
+    starts = {tuple(whole.observations[s]): i for i, s in enumerate(whole.episode_starts)}
+    kept = [starts[tuple(cut[0].observations[s])] for s in cut[0].episode_starts]
+    assert kept == sorted(kept) and len(set(kept)) == len(kept)
+    assert [int(cut[0].episode_lengths[j]) for j in range(len(kept))] == [int(whole.episode_lengths[i]) for i in kept]
