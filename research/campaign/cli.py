@@ -23,7 +23,8 @@ def cmd_campaign_run(args) -> int:
         for path, pattern in campaign.campaign_passes(args.specs, args.only):
             spec = load_spec(path, list(args.overrides))
             result = run_sweep(spec, campaign.sweep_dir_of(args.root, spec), dry_run=True, make_datasets=not args.no_make_datasets,
-                               runs=pattern and [pattern], hooks=campaign.campaign_hooks(spec, path, list(args.overrides), args.results))
+                               runs=pattern and [pattern], hooks=campaign.campaign_hooks(spec, path, list(args.overrides), args.results,
+                                                            sweep_dir=campaign.sweep_dir_of(args.root, spec)))
             missing = f"\n{result.missing_report()}" if result.missing_datasets else ""
             print(f"{path.name}{f' ({pattern})' if pattern else ''}: {result.summary()}{missing}")
             for outcome in result.outcomes:

@@ -30,7 +30,7 @@ from typing import Any
 
 from seqrl.config import ConfigError
 from seqrl.experiments.other_envs import EXTRA_EVAL_DIR, extra_evaluations
-from seqrl.experiments.runner import DONE, FAILED, RunOutcome, SweepHooks, run_state, run_sweep, select_runs
+from seqrl.experiments.runner import DONE, FAILED, RunOutcome, SweepHooks, run_folder, run_state, run_sweep, select_runs
 from seqrl.experiments.spec import RunPlan, SweepSpec, expand, load_spec
 from seqrl.experiments.timing import checkpoint_step
 from research.campaign.datasets import collect_datasets
@@ -45,6 +45,9 @@ RESULT_FILES = ("config.yaml", "metrics.jsonl", "run.json", DONE)
 RESULT_GLOBS = ("eval/*.json", "eval/*/*.json", f"{EXTRA_EVAL_DIR}/*.json")  # eval/NAME/: a run on several datasets
 PROGRESS = "progress.json"
 DATASETS_DIR = "datasets"  # the dataset records under RESULTS_DIR (research.campaign.datasets)
+# specs whose runs' models other specs' runs start from (train.init_from): the models are never
+# committed, so a committed run of these whose run folder lost its model is trained again
+MODEL_SOURCES = ("transfer_sources",)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -136,7 +139,8 @@ def _campaign_sweep(path, patterns, root, workers, overrides, make_datasets, log
                     finish_by, result: CampaignResult):
     spec = load_spec(path, overrides)
     plans = expand(spec)
-    hooks = campaign_hooks(spec, path, overrides, results_dir, _collector(spec, plans, results_dir, log) if collect_finished else None)
+    hooks = campaign_hooks(spec, path, overrides, results_dir, _collector(spec, plans, results_dir, log) if collect_finished else None,
+                           sweep_dir_of(root, spec))
     if committed := hooks.finished_elsewhere(select_runs(plans, patterns)):
         log(f"{spec.name}: {len(committed)} runs committed in {results_dir} already, not trained again")
     sweep = run_sweep(spec, sweep_dir_of(root, spec), workers=workers, log=log, make_datasets=make_datasets, runs=patterns,
@@ -170,17 +174,23 @@ def committed_elsewhere(path: Path, overrides: list[str] | None, results_dir: st
 
 
 def campaign_hooks(spec: SweepSpec, path: Path, overrides: list[str] | None, results_dir: str | Path = RESULTS_DIR,
-                   on_finished: Callable[[RunOutcome], None] | None = None) -> SweepHooks:
+                   on_finished: Callable[[RunOutcome], None] | None = None, sweep_dir: Path | None = None) -> SweepHooks:
     """How the campaign runs one spec's sweep: a run whose result files are committed in
     ``results_dir`` (finished with the plan's config, every ``also_evaluate`` evaluation included)
     is not trained again, so a machine that lost its campaign folder (checkpoints and models are
     never committed) does not train it twice; the other specs' committed runs time a spec none of
     whose runs has finished; deferred runs are left to ``run_campaign``, which fills the time with
-    the later specs' runs first."""
+    the later specs' runs first. A run of a spec in ``MODEL_SOURCES`` (``sweep_dir``: its sweep's
+    folder) counts as committed only while its run folder holds its model, which other runs start from."""
     def complete(plan: RunPlan, folder: Path) -> bool:
         return all(job.path.exists() for job in extra_evaluations(spec.also_evaluate, plan.config, folder))
 
-    return SweepHooks(finished_copy=lambda plan: _committed(results_dir, spec, plan), complete=complete,
+    def finished_copy(plan: RunPlan) -> Path | None:
+        if spec.name in MODEL_SOURCES and not (sweep_dir and (run_folder(sweep_dir, plan) / "model").is_dir()):
+            return None
+        return _committed(results_dir, spec, plan)
+
+    return SweepHooks(finished_copy=finished_copy, complete=complete,
                       other_finished=functools.cache(lambda: committed_elsewhere(path, overrides, results_dir)),
                       on_finished=on_finished, run_deferred=False)
 

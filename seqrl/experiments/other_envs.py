@@ -50,8 +50,9 @@ def final_evaluation(run_dir: Path) -> dict[str, Any]:
 
 def extra_evaluations(also_evaluate, config: dict[str, Any], run_dir: Path) -> list[ExtraEvaluation]:
     """The ``also_evaluate`` evaluations (entries ``{env_version, episodes}``) of a finished run
-    with ``config``, done or not."""
-    if not also_evaluate:
+    with ``config``, done or not; none for a run on several datasets (``data.datasets``), which has
+    no one environment to be played elsewhere."""
+    if not also_evaluate or (config.get("data") or {}).get("datasets"):
         return []
     env_id = final_evaluation(run_dir)["env_id"]
     return [ExtraEvaluation(run_dir, other_version(env_id, entry["env_version"]), entry.get("episodes"),

@@ -1136,3 +1136,23 @@ def test_the_window_sampling_baseline_joins_the_main_tables_extra_seeds(tmp_path
     assert [r.plan.seed for r in baseline.runs] == [0, 1, 2] and baseline.spec is main.spec
     assert report._baseline_of(main, by_name) is None
     assert [r.plan.seed for r in report._baseline_of(windows, {"main_table": main}).runs] == [0]
+
+
+def test_a_committed_source_run_whose_model_is_gone_is_trained_again(tmp_path):
+    """A run that other runs start from (train.init_from) counts as committed only while its run
+    folder holds its model: models are never committed."""
+    import yaml as _yaml
+
+    spec_path = tmp_path / "11_transfer_sources.yaml"
+    spec_path.write_text(_yaml.safe_dump({"name": "transfer_sources", "base": {"train": {"steps": 20}},
+                                          "settings": [{"name": "hopper-medium", "data.dataset": "hopper-medium-v5"}]}))
+    spec = load_spec(spec_path)
+    plan = expand(spec)[0]
+    results, sweep_dir = tmp_path / "results", tmp_path / "root" / "transfer_sources"
+    committed = campaign.committed_folder(results, spec.name, plan.setting, plan.seed)
+    write_run(committed, plan, [evaluation("Hopper-v5", {3600: [1000.0]}, 20)])
+    (committed / "done.json").write_text(json.dumps({"config_sha256": plan.config_sha256}))
+    hooks = campaign.campaign_hooks(spec, spec_path, None, results, sweep_dir=sweep_dir)
+    assert hooks.finished_copy(plan) is None  # no run folder: its model is gone
+    (campaign.run_folder(sweep_dir, plan) / "model").mkdir(parents=True)
+    assert hooks.finished_copy(plan) == committed
