@@ -247,17 +247,22 @@ class DecisionTransformer(nn.Module):
 
     # -- optimisation ---------------------------------------------------------------------------
     def parameter_groups(self, weight_decay: float) -> list[dict]:
-        """Weight decay on matrices only (not biases, LayerNorm gains or embeddings' positions)."""
-        decay, no_decay = [], []
-        for name, p in self.named_parameters():
-            (decay if p.dim() >= 2 and not name.endswith(("position", "begin_token")) else no_decay).append(p)
-        return [
-            {"params": decay, "weight_decay": weight_decay},
-            {"params": no_decay, "weight_decay": 0.0},
-        ]
+        return decay_groups(self, weight_decay)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def decay_groups(model: nn.Module, weight_decay: float) -> list[dict]:
+    """The optimiser's parameter groups: weight decay on matrices only (not biases, LayerNorm
+    gains or embeddings' positions)."""
+    decay, no_decay = [], []
+    for name, p in model.named_parameters():
+        (decay if p.dim() >= 2 and not name.endswith(("position", "begin_token")) else no_decay).append(p)
+    return [
+        {"params": decay, "weight_decay": weight_decay},
+        {"params": no_decay, "weight_decay": 0.0},
+    ]
 
 
 def _init_normal(module: nn.Module) -> None:

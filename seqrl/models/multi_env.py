@@ -20,7 +20,7 @@ import torch
 import torch.nn as nn
 
 from seqrl.models.config import DTConfig
-from seqrl.models.decision_transformer import ENV_LAYERS, DecisionTransformer
+from seqrl.models.decision_transformer import ENV_LAYERS, DecisionTransformer, decay_groups
 
 
 @dataclass(frozen=True)
@@ -117,13 +117,7 @@ class MultiEnvDecisionTransformer(nn.Module):
 
     def parameter_groups(self, weight_decay: float) -> list[dict]:
         """As ``DecisionTransformer.parameter_groups``, over the body and every environment's layers."""
-        decay, no_decay = [], []
-        for name, p in self.named_parameters():
-            (decay if p.dim() >= 2 and not name.endswith(("position", "begin_token")) else no_decay).append(p)
-        return [
-            {"params": decay, "weight_decay": weight_decay},
-            {"params": no_decay, "weight_decay": 0.0},
-        ]
+        return decay_groups(self, weight_decay)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

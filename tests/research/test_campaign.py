@@ -52,7 +52,8 @@ def test_campaign_specs_run_in_order_with_the_fast_settings():
     paths = campaign.campaign_specs(SPECS)
     assert [p.stem for p in paths] == ["00_calibration", "01_main_table", "02_context_length", "04_tokenization",
                                        "05_architecture", "06_main_table_seeds", "07_window_sampling",
-                                       "08_conditioning_hopper", "09_conditioning_walker2d", "10_stability"]
+                                       "08_conditioning_hopper", "09_conditioning_walker2d", "10_stability",
+                                       "11_transfer_sources", "12_transfer"]
     for path in paths:
         for plan in expand(load_spec(path)):
             train, evaluation = plan.config["train"], plan.config["eval"]
@@ -66,6 +67,11 @@ def test_campaign_specs_run_in_order_with_the_fast_settings():
                 assert (train["steps"] >= 50000, train["eval_every"], evaluation["episodes"]) == (True, 5000, 20)
             elif path.stem.startswith(("08_", "09_", "10_")):  # 20 episodes per target at every evaluation, the final one too
                 assert (train["eval_every"], evaluation["episodes"], evaluation["interim_episodes"]) == (2500, 20, 20)
+            elif path.stem == "11_transfer_sources":  # models to start from: their own curve is not the study's
+                assert (train["steps"], train["eval_every"], evaluation["episodes"]) == (20000, 5000, 20)
+            elif path.stem == "12_transfer":  # the curve over the finetuning steps, each arm against scratch
+                assert (train["steps"], train["eval_every"], evaluation["episodes"], evaluation["interim_episodes"]) \
+                    == (10000, 2500, 50, 20), plan.name
             else:  # the reports' figures are learning curves (the Survey report's along the DT code's 10k-update iterations)
                 every = 10000 if path.stem == "02_context_length" else 5000
                 assert (train["eval_every"], train["eval_at_end"], evaluation["episodes"], evaluation["interim_episodes"]) \
