@@ -114,7 +114,7 @@ def build(config: ExperimentConfig) -> MultiEnvSetup:
     names = member_names(config.data.datasets)
     weights = list(config.data.mix) or [1.0] * len(names)
     try:
-        batch_shares(config.train.batch_size, weights)
+        shares = batch_shares(config.train.batch_size, weights)
     except ValueError as exc:
         raise ConfigError(f"data.mix: {exc} (raise train.batch_size or that dataset's share)") from None
     members = {}
@@ -127,7 +127,7 @@ def build(config: ExperimentConfig) -> MultiEnvSetup:
     model_info = {
         "datasets": list(config.data.datasets),
         "members": {name: m.model_info for name, m in members.items()},
-        "batch_shares": batch_shares(config.train.batch_size, weights),
+        "batch_shares": shares,
         "experiment": config.to_dict(),
     }
     sampler = MixedSampler({name: m.sampler for name, m in members.items()}, weights)

@@ -233,8 +233,8 @@ def check_single_env(model, path: Path, what: str) -> None:
     from seqrl.models.multi_env import MultiEnvDecisionTransformer
 
     if isinstance(model, MultiEnvDecisionTransformer):
-        folders = ", ".join(str(path.parent / "models" / name) for name in model.names)
-        raise ConfigError(f"{path}: a model of several environments; {what} takes one of its members ({folders})")
+        raise ConfigError(f"{path}: a model of several environments; {what} takes one of its members "
+                          f"({model.member_folders(path)})")
 
 
 class EnvMismatchError(ConfigError):

@@ -152,13 +152,17 @@ def target_returns_for(config: ExperimentConfig, env_id: str, dataset: Trajector
     raise ConfigError(f"no default target return for {env_id}: set eval.target_returns")
 
 
+def episodes_kept(dataset: TrajectoryDataset, fraction: float) -> int:
+    """How many of the dataset's episodes a fraction of them is: rounded, at least one."""
+    return max(1, int(round(fraction * dataset.num_episodes)))
+
+
 def keep_random_episodes(dataset: TrajectoryDataset, fraction: float) -> TrajectoryDataset:
     """``round(fraction * episodes)`` (at least one) of the dataset's episodes, drawn at random
     with a fixed seed, so that every run of a study trains on the same ones, in their order."""
     if fraction >= 1.0:
         return dataset
-    n_keep = max(1, int(round(fraction * dataset.num_episodes)))
-    kept = np.sort(np.random.default_rng(0).choice(dataset.num_episodes, n_keep, replace=False))
+    kept = np.sort(np.random.default_rng(0).choice(dataset.num_episodes, episodes_kept(dataset, fraction), replace=False))
     return dataset.select_episodes(kept)
 
 
@@ -166,8 +170,7 @@ def keep_top_episodes(dataset: TrajectoryDataset, fraction: float) -> Trajectory
     if fraction >= 1.0:
         return dataset
     returns = dataset.episode_returns()
-    n_keep = max(1, int(round(fraction * dataset.num_episodes)))
-    best = np.sort(np.argsort(-returns, kind="stable")[:n_keep])
+    best = np.sort(np.argsort(-returns, kind="stable")[:episodes_kept(dataset, fraction)])
     return dataset.select_episodes(best)
 
 

@@ -40,12 +40,12 @@ def seqrl_names(n_layer: int) -> dict[str, str]:
     for corl, mine in (("state_emb", "embed_state"), ("action_emb", "embed_action"), ("return_emb", "embed_return")):
         names.update({f"{corl}.weight": f"{mine}.weight", f"{corl}.bias": f"{mine}.bias"})
     for i in range(n_layer):
-        block = {"norm1": "ln_1", "norm2": "ln_2", "attention.in_proj": "attn.qkv", "attention.out_proj": "attn.proj",
-                 "mlp.0": "mlp.fc", "mlp.2": "mlp.proj"}
+        # nn.MultiheadAttention names its fused q/k/v projection in_proj_weight and in_proj_bias
+        block = {"norm1.": "ln_1", "norm2.": "ln_2", "attention.in_proj_": "attn.qkv", "attention.out_proj.": "attn.proj",
+                 "mlp.0.": "mlp.fc", "mlp.2.": "mlp.proj"}
         for corl, mine in block.items():
             for part in ("weight", "bias"):
-                names[f"blocks.{i}.{corl}_{part}" if corl == "attention.in_proj" else f"blocks.{i}.{corl}.{part}"] = \
-                    f"gpt.blocks.{i}.{mine}.{part}"
+                names[f"blocks.{i}.{corl}{part}"] = f"gpt.blocks.{i}.{mine}.{part}"
     return names
 
 

@@ -92,6 +92,13 @@ class MultiEnvDecisionTransformer(nn.Module):
     def names(self) -> list[str]:
         return list(self._members)
 
+    def member_folders(self, model_folder) -> str:
+        """Where a run saved its members, beside its whole model's ``model_folder``: what to name
+        instead of the whole model where one environment's model is needed."""
+        from pathlib import Path
+
+        return ", ".join(str(Path(model_folder).parent / "models" / name) for name in self.names)
+
     def member(self, name: str) -> DecisionTransformer:
         """Environment ``name``'s Decision Transformer, on this model's parameters."""
         return self._members[name]

@@ -130,19 +130,18 @@ def model_config(data: Any, meta_path: Path) -> DTConfig | MultiEnvConfig:
     from seqrl.config import ConfigError, from_dict
 
     members = data.get("members") if isinstance(data, dict) else None
+    if members is not None and not isinstance(members, dict):
+        raise CheckpointError(f"{meta_path}: 'model.members' must map environment names to model configs")
     try:
         if members is None:
             return from_dict(DTConfig, data, str(meta_path), "model.", warn_renamed=False)
-        if not isinstance(members, dict):
-            raise CheckpointError(f"{meta_path}: 'model.members' must map environment names to model configs")
         configs = {name: from_dict(DTConfig, value, str(meta_path), f"model.members.{name}.", warn_renamed=False)
                    for name, value in members.items()}
-        return MultiEnvConfig(configs)
     except ConfigError as exc:
         raise CheckpointError(str(exc)) from None
+    try:
+        return MultiEnvConfig(configs)
     except ValueError as exc:
-        if isinstance(exc, CheckpointError):
-            raise
         raise CheckpointError(f"{meta_path}: {exc}") from None
 
 

@@ -88,8 +88,8 @@ def init_from(model: DecisionTransformer, path: str | Path) -> CarryOver:
     except CheckpointError as exc:
         raise ConfigError(f"{OPTION} {path}: {exc}") from None
     if isinstance(source, MultiEnvDecisionTransformer):
-        folders = ", ".join(str(folder.parent / "models" / name) for name in source.names)
-        raise ConfigError(f"{OPTION} {path}: a model of several environments; name one of its members ({folders})")
+        raise ConfigError(f"{OPTION} {path}: a model of several environments; name one of its members "
+                          f"({source.member_folders(folder)})")
     carried, new, left_out = plan(model, source, folder)
     target = model.state_dict()
     with torch.no_grad():
