@@ -29,7 +29,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent.parent))  # run as
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 RECORDS = ROOT / "research" / "results" / "conditioning" / "dense"
-CAMPAIGN = ROOT / "research" / "results" / "campaign"
 DOC = ROOT / "docs" / "results" / "conditioning.md"
 BEGIN = "<!-- conditioning-dense:begin (made by `python research/conditioning/dense_eval.py table`: do not edit by hand) -->"
 END = "<!-- conditioning-dense:end -->"
@@ -87,13 +86,17 @@ def summary(path: Path) -> dict:
 def training_eval(dataset: str, name: str, step: int) -> Path | None:
     """The run's own evaluation at ``step``, where the committed records hold it (the campaign's
     for seqrl, the queue's for CORL)."""
+    from research.conditioning.table import CAMPAIGN, CORL, DATASETS
+
     arm, seed = name.rsplit("-seed=", 1)
     if arm == "corl":
-        path = ROOT / "research" / "results" / "conditioning" / "corl" / dataset / f"seed={seed}" / "eval" / f"step_{step:08d}.json"
-        return path if path.exists() else None
-    spec = {"hopper-medium-v5": "conditioning_hopper", "walker2d-medium-v5": "conditioning_walker2d"}.get(dataset)
-    setting = f"{dataset.removesuffix('-v5')}-{arm.removeprefix('seqrl-')}"
-    path = CAMPAIGN / str(spec) / setting / f"seed={seed}" / "eval" / f"step_{step:08d}.json"
+        folder = CORL / dataset
+    elif dataset in DATASETS:
+        spec, task = DATASETS[dataset]
+        folder = CAMPAIGN / spec / f"{task}-{arm.removeprefix('seqrl-')}"
+    else:
+        return None
+    path = folder / f"seed={seed}" / "eval" / f"step_{step:08d}.json"
     return path if path.exists() else None
 
 
